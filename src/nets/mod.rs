@@ -1,0 +1,14 @@
+//! The numeric core: tensors, a tape autodiff with second-order support, layers, optimizers,
+//! distributions, an observation normalizer and safetensors checkpoints.
+//!
+//! Training code records a forward pass on a [`Tape`], calls [`Tape::backward`] and hands the
+//! resulting [`Grads`] to an optimizer. Inference code calls the `infer` methods of the modules,
+//! which run on plain tensors with preallocated buffers and record nothing.
+
+pub mod module;
+pub mod real;
+pub mod tensor;
+
+pub use module::{Grads, Module, Param, ParamId, join};
+pub use real::Real;
+pub use tensor::Tensor;
