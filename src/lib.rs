@@ -18,4 +18,4 @@ pub mod error;
 pub mod nets;
 
 pub use error::{Error, Result};
-pub use nets::Tensor;
+pub use nets::{Tape, Tensor, Var};

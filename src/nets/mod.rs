@@ -5,6 +5,7 @@
 //! resulting [`Grads`] to an optimizer. Inference code calls the `infer` methods of the modules,
 //! which run on plain tensors with preallocated buffers and record nothing.
 
+pub mod gradcheck;
 pub mod module;
 pub mod real;
 pub mod tensor;
@@ -12,3 +13,6 @@ pub mod tensor;
 pub use module::{Grads, Module, Param, ParamId, join};
 pub use real::Real;
 pub use tensor::Tensor;
+pub mod ops;
+pub mod tape;
+pub use tape::{Tape, Var};

@@ -1,0 +1,263 @@
+//! Convolutions (by im2col + GEMM) and pooling, on `[N, C, H, W]` images (NCHW, as PyTorch).
+
+use crate::nets::real::Real;
+use crate::nets::tape::{Op, Tape, Var};
+use crate::nets::tensor::{Tensor, gemm_into};
+use crate::{Error, Result};
+
+/// Geometry of one 2-D convolution: batch `n`, channels `c → o`, input `h×w`, kernel `kh×kw`,
+/// stride `sh, sw`, zero padding `ph, pw`, output `oh×ow`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvGeom {
+    pub n: usize,
+    pub c: usize,
+    pub h: usize,
+    pub w: usize,
+    pub o: usize,
+    pub kh: usize,
+    pub kw: usize,
+    pub sh: usize,
+    pub sw: usize,
+    pub ph: usize,
+    pub pw: usize,
+    pub oh: usize,
+    pub ow: usize,
+}
+
+impl ConvGeom {
+    fn new(x: &[usize], wt: &[usize], stride: (usize, usize), pad: (usize, usize)) -> Result<Self> {
+        if x.len() != 4 || wt.len() != 4 || x[1] != wt[1] {
+            return Err(Error::shape("conv2d (input [N,C,H,W] vs weight [O,C,kh,kw])", x, wt));
+        }
+        let (sh, sw) = stride;
+        let (ph, pw) = pad;
+        if sh == 0 || sw == 0 || x[2] + 2 * ph < wt[2] || x[3] + 2 * pw < wt[3] {
+            return Err(Error::invalid("conv2d", format!("kernel {:?} with stride {stride:?}, padding {pad:?} does not fit input {x:?}", &wt[2..])));
+        }
+        let oh = (x[2] + 2 * ph - wt[2]) / sh + 1;
+        let ow = (x[3] + 2 * pw - wt[3]) / sw + 1;
+        Ok(ConvGeom { n: x[0], c: x[1], h: x[2], w: x[3], o: wt[0], kh: wt[2], kw: wt[3], sh, sw, ph, pw, oh, ow })
+    }
+    fn ck(&self) -> usize {
+        self.c * self.kh * self.kw
+    }
+    fn spatial(&self) -> usize {
+        self.oh * self.ow
+    }
+}
+
+/// Unfolds image `x` (`[C, H, W]`) into `cols [C·kh·kw, oh·ow]`.
+fn im2col<T: Real>(g: &ConvGeom, x: &[T], cols: &mut [T]) {
+    let sp = g.spatial();
+    for c in 0..g.c {
+        for i in 0..g.kh {
+            for j in 0..g.kw {
+                let row = (c * g.kh + i) * g.kw + j;
+                let dst = &mut cols[row * sp..(row + 1) * sp];
+                for oy in 0..g.oh {
+                    let y = (oy * g.sh + i) as isize - g.ph as isize;
+                    for ox in 0..g.ow {
+                        let xx = (ox * g.sw + j) as isize - g.pw as isize;
+                        dst[oy * g.ow + ox] = if y >= 0 && (y as usize) < g.h && xx >= 0 && (xx as usize) < g.w {
+                            x[(c * g.h + y as usize) * g.w + xx as usize]
+                        } else {
+                            T::ZERO
+                        };
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Adds `cols [C·kh·kw, oh·ow]` back into image gradient `dx` (`[C, H, W]`): adjoint of im2col.
+fn col2im<T: Real>(g: &ConvGeom, cols: &[T], dx: &mut [T]) {
+    let sp = g.spatial();
+    for c in 0..g.c {
+        for i in 0..g.kh {
+            for j in 0..g.kw {
+                let row = (c * g.kh + i) * g.kw + j;
+                let src = &cols[row * sp..(row + 1) * sp];
+                for oy in 0..g.oh {
+                    let y = (oy * g.sh + i) as isize - g.ph as isize;
+                    if y < 0 || y as usize >= g.h {
+                        continue;
+                    }
+                    for ox in 0..g.ow {
+                        let xx = (ox * g.sw + j) as isize - g.pw as isize;
+                        if xx >= 0 && (xx as usize) < g.w {
+                            dx[(c * g.h + y as usize) * g.w + xx as usize] += src[oy * g.ow + ox];
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+pub(crate) fn conv2d_values<T: Real>(g: &ConvGeom, x: &[T], w: &[T], b: Option<&[T]>) -> Vec<T> {
+    let (ck, sp) = (g.ck(), g.spatial());
+    let mut cols = vec![T::ZERO; ck * sp];
+    let mut out = vec![T::ZERO; g.n * g.o * sp];
+    for n in 0..g.n {
+        im2col(g, &x[n * g.c * g.h * g.w..(n + 1) * g.c * g.h * g.w], &mut cols);
+        let y = &mut out[n * g.o * sp..(n + 1) * g.o * sp];
+        let beta = if let Some(b) = b {
+            for (o, row) in y.chunks_exact_mut(sp).enumerate() {
+                row.iter_mut().for_each(|v| *v = b[o]);
+            }
+            T::ONE
+        } else {
+            T::ZERO
+        };
+        gemm_into(g.o, ck, sp, T::ONE, w, false, &cols, false, beta, y);
+    }
+    out
+}
+
+/// Gradients of a conv2d with respect to `x`, `w`, `b` (each only when asked).
+pub(crate) fn conv2d_backward<T: Real>(
+    g: &ConvGeom,
+    x: &[T],
+    w: &[T],
+    gy: &[T],
+    want_x: bool,
+    want_w: bool,
+    want_b: bool,
+) -> (Option<Vec<T>>, Option<Vec<T>>, Option<Vec<T>>) {
+    let (ck, sp, img) = (g.ck(), g.spatial(), g.c * g.h * g.w);
+    let mut dx = want_x.then(|| vec![T::ZERO; g.n * img]);
+    let mut dw = want_w.then(|| vec![T::ZERO; g.o * ck]);
+    let mut db = want_b.then(|| vec![T::ZERO; g.o]);
+    let mut cols = vec![T::ZERO; ck * sp];
+    for n in 0..g.n {
+        let gyn = &gy[n * g.o * sp..(n + 1) * g.o * sp];
+        if let Some(dw) = dw.as_mut() {
+            im2col(g, &x[n * img..(n + 1) * img], &mut cols);
+            // dW[O, ck] += gy[O, sp] · colsᵀ
+            gemm_into(g.o, sp, ck, T::ONE, gyn, false, &cols, true, T::ONE, dw);
+        }
+        if let Some(db) = db.as_mut() {
+            for (o, row) in gyn.chunks_exact(sp).enumerate() {
+                db[o] += row.iter().copied().sum::<T>();
+            }
+        }
+        if let Some(dx) = dx.as_mut() {
+            // dcols[ck, sp] = Wᵀ · gy
+            gemm_into(ck, g.o, sp, T::ONE, w, true, gyn, false, T::ZERO, &mut cols);
+            col2im(g, &cols, &mut dx[n * img..(n + 1) * img]);
+        }
+    }
+    (dx, dw, db)
+}
+
+fn pool_geom(shape: &[usize], k: usize, s: usize, op: &'static str) -> Result<(usize, usize, usize, usize, usize, usize)> {
+    if shape.len() != 4 || k == 0 || s == 0 || shape[2] < k || shape[3] < k {
+        return Err(Error::invalid(op, format!("window {k}, stride {s} does not fit input {shape:?} (needs [N, C, H, W])")));
+    }
+    let (oh, ow) = ((shape[2] - k) / s + 1, (shape[3] - k) / s + 1);
+    Ok((shape[0] * shape[1], shape[2], shape[3], oh, ow, k))
+}
+
+impl<T: Real> Tape<T> {
+    /// 2-D convolution: `x [N, C, H, W]`, `w [O, C, kh, kw]`, optional `b [O]`, stride and
+    /// zero padding per axis `(rows, cols)`; output `[N, O, oh, ow]` with
+    /// `oh = (H + 2·ph − kh)/sh + 1`.
+    pub fn conv2d(&mut self, x: Var, w: Var, b: Option<Var>, stride: (usize, usize), pad: (usize, usize)) -> Result<Var> {
+        let g = ConvGeom::new(self.shape(x), self.shape(w), stride, pad)?;
+        if let Some(b) = b {
+            if self.value(b).len() != g.o {
+                return Err(Error::shape("conv2d (bias vs weight)", self.shape(b), self.shape(w)));
+            }
+        }
+        let out = conv2d_values(&g, self.value(x).data(), self.value(w).data(), b.map(|b| self.value(b).data()));
+        let t = Tensor::from_parts(vec![g.n, g.o, g.oh, g.ow], out);
+        let mut inputs = vec![x, w];
+        inputs.extend(b);
+        Ok(self.push(t, Op::Conv2d { x, w, b, g }, &inputs))
+    }
+    /// 1-D convolution: `x [N, C, L]`, `w [O, C, k]`, optional `b [O]`; output `[N, O, L']`
+    /// with `L' = (L + 2·pad − k)/stride + 1`. Recorded as a conv2d over a height of 1.
+    pub fn conv1d(&mut self, x: Var, w: Var, b: Option<Var>, stride: usize, pad: usize) -> Result<Var> {
+        let (xs, ws) = (self.shape(x).to_vec(), self.shape(w).to_vec());
+        if xs.len() != 3 || ws.len() != 3 {
+            return Err(Error::shape("conv1d (input [N,C,L] vs weight [O,C,k])", &xs, &ws));
+        }
+        let x4 = self.reshape(x, &[xs[0], xs[1], 1, xs[2]])?;
+        let w4 = self.reshape(w, &[ws[0], ws[1], 1, ws[2]])?;
+        let y = self.conv2d(x4, w4, b, (1, stride), (0, pad))?;
+        let ys = self.shape(y).to_vec();
+        self.reshape(y, &[ys[0], ys[1], ys[3]])
+    }
+    /// Max pooling over `k×k` windows with stride `s`, no padding, on `[N, C, H, W]`.
+    pub fn max_pool2d(&mut self, x: Var, k: usize, s: usize) -> Result<Var> {
+        let shape = self.shape(x).to_vec();
+        let (planes, h, w, oh, ow, k) = pool_geom(&shape, k, s, "max_pool2d")?;
+        let xv = self.value(x).data();
+        let mut out = Vec::with_capacity(planes * oh * ow);
+        let mut argmax = Vec::with_capacity(planes * oh * ow);
+        for p in 0..planes {
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    let mut best = p * h * w + oy * s * w + ox * s;
+                    for i in 0..k {
+                        for j in 0..k {
+                            let idx = p * h * w + (oy * s + i) * w + ox * s + j;
+                            if xv[idx] > xv[best] {
+                                best = idx;
+                            }
+                        }
+                    }
+                    out.push(xv[best]);
+                    argmax.push(best);
+                }
+            }
+        }
+        let t = Tensor::from_parts(vec![shape[0], shape[1], oh, ow], out);
+        Ok(self.push(t, Op::MaxPool2d { x, argmax }, &[x]))
+    }
+    /// Average pooling over `k×k` windows with stride `s`, no padding, on `[N, C, H, W]`.
+    pub fn avg_pool2d(&mut self, x: Var, k: usize, s: usize) -> Result<Var> {
+        let shape = self.shape(x).to_vec();
+        let (planes, h, w, oh, ow, k) = pool_geom(&shape, k, s, "avg_pool2d")?;
+        let xv = self.value(x).data();
+        let inv = T::ONE / T::from_f64((k * k) as f64);
+        let mut out = Vec::with_capacity(planes * oh * ow);
+        for p in 0..planes {
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    let mut acc = T::ZERO;
+                    for i in 0..k {
+                        for j in 0..k {
+                            acc += xv[p * h * w + (oy * s + i) * w + ox * s + j];
+                        }
+                    }
+                    out.push(acc * inv);
+                }
+            }
+        }
+        let t = Tensor::from_parts(vec![shape[0], shape[1], oh, ow], out);
+        Ok(self.push(t, Op::AvgPool2d { x, k, s }, &[x]))
+    }
+}
+
+/// Gradient of average pooling: each output's gradient spread evenly over its window.
+pub(crate) fn avg_pool_backward<T: Real>(xshape: &[usize], k: usize, s: usize, gy: &[T]) -> Vec<T> {
+    let (planes, h, w) = (xshape[0] * xshape[1], xshape[2], xshape[3]);
+    let (oh, ow) = ((h - k) / s + 1, (w - k) / s + 1);
+    let inv = T::ONE / T::from_f64((k * k) as f64);
+    let mut dx = vec![T::ZERO; planes * h * w];
+    for p in 0..planes {
+        for oy in 0..oh {
+            for ox in 0..ow {
+                let gv = gy[(p * oh + oy) * ow + ox] * inv;
+                for i in 0..k {
+                    for j in 0..k {
+                        dx[p * h * w + (oy * s + i) * w + ox * s + j] += gv;
+                    }
+                }
+            }
+        }
+    }
+    dx
+}

@@ -1,0 +1,446 @@
+//! Element-wise ops: unary maps (activations, scalar arithmetic), binary ops with numpy
+//! broadcasting, clamp and select, and the broadcast/reduce pair that is their adjoint.
+
+use crate::nets::real::{Real, simd};
+use crate::nets::tape::{Op, Tape, Var};
+use crate::nets::tensor::Tensor;
+use crate::{Error, Result};
+
+/// Element-wise maps `y = f(x)`. Scalar parameters are stored in the variant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum UnaryKind<T> {
+    Neg,
+    Exp,
+    Log,
+    Sqrt,
+    Abs,
+    Square,
+    Recip,
+    Tanh,
+    Sigmoid,
+    Relu,
+    /// ELU with the given α: `x` for x > 0, `α(eˣ − 1)` otherwise.
+    Elu(T),
+    /// `x` for x > 0, `slope·x` otherwise.
+    LeakyRelu(T),
+    /// `ln(1 + eˣ)`, computed stably.
+    Softplus,
+    /// `x·tanh(softplus(x))`.
+    Mish,
+    /// `x^p` (for x > 0 unless p is an integer).
+    Pow(T),
+    AddScalar(T),
+    MulScalar(T),
+    /// Huber loss of the residual `x`: `½x²` for |x| ≤ δ, `δ(|x| − ½δ)` otherwise.
+    Huber(T),
+}
+
+#[inline(always)]
+fn sigmoid<T: Real>(x: T) -> T {
+    // Split by sign so exp never overflows.
+    if x >= T::ZERO {
+        T::ONE / (T::ONE + (-x).fast_exp())
+    } else {
+        let e = x.fast_exp();
+        e / (T::ONE + e)
+    }
+}
+#[inline(always)]
+fn softplus<T: Real>(x: T) -> T {
+    // ln(1 + eˣ) = max(x, 0) + ln(1 + e^{−|x|})
+    x.max(T::ZERO) + (-x.abs()).fast_exp().ln_1p()
+}
+
+impl<T: Real> UnaryKind<T> {
+    #[inline(always)]
+    pub(crate) fn f(self, x: T) -> T {
+        use UnaryKind::*;
+        match self {
+            Neg => -x,
+            Exp => x.exp(),
+            Log => x.ln(),
+            Sqrt => x.sqrt(),
+            Abs => x.abs(),
+            Square => x * x,
+            Recip => T::ONE / x,
+            Tanh => x.tanh(),
+            Sigmoid => sigmoid(x),
+            Relu => x.max(T::ZERO),
+            Elu(a) => {
+                if x > T::ZERO {
+                    x
+                } else {
+                    a * (x.fast_exp() - T::ONE)
+                }
+            }
+            LeakyRelu(s) => {
+                if x > T::ZERO {
+                    x
+                } else {
+                    s * x
+                }
+            }
+            Softplus => softplus(x),
+            Mish => x * softplus(x).tanh(),
+            Pow(p) => x.powf(p),
+            AddScalar(s) => x + s,
+            MulScalar(s) => x * s,
+            Huber(d) => {
+                let ax = x.abs();
+                if ax <= d { T::from_f64(0.5) * x * x } else { d * (ax - T::from_f64(0.5) * d) }
+            }
+        }
+    }
+    /// dy/dx given the input `x` and the output `y`.
+    #[inline(always)]
+    pub(crate) fn df(self, x: T, y: T) -> T {
+        use UnaryKind::*;
+        match self {
+            Neg => -T::ONE,
+            Exp => y,
+            Log => T::ONE / x,
+            Sqrt => T::from_f64(0.5) / y,
+            Abs => {
+                if x > T::ZERO {
+                    T::ONE
+                } else if x < T::ZERO {
+                    -T::ONE
+                } else {
+                    T::ZERO
+                }
+            }
+            Square => x + x,
+            Recip => -y * y,
+            Tanh => T::ONE - y * y,
+            Sigmoid => y * (T::ONE - y),
+            Relu => {
+                if x > T::ZERO {
+                    T::ONE
+                } else {
+                    T::ZERO
+                }
+            }
+            Elu(a) => {
+                if x > T::ZERO {
+                    T::ONE
+                } else {
+                    y + a
+                }
+            }
+            LeakyRelu(s) => {
+                if x > T::ZERO {
+                    T::ONE
+                } else {
+                    s
+                }
+            }
+            Softplus => sigmoid(x),
+            Mish => {
+                let t = softplus(x).tanh();
+                t + x * sigmoid(x) * (T::ONE - t * t)
+            }
+            Pow(p) => p * x.powf(p - T::ONE),
+            AddScalar(_) => T::ONE,
+            MulScalar(s) => s,
+            Huber(d) => x.max(-d).min(d),
+        }
+    }
+}
+
+/// Element-wise binary ops; operands broadcast as in numpy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BinaryKind {
+    Add,
+    Sub,
+    Mul,
+    Div,
+    /// Element-wise minimum; on ties the gradient goes to the first operand.
+    Min,
+    /// Element-wise maximum; on ties the gradient goes to the first operand.
+    Max,
+}
+
+impl BinaryKind {
+    #[inline(always)]
+    pub(crate) fn f<T: Real>(self, a: T, b: T) -> T {
+        match self {
+            BinaryKind::Add => a + b,
+            BinaryKind::Sub => a - b,
+            BinaryKind::Mul => a * b,
+            BinaryKind::Div => a / b,
+            BinaryKind::Min => {
+                if a <= b {
+                    a
+                } else {
+                    b
+                }
+            }
+            BinaryKind::Max => {
+                if a >= b {
+                    a
+                } else {
+                    b
+                }
+            }
+        }
+    }
+}
+
+/// The numpy broadcast of two shapes (right-aligned; a 1 stretches).
+pub fn broadcast_shape(a: &[usize], b: &[usize]) -> Result<Vec<usize>> {
+    let n = a.len().max(b.len());
+    let mut out = vec![0; n];
+    for i in 0..n {
+        let da = if i + a.len() >= n { a[i + a.len() - n] } else { 1 };
+        let db = if i + b.len() >= n { b[i + b.len() - n] } else { 1 };
+        out[i] = if da == db || db == 1 {
+            da
+        } else if da == 1 {
+            db
+        } else {
+            return Err(Error::shape("broadcast", a, b));
+        };
+    }
+    Ok(out)
+}
+
+/// Strides of `shape` laid against `out` (right-aligned), 0 where `shape` broadcasts.
+fn bcast_strides(shape: &[usize], out: &[usize]) -> Vec<usize> {
+    let n = out.len();
+    let mut strides = vec![0; n];
+    let mut s = 1;
+    for i in (0..shape.len()).rev() {
+        let oi = i + n - shape.len();
+        strides[oi] = if shape[i] == 1 && out[oi] != 1 { 0 } else { s };
+        s *= shape[i];
+    }
+    strides
+}
+
+/// Calls `f(out_index, a_offset)` for every element of `out`, with `a` broadcast onto it.
+fn for_each_bcast(out: &[usize], a: &[usize], mut f: impl FnMut(usize, usize)) {
+    let st = bcast_strides(a, out);
+    let total: usize = out.iter().product();
+    let n = out.len();
+    let mut idx = vec![0usize; n];
+    let mut off = 0usize;
+    for i in 0..total {
+        f(i, off);
+        for d in (0..n).rev() {
+            idx[d] += 1;
+            off += st[d];
+            if idx[d] < out[d] {
+                break;
+            }
+            off -= st[d] * idx[d];
+            idx[d] = 0;
+        }
+    }
+}
+
+/// True when `small` equals the trailing axes of `big` (ignoring leading 1s of `small`), so
+/// broadcasting `small` onto `big` repeats it in whole blocks.
+fn is_suffix(small: &[usize], big: &[usize]) -> bool {
+    let s: Vec<usize> = small.iter().copied().skip_while(|&d| d == 1).collect();
+    s.len() <= big.len() && big[big.len() - s.len()..] == s[..]
+}
+
+/// `a` repeated to `shape` (which must be a broadcast of `a`'s shape).
+pub(crate) fn broadcast_to<T: Real>(a: &Tensor<T>, shape: &[usize]) -> Result<Tensor<T>> {
+    if broadcast_shape(a.shape(), shape)? != shape {
+        return Err(Error::shape("broadcast_to", a.shape(), shape));
+    }
+    if a.shape() == shape {
+        return Ok(a.clone());
+    }
+    let total: usize = shape.iter().product();
+    let mut out = Vec::with_capacity(total);
+    if is_suffix(a.shape(), shape) {
+        while out.len() < total {
+            out.extend_from_slice(a.data());
+        }
+    } else {
+        out.resize(total, T::ZERO);
+        let ad = a.data();
+        for_each_bcast(shape, a.shape(), |i, o| out[i] = ad[o]);
+    }
+    Ok(Tensor::from_parts(shape.to_vec(), out))
+}
+
+/// Sums `g` over the axes along which `shape` was broadcast to `g`'s shape: the adjoint of
+/// [`broadcast_to`].
+pub(crate) fn sum_to<T: Real>(g: &Tensor<T>, shape: &[usize]) -> Tensor<T> {
+    if g.shape() == shape {
+        return g.clone();
+    }
+    let n: usize = shape.iter().product();
+    let mut out = vec![T::ZERO; n];
+    if n == 1 {
+        out[0] = g.sum();
+    } else if is_suffix(shape, g.shape()) {
+        for chunk in g.data().chunks_exact(n) {
+            out.iter_mut().zip(chunk).for_each(|(o, &v)| *o += v);
+        }
+    } else {
+        let gd = g.data();
+        for_each_bcast(g.shape(), shape, |i, o| out[o] += gd[i]);
+    }
+    Tensor::from_parts(shape.to_vec(), out)
+}
+
+/// `f(a, b)` element-wise with broadcasting.
+pub(crate) fn binary_values<T: Real>(a: &Tensor<T>, b: &Tensor<T>, f: impl Fn(T, T) -> T) -> Result<Tensor<T>> {
+    if a.shape() == b.shape() {
+        let data = simd(
+            #[inline(always)]
+            || a.data().iter().zip(b.data()).map(|(&x, &y)| f(x, y)).collect(),
+        );
+        return Ok(Tensor::from_parts(a.shape().to_vec(), data));
+    }
+    let out = broadcast_shape(a.shape(), b.shape())?;
+    let total: usize = out.iter().product();
+    let (ad, bd) = (a.data(), b.data());
+    let mut data = Vec::with_capacity(total);
+    if a.shape() == &out[..] && is_suffix(b.shape(), &out) {
+        for chunk in ad.chunks_exact(bd.len().max(1)) {
+            data.extend(chunk.iter().zip(bd).map(|(&x, &y)| f(x, y)));
+        }
+    } else if b.shape() == &out[..] && is_suffix(a.shape(), &out) {
+        for chunk in bd.chunks_exact(ad.len().max(1)) {
+            data.extend(ad.iter().zip(chunk).map(|(&x, &y)| f(x, y)));
+        }
+    } else {
+        let sa = broadcast_to(a, &out)?;
+        let sb = broadcast_to(b, &out)?;
+        data.extend(sa.data().iter().zip(sb.data()).map(|(&x, &y)| f(x, y)));
+    }
+    Ok(Tensor::from_parts(out, data))
+}
+
+impl<T: Real> Tape<T> {
+    /// `y = kind(a)` element-wise.
+    pub fn unary(&mut self, kind: UnaryKind<T>, a: Var) -> Var {
+        let x = self.value(a);
+        let data: Vec<T> = simd(
+            #[inline(always)]
+            || x.data().iter().map(|&v| kind.f(v)).collect(),
+        );
+        let t = Tensor::from_parts(x.shape().to_vec(), data);
+        self.push(t, Op::Unary { kind, a }, &[a])
+    }
+    /// `a ⊕ b` with numpy broadcasting; errors naming both shapes when they don't broadcast.
+    pub fn binary(&mut self, kind: BinaryKind, a: Var, b: Var) -> Result<Var> {
+        let t = binary_values(self.value(a), self.value(b), |x, y| kind.f(x, y))?;
+        Ok(self.push(t, Op::Binary { kind, a, b }, &[a, b]))
+    }
+    pub fn add(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.binary(BinaryKind::Add, a, b)
+    }
+    pub fn sub(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.binary(BinaryKind::Sub, a, b)
+    }
+    pub fn mul(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.binary(BinaryKind::Mul, a, b)
+    }
+    pub fn div(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.binary(BinaryKind::Div, a, b)
+    }
+    pub fn minimum(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.binary(BinaryKind::Min, a, b)
+    }
+    pub fn maximum(&mut self, a: Var, b: Var) -> Result<Var> {
+        self.binary(BinaryKind::Max, a, b)
+    }
+    pub fn add_scalar(&mut self, a: Var, s: T) -> Var {
+        self.unary(UnaryKind::AddScalar(s), a)
+    }
+    pub fn mul_scalar(&mut self, a: Var, s: T) -> Var {
+        self.unary(UnaryKind::MulScalar(s), a)
+    }
+    pub fn neg(&mut self, a: Var) -> Var {
+        self.unary(UnaryKind::Neg, a)
+    }
+    pub fn exp(&mut self, a: Var) -> Var {
+        self.unary(UnaryKind::Exp, a)
+    }
+    pub fn log(&mut self, a: Var) -> Var {
+        self.unary(UnaryKind::Log, a)
+    }
+    pub fn sqrt(&mut self, a: Var) -> Var {
+        self.unary(UnaryKind::Sqrt, a)
+    }
+    pub fn abs(&mut self, a: Var) -> Var {
+        self.unary(UnaryKind::Abs, a)
+    }
+    pub fn square(&mut self, a: Var) -> Var {
+        self.unary(UnaryKind::Square, a)
+    }
+    pub fn recip(&mut self, a: Var) -> Var {
+        self.unary(UnaryKind::Recip, a)
+    }
+    pub fn pow(&mut self, a: Var, p: T) -> Var {
+        self.unary(UnaryKind::Pow(p), a)
+    }
+    pub fn tanh(&mut self, a: Var) -> Var {
+        self.unary(UnaryKind::Tanh, a)
+    }
+    pub fn sigmoid(&mut self, a: Var) -> Var {
+        self.unary(UnaryKind::Sigmoid, a)
+    }
+    pub fn relu(&mut self, a: Var) -> Var {
+        self.unary(UnaryKind::Relu, a)
+    }
+    /// ELU with α = 1 (PyTorch's default).
+    pub fn elu(&mut self, a: Var) -> Var {
+        self.unary(UnaryKind::Elu(T::ONE), a)
+    }
+    pub fn leaky_relu(&mut self, a: Var, slope: T) -> Var {
+        self.unary(UnaryKind::LeakyRelu(slope), a)
+    }
+    pub fn softplus(&mut self, a: Var) -> Var {
+        self.unary(UnaryKind::Softplus, a)
+    }
+    pub fn mish(&mut self, a: Var) -> Var {
+        self.unary(UnaryKind::Mish, a)
+    }
+    /// `clamp(a, lo, hi)`; the gradient passes where `lo ≤ a ≤ hi`.
+    pub fn clamp(&mut self, a: Var, lo: T, hi: T) -> Var {
+        let t = self.value(a).map(|v| v.max(lo).min(hi));
+        self.push(t, Op::Clamp { a, lo, hi }, &[a])
+    }
+    /// `mask ? a : b` element-wise; `a`, `b` and `mask` must have the same number of elements.
+    pub fn select(&mut self, mask: &[bool], a: Var, b: Var) -> Result<Var> {
+        let (va, vb) = (self.value(a), self.value(b));
+        if va.shape() != vb.shape() || mask.len() != va.len() {
+            return Err(Error::shape("select (a vs b; mask must match)", va.shape(), vb.shape()));
+        }
+        let data = mask.iter().zip(va.data().iter().zip(vb.data())).map(|(&m, (&x, &y))| if m { x } else { y }).collect();
+        let t = Tensor::from_parts(va.shape().to_vec(), data);
+        Ok(self.push(t, Op::Select { mask: mask.to_vec(), a, b }, &[a, b]))
+    }
+    /// `a` repeated to a broadcast-compatible `shape`.
+    pub fn broadcast_to(&mut self, a: Var, shape: &[usize]) -> Result<Var> {
+        let t = broadcast_to(self.value(a), shape)?;
+        Ok(self.push(t, Op::BroadcastTo { a }, &[a]))
+    }
+    /// Sums `a` down to `shape` over broadcast axes (the adjoint of [`Tape::broadcast_to`]).
+    pub fn sum_to(&mut self, a: Var, shape: &[usize]) -> Result<Var> {
+        if broadcast_shape(shape, self.shape(a))? != self.shape(a) {
+            return Err(Error::shape("sum_to", self.shape(a), shape));
+        }
+        let t = sum_to(self.value(a), shape);
+        Ok(self.push(t, Op::SumTo { a }, &[a]))
+    }
+    /// Inverted dropout: zeroes each element with probability `p` and scales the rest by
+    /// `1/(1−p)`. The mask is drawn from `rng`; with `p = 0` this is the identity.
+    pub fn dropout(&mut self, a: Var, p: f64, rng: &mut impl rand::Rng) -> Result<Var> {
+        if !(0.0..1.0).contains(&p) {
+            return Err(Error::invalid("dropout", format!("p must be in [0, 1), got {p}")));
+        }
+        let shape = self.shape(a).to_vec();
+        let keep = T::from_f64(1.0 / (1.0 - p));
+        let mask = Tensor::from_fn(&shape, |_| if rng.random::<f64>() < p { T::ZERO } else { keep });
+        let m = self.constant(mask);
+        self.mul(a, m)
+    }
+}
