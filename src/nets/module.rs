@@ -34,9 +34,9 @@ impl<T: Real> Param<T> {
     }
 }
 
-impl<T: Real> Clone for Param<T> {
+impl<T: Clone> Clone for Param<T> {
     fn clone(&self) -> Self {
-        Param::new(self.value.clone())
+        Param { value: self.value.clone(), id: ParamId::fresh() }
     }
 }
 
