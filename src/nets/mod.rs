@@ -5,10 +5,12 @@
 //! resulting [`Grads`] to an optimizer. Inference code calls the `infer` methods of the modules,
 //! which run on plain tensors with preallocated buffers and record nothing.
 
+pub mod checkpoint;
 pub mod module;
 pub mod real;
 pub mod tensor;
 
+pub use checkpoint::{AnyTensor, Checkpoint};
 pub use module::{Grads, Module, Param, ParamId, join};
 pub use real::Real;
 pub use tensor::Tensor;
