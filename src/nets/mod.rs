@@ -8,11 +8,13 @@
 pub mod checkpoint;
 pub mod module;
 pub mod normalizer;
+pub mod optim;
 pub mod real;
 pub mod tensor;
 
 pub use checkpoint::{AnyTensor, Checkpoint};
 pub use module::{Grads, Module, Param, ParamId, join};
 pub use normalizer::{Normalizer, NormalizerConfig};
+pub use optim::{GroupStats, OptimKind, Optimizer, ParamGroup, StepStats};
 pub use real::Real;
 pub use tensor::Tensor;
