@@ -136,14 +136,21 @@ pub(crate) fn is_under(name: &str, prefix: &str) -> bool {
 }
 
 /// Named tensors (ordered by name) and a JSON metadata value; see the module docs for the
-/// file layout.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// file layout. Two checkpoints are equal when their tensors and metadata are, wherever they
+/// were loaded from.
+#[derive(Clone, Debug, Default)]
 pub struct Checkpoint {
     tensors: BTreeMap<String, AnyTensor>,
     /// Free-form run state (iteration, RNG state, …); `null` when absent.
     pub metadata: serde_json::Value,
     /// The file this checkpoint was loaded from, named in errors.
     source: Option<PathBuf>,
+}
+
+impl PartialEq for Checkpoint {
+    fn eq(&self, o: &Self) -> bool {
+        self.tensors == o.tensors && self.metadata == o.metadata
+    }
 }
 
 /// One tensor's bytes in the form the safetensors serializer wants.
@@ -288,10 +295,10 @@ impl Checkpoint {
             return Err(self.mismatch(mismatches));
         }
         module.visit_mut(prefix, &mut |name, p| {
-            if let Some(t) = self.tensors.get(name).and_then(|t| t.as_real::<T>()) {
-                if t.shape() == p.value.shape() {
-                    p.value.data_mut().copy_from_slice(t.data());
-                }
+            if let Some(t) = self.tensors.get(name).and_then(|t| t.as_real::<T>())
+                && t.shape() == p.value.shape()
+            {
+                p.value.data_mut().copy_from_slice(t.data());
             }
         });
         Ok(())
@@ -448,8 +455,7 @@ mod tests {
         assert!(!p.with_extension("safetensors.tmp").exists());
         let back = Checkpoint::load(&p).unwrap();
         assert_eq!(back.source(), Some(p.as_path()));
-        assert_eq!(back.tensors, ck.tensors);
-        assert_eq!(back.metadata, ck.metadata);
+        assert_eq!(back, ck);
         assert_eq!(back.real::<f64>("b.f64").unwrap().data()[1], 0.25);
         assert!(back.real::<f32>("b.f64").unwrap_err().to_string().contains("dtype F64"));
         assert_eq!(back.i64s("count").unwrap(), &[1, -2, i64::MAX]);

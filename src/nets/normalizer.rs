@@ -60,7 +60,7 @@ impl Normalizer {
         if !(config.eps.is_finite() && config.eps > 0.0) {
             return Err(Error::Config { field: "normalizer.eps".into(), msg: format!("must be positive and finite, got {}", config.eps) });
         }
-        if let Some(c) = config.clip.filter(|c| !(*c > 0.0)) {
+        if let Some(c) = config.clip.filter(|c| c.is_nan() || *c <= 0.0) {
             return Err(Error::Config { field: "normalizer.clip".into(), msg: format!("must be positive, got {c}") });
         }
         let mut n = Normalizer { config, mean: vec![0.0; dim], var: vec![1.0; dim], count: 0, denom: vec![0.0; dim], scratch: vec![0.0; 2 * dim] };
@@ -174,7 +174,7 @@ impl Normalizer {
     }
 
     fn check_len(&self, op: &'static str, len: usize) -> Result<()> {
-        if len % self.dim() != 0 {
+        if !len.is_multiple_of(self.dim()) {
             return Err(Error::invalid(op, format!("input has {len} values, not a multiple of the normalizer dimension {}", self.dim())));
         }
         Ok(())
@@ -223,15 +223,15 @@ impl Normalizer {
                 }
             },
         };
-        if let Some(v) = &var {
-            if let Some(j) = v.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
-                bad.push(format!("tensor `{prefix}.var`: element {j} is {}, must be finite and non-negative", v[j]));
-            }
+        if let Some(v) = &var
+            && let Some(j) = v.iter().position(|v| !(v.is_finite() && *v >= 0.0))
+        {
+            bad.push(format!("tensor `{prefix}.var`: element {j} is {}, must be finite and non-negative", v[j]));
         }
-        if let Some(m) = &mean {
-            if let Some(j) = m.iter().position(|m| !m.is_finite()) {
-                bad.push(format!("tensor `{prefix}.mean`: element {j} is not finite"));
-            }
+        if let Some(m) = &mean
+            && let Some(j) = m.iter().position(|m| !m.is_finite())
+        {
+            bad.push(format!("tensor `{prefix}.mean`: element {j} is not finite"));
         }
         let known = ["mean", "var", "count"].map(|f| format!("{prefix}.{f}"));
         for name in ck.names_under(prefix) {

@@ -122,7 +122,7 @@ impl ParamGroup {
         if !(self.weight_decay >= 0.0 && self.weight_decay.is_finite()) {
             return Err(Error::Config { field: field("weight_decay"), msg: format!("must be ≥ 0, got {}", self.weight_decay) });
         }
-        if let Some(n) = self.max_grad_norm.filter(|n| !(*n > 0.0)) {
+        if let Some(n) = self.max_grad_norm.filter(|n| n.is_nan() || *n <= 0.0) {
             return Err(Error::Config { field: field("max_grad_norm"), msg: format!("must be positive, got {n}") });
         }
         Ok(())
