@@ -2,24 +2,30 @@
 //! distributions, an observation normalizer and safetensors checkpoints.
 //!
 //! Training code records a forward pass on a [`Tape`], calls [`Tape::backward`] and hands the
-//! resulting [`Grads`] to an optimizer. Inference code calls the `infer` methods of the modules,
-//! which run on plain tensors with preallocated buffers and record nothing.
+//! resulting [`Grads`] to an [`Optimizer`]. Inference code calls the `infer` methods of the
+//! modules, which run on plain tensors with preallocated buffers and record nothing.
 
+pub mod checkpoint;
 pub mod gradcheck;
-pub mod module;
-pub mod real;
-pub mod tensor;
-
-pub use module::{Grads, Module, Param, ParamId, join};
-pub use real::Real;
-pub use tensor::Tensor;
-pub mod ops;
-pub mod tape;
-pub use tape::{Tape, Var};
 pub mod init;
 pub mod linear;
 pub mod mlp;
+pub mod module;
 pub mod norm;
+pub mod normalizer;
+pub mod ops;
+pub mod optim;
+pub mod real;
+pub mod tape;
+pub mod tensor;
+
+pub use checkpoint::{AnyTensor, Checkpoint};
 pub use linear::{Activation, Linear};
 pub use mlp::{Mlp, MlpConfig, MlpScratch};
+pub use module::{Grads, Module, Param, ParamId, join};
 pub use norm::LayerNorm;
+pub use normalizer::{Normalizer, NormalizerConfig};
+pub use optim::{GroupStats, OptimKind, Optimizer, ParamGroup, StepStats};
+pub use real::Real;
+pub use tape::{Tape, Var};
+pub use tensor::Tensor;
