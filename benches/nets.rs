@@ -2,7 +2,7 @@
 //! Single-threaded unless the line says otherwise.
 
 use legged_rl::nets::tensor::gemm_into;
-use legged_rl::nets::{Mlp, MlpConfig, MlpScratch, Module, Tape, Tensor};
+use legged_rl::nets::{Mlp, MlpConfig, MlpScratch, Module, OptimKind, Optimizer, ParamGroup, Tape, Tensor};
 use rand::SeedableRng;
 use std::time::Instant;
 
@@ -26,6 +26,12 @@ fn line(bench: &str, value: f64, unit: &str, extra: &str) {
     println!("{{\"bench\": \"{bench}\", \"value\": {value:.3}, \"unit\": \"{unit}\"{extra}}}");
 }
 
+/// `cargo bench --bench nets -- NAME` runs only the figures whose name contains NAME.
+fn wanted(name: &str) -> bool {
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
+    args.is_empty() || args.iter().any(|a| name.contains(a.as_str()))
+}
+
 fn main() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let sizes = [48, 512, 256, 128, 12];
@@ -34,15 +40,18 @@ fn main() {
     let a: Vec<f32> = (0..4096 * 512).map(|i| (i % 7) as f32 * 0.1).collect();
     let b: Vec<f32> = (0..512 * 256).map(|i| (i % 5) as f32 * 0.1).collect();
     let mut c = vec![0.0f32; 4096 * 256];
+    if wanted("gemm_gflops") {
     let s = median_secs(2, 9, || gemm_into(4096, 512, 256, 1.0, &a, false, &b, false, 0.0, &mut c));
     line("gemm_gflops", 2.0 * 4096.0 * 512.0 * 256.0 / s / 1e9, "GFLOP/s", ", \"shape\": \"[4096x512]x[512x256]\"");
+    }
 
     // MLP train step: forward + backward (+ optimizer update)
     let mut mlp: Mlp<f32> = Mlp::new(MlpConfig::new(&sizes), &mut rng).unwrap();
     let x: Tensor<f32> = Tensor::from_fn(&[4096, 48], |i| ((i * 31 % 97) as f32 / 97.0) - 0.5);
     let y: Tensor<f32> = Tensor::from_fn(&[4096, 12], |i| ((i * 17 % 89) as f32 / 89.0) - 0.5);
+    if wanted("mlp_train_step_ms") {
     let mut tape = Tape::new();
-    let mut opt = legged_rl::nets::optim::Optimizer::adam(3e-4);
+    let mut opt = Optimizer::new(OptimKind::adam(), ParamGroup::new("all", 3e-4)).unwrap();
     let s = median_secs(2, 11, || {
         tape.clear();
         let xv = tape.constant(x.clone());
@@ -53,8 +62,10 @@ fn main() {
         opt.step(&mut mlp, &g).unwrap();
     });
     line("mlp_train_step_ms", s * 1e3, "ms", ", \"mlp\": \"48-512-256-128-12 elu\", \"batch\": 4096, \"includes\": \"forward+backward+adam\"");
+    }
 
     // Batch-1 inference, no tape
+    if wanted("mlp_infer_b1_us") {
     let mut scratch = MlpScratch::default();
     let xb: Vec<f32> = x.row(0).to_vec();
     let s = median_secs(200, 21, || {
@@ -63,4 +74,5 @@ fn main() {
         }
     });
     line("mlp_infer_b1_us", s * 1e6 / 1000.0, "us", &format!(", \"params\": {}", mlp.num_params()));
+    }
 }

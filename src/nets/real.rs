@@ -151,7 +151,9 @@ fn fast_exp_f32(x: f32) -> f32 {
     // exp(x) = 2^n · exp(r), n = round(x / ln 2), r = x − n ln 2 ∈ [−ln2/2, ln2/2];
     // exp(r) by a degree-6 polynomial (Cephes expf coefficients); 2^n built in the exponent bits.
     let x = x.clamp(-87.3, 88.7);
-    let n = (x * std::f32::consts::LOG2_E).round();
+    // round to nearest by the 1.5·2²³ trick: plain arithmetic, so the loop vectorizes
+    const SHIFT: f32 = 12_582_912.0;
+    let n = (x * std::f32::consts::LOG2_E + SHIFT) - SHIFT;
     let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
     let p = 1.987_569_1e-4_f32;
     let p = p * r + 1.398_2e-3;
@@ -210,6 +212,72 @@ pub fn simd<R>(f: impl FnOnce() -> R) -> R {
         }
     }
     f()
+}
+
+/// `out[i] = f(x[i])`, vectorized where the CPU allows. `f` must be a closure whose body is
+/// known at compile time (dispatch on a runtime kind *outside* the call, not inside `f`).
+#[inline(always)]
+pub fn map1<T: Real>(x: &[T], f: impl Fn(T) -> T) -> Vec<T> {
+    let mut out = vec![T::ZERO; x.len()];
+    simd(
+        #[inline(always)]
+        || {
+            let o = &mut out[..];
+            let x = &x[..o.len()];
+            for i in 0..o.len() {
+                o[i] = f(x[i]);
+            }
+        },
+    );
+    out
+}
+
+/// `out[i] = f(a[i], b[i])` over equally long slices (see [`map1`]).
+#[inline(always)]
+pub fn map2<T: Real>(a: &[T], b: &[T], f: impl Fn(T, T) -> T) -> Vec<T> {
+    let mut out = vec![T::ZERO; a.len()];
+    simd(
+        #[inline(always)]
+        || {
+            let o = &mut out[..];
+            let (a, b) = (&a[..o.len()], &b[..o.len()]);
+            for i in 0..o.len() {
+                o[i] = f(a[i], b[i]);
+            }
+        },
+    );
+    out
+}
+
+/// `out[i] = f(a[i], b[i], c[i])` over equally long slices (see [`map1`]).
+#[inline(always)]
+pub fn map3<T: Real>(a: &[T], b: &[T], c: &[T], f: impl Fn(T, T, T) -> T) -> Vec<T> {
+    let mut out = vec![T::ZERO; a.len()];
+    simd(
+        #[inline(always)]
+        || {
+            let o = &mut out[..];
+            let (a, b, c) = (&a[..o.len()], &b[..o.len()], &c[..o.len()]);
+            for i in 0..o.len() {
+                o[i] = f(a[i], b[i], c[i]);
+            }
+        },
+    );
+    out
+}
+
+/// `a[i] += b[i]` over equally long slices, vectorized.
+#[inline(always)]
+pub fn add_assign<T: Real>(a: &mut [T], b: &[T]) {
+    simd(
+        #[inline(always)]
+        || {
+            let b = &b[..a.len()];
+            for i in 0..a.len() {
+                a[i] += b[i];
+            }
+        },
+    )
 }
 
 #[cfg(test)]

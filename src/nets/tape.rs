@@ -242,10 +242,7 @@ pub(crate) fn accumulate<T: Real>(grads: &mut [Option<Tensor<T>>], v: Var, g: Te
     match &mut grads[v.0] {
         Some(e) => {
             debug_assert_eq!(e.shape(), g.shape());
-            super::real::simd(
-                #[inline(always)]
-                || e.data_mut().iter_mut().zip(g.data()).for_each(|(a, &b)| *a += b),
-            )
+            super::real::add_assign(e.data_mut(), g.data())
         }
         slot @ None => *slot = Some(g),
     }

@@ -4,7 +4,7 @@
 
 use super::conv::{avg_pool_backward, conv2d_backward};
 use super::elementwise::{BinaryKind, UnaryKind, binary_values, broadcast_to, sum_to};
-use crate::nets::real::{Real, simd};
+use crate::nets::real::{Real, map2, map3};
 use crate::nets::tape::{Op, Tape, Var, accumulate};
 use crate::nets::tensor::{Tensor, gemm_into};
 use crate::{Error, Result};
@@ -50,11 +50,7 @@ fn mm<T: Real>(a: &[T], ar: usize, ac: usize, ta: bool, b: &[T], br: usize, bc: 
 }
 
 fn zip_map<T: Real>(a: &Tensor<T>, b: &Tensor<T>, f: impl Fn(T, T) -> T) -> Tensor<T> {
-    let data = simd(
-        #[inline(always)]
-        || a.data().iter().zip(b.data()).map(|(&x, &y)| f(x, y)).collect(),
-    );
-    Tensor::from_parts(a.shape().to_vec(), data)
+    Tensor::from_parts(a.shape().to_vec(), map2(a.data(), b.data(), f))
 }
 
 /// Accumulates the input gradients of node `out` (whose output gradient is `g`).
@@ -131,11 +127,7 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g: &Tensor<T>, grads: &
         }
         Op::Unary { kind, a } => {
             let (xv, yv) = (val(*a).data(), node.value.data());
-            let k = *kind;
-            let d: Vec<T> = simd(
-                #[inline(always)]
-                || g.data().iter().zip(xv.iter().zip(yv)).map(|(&gv, (&x, &y))| gv * k.df(x, y)).collect(),
-            );
+            let d = super::elementwise::with_kind!(*kind, K, p => map3(g.data(), xv, yv, #[inline(always)] move |gv, x, y| gv * super::elementwise::df_k::<T, K>(p, x, y)));
             accumulate(grads, *a, Tensor::from_parts(g.shape().to_vec(), d));
         }
         Op::Clamp { a, lo, hi } => {

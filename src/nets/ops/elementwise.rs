@@ -1,7 +1,7 @@
 //! Element-wise ops: unary maps (activations, scalar arithmetic), binary ops with numpy
 //! broadcasting, clamp and select, and the broadcast/reduce pair that is their adjoint.
 
-use crate::nets::real::{Real, simd};
+use crate::nets::real::{Real, map1, map2};
 use crate::nets::tape::{Op, Tape, Var};
 use crate::nets::tensor::Tensor;
 use crate::{Error, Result};
@@ -51,101 +51,155 @@ fn softplus<T: Real>(x: T) -> T {
     x.max(T::ZERO) + (-x.abs()).fast_exp().ln_1p()
 }
 
-impl<T: Real> UnaryKind<T> {
-    #[inline(always)]
-    pub(crate) fn f(self, x: T) -> T {
-        use UnaryKind::*;
-        match self {
-            Neg => -x,
-            Exp => x.exp(),
-            Log => x.ln(),
-            Sqrt => x.sqrt(),
-            Abs => x.abs(),
-            Square => x * x,
-            Recip => T::ONE / x,
-            Tanh => x.tanh(),
-            Sigmoid => sigmoid(x),
-            Relu => x.max(T::ZERO),
-            Elu(a) => {
-                if x > T::ZERO {
-                    x
-                } else {
-                    a * (x.fast_exp() - T::ONE)
-                }
-            }
-            LeakyRelu(s) => {
-                if x > T::ZERO {
-                    x
-                } else {
-                    s * x
-                }
-            }
-            Softplus => softplus(x),
-            Mish => x * softplus(x).tanh(),
-            Pow(p) => x.powf(p),
-            AddScalar(s) => x + s,
-            MulScalar(s) => x * s,
-            Huber(d) => {
-                let ax = x.abs();
-                if ax <= d { T::from_f64(0.5) * x * x } else { d * (ax - T::from_f64(0.5) * d) }
-            }
+/// Kind codes, so that a kernel can be specialised per kind with a const generic.
+pub(crate) mod code {
+    pub const NEG: u8 = 0;
+    pub const EXP: u8 = 1;
+    pub const LOG: u8 = 2;
+    pub const SQRT: u8 = 3;
+    pub const ABS: u8 = 4;
+    pub const SQUARE: u8 = 5;
+    pub const RECIP: u8 = 6;
+    pub const TANH: u8 = 7;
+    pub const SIGMOID: u8 = 8;
+    pub const RELU: u8 = 9;
+    pub const ELU: u8 = 10;
+    pub const LEAKY: u8 = 11;
+    pub const SOFTPLUS: u8 = 12;
+    pub const MISH: u8 = 13;
+    pub const POW: u8 = 14;
+    pub const ADDS: u8 = 15;
+    pub const MULS: u8 = 16;
+    pub const HUBER: u8 = 17;
+}
+
+/// Expands `$body` once per kind with `$K` bound to the kind's code (a `const`) and `$p` to
+/// its scalar parameter (zero when it has none). Kernels written as `f_k::<T, $K>($p, x)`
+/// are thereby specialised per kind and vectorize instead of branching per element.
+macro_rules! with_kind {
+    ($kind:expr, $K:ident, $p:ident => $body:expr) => {{
+        use $crate::nets::ops::elementwise::UnaryKind as U;
+        use $crate::nets::ops::elementwise::code_consts as c;
+        match $kind {
+            U::Neg => { const $K: u8 = c::NEG; let $p = T::ZERO; $body }
+            U::Exp => { const $K: u8 = c::EXP; let $p = T::ZERO; $body }
+            U::Log => { const $K: u8 = c::LOG; let $p = T::ZERO; $body }
+            U::Sqrt => { const $K: u8 = c::SQRT; let $p = T::ZERO; $body }
+            U::Abs => { const $K: u8 = c::ABS; let $p = T::ZERO; $body }
+            U::Square => { const $K: u8 = c::SQUARE; let $p = T::ZERO; $body }
+            U::Recip => { const $K: u8 = c::RECIP; let $p = T::ZERO; $body }
+            U::Tanh => { const $K: u8 = c::TANH; let $p = T::ZERO; $body }
+            U::Sigmoid => { const $K: u8 = c::SIGMOID; let $p = T::ZERO; $body }
+            U::Relu => { const $K: u8 = c::RELU; let $p = T::ZERO; $body }
+            U::Elu(a) => { const $K: u8 = c::ELU; let $p = a; $body }
+            U::LeakyRelu(a) => { const $K: u8 = c::LEAKY; let $p = a; $body }
+            U::Softplus => { const $K: u8 = c::SOFTPLUS; let $p = T::ZERO; $body }
+            U::Mish => { const $K: u8 = c::MISH; let $p = T::ZERO; $body }
+            U::Pow(a) => { const $K: u8 = c::POW; let $p = a; $body }
+            U::AddScalar(a) => { const $K: u8 = c::ADDS; let $p = a; $body }
+            U::MulScalar(a) => { const $K: u8 = c::MULS; let $p = a; $body }
+            U::Huber(a) => { const $K: u8 = c::HUBER; let $p = a; $body }
         }
-    }
-    /// dy/dx given the input `x` and the output `y`.
-    #[inline(always)]
-    pub(crate) fn df(self, x: T, y: T) -> T {
-        use UnaryKind::*;
-        match self {
-            Neg => -T::ONE,
-            Exp => y,
-            Log => T::ONE / x,
-            Sqrt => T::from_f64(0.5) / y,
-            Abs => {
-                if x > T::ZERO {
-                    T::ONE
-                } else if x < T::ZERO {
-                    -T::ONE
-                } else {
-                    T::ZERO
-                }
-            }
-            Square => x + x,
-            Recip => -y * y,
-            Tanh => T::ONE - y * y,
-            Sigmoid => y * (T::ONE - y),
-            Relu => {
-                if x > T::ZERO {
-                    T::ONE
-                } else {
-                    T::ZERO
-                }
-            }
-            Elu(a) => {
-                if x > T::ZERO {
-                    T::ONE
-                } else {
-                    y + a
-                }
-            }
-            LeakyRelu(s) => {
-                if x > T::ZERO {
-                    T::ONE
-                } else {
-                    s
-                }
-            }
-            Softplus => sigmoid(x),
-            Mish => {
-                let t = softplus(x).tanh();
-                t + x * sigmoid(x) * (T::ONE - t * t)
-            }
-            Pow(p) => p * x.powf(p - T::ONE),
-            AddScalar(_) => T::ONE,
-            MulScalar(s) => s,
-            Huber(d) => x.max(-d).min(d),
+    }};
+}
+pub(crate) use with_kind;
+pub(crate) use code as code_consts;
+
+/// `y = f(x)` for kind code `K` with parameter `p` (α, slope, exponent, scalar, δ).
+#[inline(always)]
+pub(crate) fn f_k<T: Real, const K: u8>(p: T, x: T) -> T {
+    use code::*;
+    let half = T::from_f64(0.5);
+    match K {
+        NEG => -x,
+        EXP => x.exp(),
+        LOG => x.ln(),
+        SQRT => x.sqrt(),
+        ABS => x.abs(),
+        SQUARE => x * x,
+        RECIP => T::ONE / x,
+        TANH => x.tanh(),
+        SIGMOID => sigmoid(x),
+        RELU => x.max(T::ZERO),
+        ELU => {
+            // exp of min(x, 0) keeps the unused branch finite for large x
+            let e = p * (x.min(T::ZERO).fast_exp() - T::ONE);
+            if x > T::ZERO { x } else { e }
         }
+        LEAKY => {
+            if x > T::ZERO { x } else { p * x }
+        }
+        SOFTPLUS => softplus(x),
+        MISH => x * softplus(x).tanh(),
+        POW => x.powf(p),
+        ADDS => x + p,
+        MULS => x * p,
+        HUBER => {
+            let ax = x.abs();
+            if ax <= p { half * x * x } else { p * (ax - half * p) }
+        }
+        _ => unreachable!("unknown unary kind code"),
     }
 }
+
+/// dy/dx for kind code `K`, given input `x` and output `y`.
+#[inline(always)]
+pub(crate) fn df_k<T: Real, const K: u8>(p: T, x: T, y: T) -> T {
+    use code::*;
+    match K {
+        NEG => -T::ONE,
+        EXP => y,
+        LOG => T::ONE / x,
+        SQRT => T::from_f64(0.5) / y,
+        ABS => {
+            if x > T::ZERO {
+                T::ONE
+            } else if x < T::ZERO {
+                -T::ONE
+            } else {
+                T::ZERO
+            }
+        }
+        SQUARE => x + x,
+        RECIP => -y * y,
+        TANH => T::ONE - y * y,
+        SIGMOID => y * (T::ONE - y),
+        RELU => {
+            if x > T::ZERO { T::ONE } else { T::ZERO }
+        }
+        ELU => {
+            if x > T::ZERO { T::ONE } else { y + p }
+        }
+        LEAKY => {
+            if x > T::ZERO { T::ONE } else { p }
+        }
+        SOFTPLUS => sigmoid(x),
+        MISH => {
+            let t = softplus(x).tanh();
+            t + x * sigmoid(x) * (T::ONE - t * t)
+        }
+        POW => p * x.powf(p - T::ONE),
+        ADDS => T::ONE,
+        MULS => p,
+        HUBER => x.max(-p).min(p),
+        _ => unreachable!("unknown unary kind code"),
+    }
+}
+
+impl<T: Real> UnaryKind<T> {
+    /// `y = f(x)` for one value.
+    #[inline(always)]
+    pub(crate) fn f(self, x: T) -> T {
+        with_kind!(self, K, p => f_k::<T, K>(p, x))
+    }
+    /// dy/dx for one value, given the input `x` and the output `y`.
+    #[inline(always)]
+    pub(crate) fn df(self, x: T, y: T) -> T {
+        with_kind!(self, K, p => df_k::<T, K>(p, x, y))
+    }
+}
+
+
 
 /// Element-wise binary ops; operands broadcast as in numpy.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -291,11 +345,7 @@ pub(crate) fn sum_to<T: Real>(g: &Tensor<T>, shape: &[usize]) -> Tensor<T> {
 /// `f(a, b)` element-wise with broadcasting.
 pub(crate) fn binary_values<T: Real>(a: &Tensor<T>, b: &Tensor<T>, f: impl Fn(T, T) -> T) -> Result<Tensor<T>> {
     if a.shape() == b.shape() {
-        let data = simd(
-            #[inline(always)]
-            || a.data().iter().zip(b.data()).map(|(&x, &y)| f(x, y)).collect(),
-        );
-        return Ok(Tensor::from_parts(a.shape().to_vec(), data));
+        return Ok(Tensor::from_parts(a.shape().to_vec(), map2(a.data(), b.data(), f)));
     }
     let out = broadcast_shape(a.shape(), b.shape())?;
     let total: usize = out.iter().product();
@@ -321,16 +371,21 @@ impl<T: Real> Tape<T> {
     /// `y = kind(a)` element-wise.
     pub fn unary(&mut self, kind: UnaryKind<T>, a: Var) -> Var {
         let x = self.value(a);
-        let data: Vec<T> = simd(
-            #[inline(always)]
-            || x.data().iter().map(|&v| kind.f(v)).collect(),
-        );
+        let data = with_kind!(kind, K, p => map1(x.data(), #[inline(always)] move |v| f_k::<T, K>(p, v)));
         let t = Tensor::from_parts(x.shape().to_vec(), data);
         self.push(t, Op::Unary { kind, a }, &[a])
     }
     /// `a ⊕ b` with numpy broadcasting; errors naming both shapes when they don't broadcast.
     pub fn binary(&mut self, kind: BinaryKind, a: Var, b: Var) -> Result<Var> {
-        let t = binary_values(self.value(a), self.value(b), |x, y| kind.f(x, y))?;
+        let (va, vb) = (self.value(a), self.value(b));
+        let t = match kind {
+            BinaryKind::Add => binary_values(va, vb, |x, y| x + y),
+            BinaryKind::Sub => binary_values(va, vb, |x, y| x - y),
+            BinaryKind::Mul => binary_values(va, vb, |x, y| x * y),
+            BinaryKind::Div => binary_values(va, vb, |x, y| x / y),
+            BinaryKind::Min => binary_values(va, vb, |x, y| BinaryKind::Min.f(x, y)),
+            BinaryKind::Max => binary_values(va, vb, |x, y| BinaryKind::Max.f(x, y)),
+        }?;
         Ok(self.push(t, Op::Binary { kind, a, b }, &[a, b]))
     }
     pub fn add(&mut self, a: Var, b: Var) -> Result<Var> {
