@@ -14,6 +14,7 @@
 //!
 //! See `docs/ARCHITECTURE.md` for the map of the code.
 
+pub mod envs;
 pub mod error;
 pub mod nets;
 

@@ -1,0 +1,355 @@
+//! The [`Env`] trait, the [`Space`] that describes observations and actions, and the types a
+//! step hands back.
+//!
+//! The trait has two layers. Implementors write the *buffer* methods
+//! ([`Env::reset_into`], [`Env::step_into`], [`Env::privileged_obs_into`]), which write into
+//! slices the caller owns, so a vector env steps thousands of envs without touching the heap.
+//! Users who want gymnasium-style values call the *allocating* methods ([`Env::reset`],
+//! [`Env::step`], [`Env::privileged_obs`]), which are provided on top of the buffer methods.
+
+use rand::Rng;
+
+/// The set of valid observations or actions of an env.
+///
+/// Both kinds are carried as a flat `&[f32]`:
+/// - `Box { low, high }`: a vector of `low.len()` reals, element `i` in `[low[i], high[i]]`.
+///   Bounds may be infinite.
+/// - `Discrete(n)`: one value holding an index in `0..n`, stored as an `f32` with no
+///   fractional part (so `dim() == 1`; a policy head needs `n` logits, see [`Space::n`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Space {
+    /// A box of reals with per-element bounds; `low` and `high` have the same length.
+    Box { low: Vec<f32>, high: Vec<f32> },
+    /// An index in `0..n`, carried as one `f32`.
+    Discrete(usize),
+}
+
+impl Space {
+    /// A box whose elements all share the bounds `[low, high]`.
+    pub fn uniform(dim: usize, low: f32, high: f32) -> Space {
+        Space::Box { low: vec![low; dim], high: vec![high; dim] }
+    }
+
+    /// Length of the flat vector that holds one element of the space (1 for `Discrete`).
+    pub fn dim(&self) -> usize {
+        match self {
+            Space::Box { low, .. } => low.len(),
+            Space::Discrete(_) => 1,
+        }
+    }
+
+    /// Shape of one element: `[dim]` for a box, `[]` for a discrete index (as in gymnasium).
+    pub fn shape(&self) -> Vec<usize> {
+        match self {
+            Space::Box { low, .. } => vec![low.len()],
+            Space::Discrete(_) => Vec::new(),
+        }
+    }
+
+    /// Number of choices of a discrete space; `None` for a box.
+    pub fn n(&self) -> Option<usize> {
+        match self {
+            Space::Discrete(n) => Some(*n),
+            Space::Box { .. } => None,
+        }
+    }
+
+    /// Whether `x` is an element: right length, every value inside its bounds (NaN never is),
+    /// and for `Discrete` a whole number in `0..n`.
+    pub fn contains(&self, x: &[f32]) -> bool {
+        match self {
+            Space::Box { low, high } => {
+                x.len() == low.len()
+                    && x.iter().zip(low.iter().zip(high)).all(|(&v, (&l, &h))| v >= l && v <= h)
+            }
+            Space::Discrete(n) => {
+                x.len() == 1 && x[0] >= 0.0 && x[0].fract() == 0.0 && (x[0] as f64) < *n as f64
+            }
+        }
+    }
+
+    /// Reasons why the space itself is malformed (empty if it is fine): mismatched bound
+    /// lengths, NaN bounds, `low > high`, `Discrete(0)`.
+    pub fn problems(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        match self {
+            Space::Box { low, high } => {
+                if low.len() != high.len() {
+                    out.push(format!("low has {} entries but high has {}", low.len(), high.len()));
+                }
+                for (i, (&l, &h)) in low.iter().zip(high).enumerate() {
+                    if l.is_nan() || h.is_nan() {
+                        out.push(format!("bound {i} is NaN"));
+                    } else if l > h {
+                        out.push(format!("bound {i}: low {l} > high {h}"));
+                    }
+                }
+            }
+            Space::Discrete(0) => out.push("Discrete(0) has no elements".into()),
+            Space::Discrete(_) => {}
+        }
+        out
+    }
+
+    /// Draws a random element. A box element is uniform where both bounds are finite; where a
+    /// bound is infinite it is uniform within 1 of the finite bound (or of 0 when both are
+    /// infinite), clamped into the box.
+    pub fn sample<R: Rng + ?Sized>(&self, rng: &mut R) -> Vec<f32> {
+        match self {
+            Space::Box { low, high } => low
+                .iter()
+                .zip(high)
+                .map(|(&l, &h)| {
+                    if l.is_finite() && h.is_finite() {
+                        l + (h - l) * rng.random::<f32>()
+                    } else {
+                        let centre = if l.is_finite() {
+                            l
+                        } else if h.is_finite() {
+                            h
+                        } else {
+                            0.0
+                        };
+                        (centre + rng.random_range(-1.0f32..=1.0)).clamp(l, h)
+                    }
+                })
+                .collect(),
+            Space::Discrete(n) => vec![rng.random_range(0..(*n).max(1)) as f32],
+        }
+    }
+
+    /// Clamps `x` in place into the box; a no-op for `Discrete` and for infinite bounds.
+    /// NaN stays NaN.
+    pub fn clip(&self, x: &mut [f32]) {
+        if let Space::Box { low, high } = self {
+            for (v, (&l, &h)) in x.iter_mut().zip(low.iter().zip(high)) {
+                *v = v.max(l).min(h);
+            }
+        }
+    }
+}
+
+/// What one [`Env::step_into`] call reports besides the observation and reward terms.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Step {
+    /// Total reward of the transition; equals the sum of the reward terms when the env
+    /// declares any.
+    pub reward: f32,
+    /// The MDP reached a terminal state: the value of the next state is zero (no bootstrap).
+    pub terminated: bool,
+    /// The episode was cut by the time limit, and only by it: bootstrap from the final
+    /// observation. Can be set together with `terminated`; then `terminated` wins.
+    pub truncated: bool,
+    /// The simulation blew up (non-finite state, solver failure). A [`VecEnv`] ends such an
+    /// episode as terminated, zeroes its reward and resets the env.
+    ///
+    /// [`VecEnv`]: super::VecEnv
+    pub failed: bool,
+}
+
+/// Extra per-step information of the allocating [`Env::step`].
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Info {
+    /// Weighted reward terms, in the order of [`Env::reward_terms`]; they sum to the reward.
+    pub terms: Vec<f32>,
+    /// The critic's privileged observation after the step, when the env has one.
+    pub privileged: Option<Vec<f32>>,
+    /// Copy of [`Step::failed`].
+    pub failed: bool,
+}
+
+/// Gymnasium-style result of the allocating [`Env::step`].
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct StepResult {
+    /// Observation after the step, `[obs_dim]`.
+    pub obs: Vec<f32>,
+    /// See [`Step::reward`].
+    pub reward: f32,
+    /// See [`Step::terminated`].
+    pub terminated: bool,
+    /// See [`Step::truncated`].
+    pub truncated: bool,
+    /// Reward terms, privileged observation and failure flag.
+    pub info: Info,
+}
+
+/// One environment with gymnasium semantics.
+///
+/// Contract (verified by [`check_env`](super::check_env)):
+/// - `reset_into(Some(seed), ..)` re-seeds the env's own ChaCha RNG; `reset_into(None, ..)`
+///   keeps drawing from the current stream. A freshly constructed env behaves as if seeded
+///   with a fixed default seed, so nothing depends on the OS or the clock.
+/// - Every observation written has `observation_space().dim()` finite entries inside the
+///   space. The buffer methods must write every entry of the slices they are given.
+/// - `truncated` is set exactly when the episode reaches `max_episode_steps()` steps (counted
+///   since the last reset) and never for any other reason; `terminated` marks true MDP
+///   terminals.
+/// - When `reward_terms()` is non-empty, the `terms` written by `step_into` are the weighted
+///   terms in that order and sum to `reward` (relative tolerance 1e-5).
+/// - No method panics on a valid action. Stepping after the end of an episode without a reset
+///   is allowed and must stay finite, but its results are unspecified.
+///
+/// The trait is object safe: `&mut dyn Env` and `Box<dyn Env>` both work.
+pub trait Env: Send {
+    /// Space of the policy observation.
+    fn observation_space(&self) -> Space;
+
+    /// Space of the action passed to [`Env::step_into`].
+    fn action_space(&self) -> Space;
+
+    /// Space of the critic-only (privileged) observation, if the env has one.
+    fn privileged_space(&self) -> Option<Space> {
+        None
+    }
+
+    /// Names of the weighted reward terms, fixed for the env's lifetime. Empty means the env
+    /// logs no breakdown and the reward is its own single term.
+    fn reward_terms(&self) -> &[&'static str] {
+        &[]
+    }
+
+    /// Time limit in steps; the step that reaches it reports `truncated`. `None`: no limit.
+    fn max_episode_steps(&self) -> Option<usize>;
+
+    /// Starts a new episode and writes its first observation into `obs` (`[obs_dim]`).
+    fn reset_into(&mut self, seed: Option<u64>, obs: &mut [f32]);
+
+    /// Advances one step under `action` (`[act_dim]`, inside the action space), writes the
+    /// next observation into `obs` (`[obs_dim]`) and the weighted reward terms into `terms`
+    /// (`[reward_terms().len()]`).
+    fn step_into(&mut self, action: &[f32], obs: &mut [f32], terms: &mut [f32]) -> Step;
+
+    /// Writes the privileged observation of the current state into `out` (`[priv_dim]`).
+    /// Called only when [`Env::privileged_space`] is `Some`; the default writes nothing, which
+    /// is right for envs without one.
+    fn privileged_obs_into(&self, out: &mut [f32]) {
+        let _ = out;
+    }
+
+    /// Allocating form of [`Env::reset_into`].
+    fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+        let mut obs = vec![0.0; self.observation_space().dim()];
+        self.reset_into(seed, &mut obs);
+        obs
+    }
+
+    /// Allocating form of [`Env::step_into`], with the privileged observation in the info.
+    fn step(&mut self, action: &[f32]) -> StepResult {
+        let mut obs = vec![0.0; self.observation_space().dim()];
+        let mut terms = vec![0.0; self.reward_terms().len()];
+        let s = self.step_into(action, &mut obs, &mut terms);
+        StepResult {
+            obs,
+            reward: s.reward,
+            terminated: s.terminated,
+            truncated: s.truncated,
+            info: Info { terms, privileged: self.privileged_obs(), failed: s.failed },
+        }
+    }
+
+    /// Allocating form of [`Env::privileged_obs_into`]; `None` when the env has no privileged
+    /// observation.
+    fn privileged_obs(&self) -> Option<Vec<f32>> {
+        let space = self.privileged_space()?;
+        let mut out = vec![0.0; space.dim()];
+        self.privileged_obs_into(&mut out);
+        Some(out)
+    }
+}
+
+impl<E: Env + ?Sized> Env for Box<E> {
+    fn observation_space(&self) -> Space {
+        (**self).observation_space()
+    }
+    fn action_space(&self) -> Space {
+        (**self).action_space()
+    }
+    fn privileged_space(&self) -> Option<Space> {
+        (**self).privileged_space()
+    }
+    fn reward_terms(&self) -> &[&'static str] {
+        (**self).reward_terms()
+    }
+    fn max_episode_steps(&self) -> Option<usize> {
+        (**self).max_episode_steps()
+    }
+    fn reset_into(&mut self, seed: Option<u64>, obs: &mut [f32]) {
+        (**self).reset_into(seed, obs)
+    }
+    fn step_into(&mut self, action: &[f32], obs: &mut [f32], terms: &mut [f32]) -> Step {
+        (**self).step_into(action, obs, terms)
+    }
+    fn privileged_obs_into(&self, out: &mut [f32]) {
+        (**self).privileged_obs_into(out)
+    }
+    fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+        (**self).reset(seed)
+    }
+    fn step(&mut self, action: &[f32]) -> StepResult {
+        (**self).step(action)
+    }
+    fn privileged_obs(&self) -> Option<Vec<f32>> {
+        (**self).privileged_obs()
+    }
+}
+
+/// Mixes `seed` and an index into a new, well-spread 64-bit seed (SplitMix64 finaliser).
+/// [`VecEnv`](super::VecEnv) seeds env `i` with `derive_seed(seed, i)`.
+pub fn derive_seed(seed: u64, index: u64) -> u64 {
+    let mut z = seed
+        .wrapping_add(index.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+        .wrapping_add(0x6A09_E667_F3BC_C909);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn box_contains_and_clip() {
+        let s = Space::Box { low: vec![-1.0, 0.0], high: vec![1.0, f32::INFINITY] };
+        assert_eq!(s.dim(), 2);
+        assert_eq!(s.shape(), vec![2]);
+        assert!(s.contains(&[0.5, 1e30]));
+        assert!(!s.contains(&[1.5, 0.0]));
+        assert!(!s.contains(&[f32::NAN, 0.0]));
+        assert!(!s.contains(&[0.0]));
+        let mut a = [3.0, -2.0];
+        s.clip(&mut a);
+        assert_eq!(a, [1.0, 0.0]);
+        assert!(s.problems().is_empty());
+        let bad = Space::Box { low: vec![1.0, 0.0], high: vec![0.0] };
+        assert_eq!(bad.problems().len(), 2);
+    }
+
+    #[test]
+    fn discrete_contains_and_sample() {
+        let s = Space::Discrete(3);
+        assert_eq!((s.dim(), s.n()), (1, Some(3)));
+        assert!(s.contains(&[0.0]) && s.contains(&[2.0]));
+        assert!(!s.contains(&[3.0]) && !s.contains(&[0.5]) && !s.contains(&[-1.0]));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        for _ in 0..100 {
+            assert!(s.contains(&s.sample(&mut rng)));
+        }
+        let b = Space::Box { low: vec![-2.0, f32::NEG_INFINITY], high: vec![2.0, 5.0] };
+        for _ in 0..100 {
+            assert!(b.contains(&b.sample(&mut rng)));
+        }
+    }
+
+    #[test]
+    fn derived_seeds_are_distinct_and_stable() {
+        let seeds: Vec<u64> = (0..1000).map(|i| derive_seed(7, i)).collect();
+        let mut sorted = seeds.clone();
+        sorted.sort_unstable();
+        sorted.dedup();
+        assert_eq!(sorted.len(), seeds.len());
+        assert_eq!(derive_seed(7, 3), seeds[3]);
+        assert_ne!(derive_seed(8, 3), seeds[3]);
+    }
+}

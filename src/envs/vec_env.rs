@@ -1,0 +1,691 @@
+//! [`VecEnv`]: N environments of one type stepped together, on a thread pool the vector env
+//! owns, into flat row-major buffers.
+//!
+//! Each step, for every env `i`:
+//! 1. its action row is (optionally) clipped into the action box and passed to the env;
+//! 2. the observation, reward, flags and reward terms are written into row `i` of the flat
+//!    buffers;
+//! 3. a *failed* step — `Step::failed`, or a non-finite observation, privileged observation,
+//!    reward or term — is turned into `terminated` with reward 0, terms 0 and a final
+//!    observation of zeros, and counted in [`VecEnv::num_failed`];
+//! 4. if the episode ended (`terminated || truncated`), the last observation is copied to
+//!    [`VecEnv::final_obs`] (flag [`VecEnv::has_final`]), the episode's return, length and
+//!    per-term sums go to the [`EpisodeLog`], and the env is reset with `reset(None)`, so
+//!    [`VecEnv::obs`] holds the first observation of the next episode.
+//!
+//! Every env owns its RNG and its rows; workers never share mutable state and the log is
+//! filled in env order afterwards, so results are bit-identical for any thread count.
+
+use rayon::ThreadPool;
+
+use super::env::{Env, Space, derive_seed};
+use crate::error::{Error, Result};
+
+/// Rolling statistics of the most recent finished episodes (window 100 by default).
+#[derive(Debug, Clone)]
+pub struct EpisodeLog {
+    window: usize,
+    n_terms: usize,
+    returns: Vec<f64>,
+    lengths: Vec<usize>,
+    failed: Vec<bool>,
+    /// `[len × n_terms]`, same ring order as `returns`.
+    term_sums: Vec<f64>,
+    next: usize,
+    total: u64,
+}
+
+impl EpisodeLog {
+    fn new(window: usize, n_terms: usize) -> Self {
+        EpisodeLog {
+            window: window.max(1),
+            n_terms,
+            returns: Vec::new(),
+            lengths: Vec::new(),
+            failed: Vec::new(),
+            term_sums: Vec::new(),
+            next: 0,
+            total: 0,
+        }
+    }
+
+    fn push(&mut self, ret: f64, len: usize, failed: bool, terms: &[f64]) {
+        if self.returns.len() < self.window {
+            self.returns.push(ret);
+            self.lengths.push(len);
+            self.failed.push(failed);
+            self.term_sums.extend_from_slice(terms);
+        } else {
+            let k = self.next;
+            self.returns[k] = ret;
+            self.lengths[k] = len;
+            self.failed[k] = failed;
+            self.term_sums[k * self.n_terms..(k + 1) * self.n_terms].copy_from_slice(terms);
+        }
+        self.next = (self.next + 1) % self.window;
+        self.total += 1;
+    }
+
+    /// Number of episodes currently in the window.
+    pub fn len(&self) -> usize {
+        self.returns.len()
+    }
+
+    /// Whether no episode has finished yet.
+    pub fn is_empty(&self) -> bool {
+        self.returns.is_empty()
+    }
+
+    /// Episodes finished since the vector env was built.
+    pub fn total(&self) -> u64 {
+        self.total
+    }
+
+    /// Mean undiscounted return over the window.
+    pub fn mean_return(&self) -> Option<f64> {
+        (!self.is_empty()).then(|| self.returns.iter().sum::<f64>() / self.len() as f64)
+    }
+
+    /// Mean episode length (steps) over the window.
+    pub fn mean_length(&self) -> Option<f64> {
+        (!self.is_empty()).then(|| self.lengths.iter().sum::<usize>() as f64 / self.len() as f64)
+    }
+
+    /// Fraction of the window's episodes that ended by failure (non-finite values or
+    /// `Step::failed`).
+    pub fn failed_fraction(&self) -> Option<f64> {
+        (!self.is_empty())
+            .then(|| self.failed.iter().filter(|&&f| f).count() as f64 / self.len() as f64)
+    }
+
+    /// Per-term episode sums averaged over the window, `[n_terms]`, in the order of
+    /// [`VecEnv::reward_terms`].
+    pub fn mean_terms(&self) -> Option<Vec<f64>> {
+        if self.is_empty() {
+            return None;
+        }
+        let mut m = vec![0.0; self.n_terms];
+        for row in self.term_sums.chunks_exact(self.n_terms.max(1)).take(self.len()) {
+            for (a, v) in m.iter_mut().zip(row) {
+                *a += v;
+            }
+        }
+        m.iter_mut().for_each(|a| *a /= self.len() as f64);
+        Some(m)
+    }
+
+    /// `(return, length, failed)` of the window's episodes, oldest first.
+    pub fn episodes(&self) -> impl Iterator<Item = (f64, usize, bool)> + '_ {
+        let n = self.len();
+        let start = if n < self.window { 0 } else { self.next };
+        (0..n).map(move |j| {
+            let k = (start + j) % n;
+            (self.returns[k], self.lengths[k], self.failed[k])
+        })
+    }
+}
+
+/// Per-env bookkeeping that lives beside the env.
+struct Slot<E> {
+    env: E,
+    /// Clipped copy of the action row, `[act_dim]`.
+    action: Vec<f32>,
+    ep_return: f64,
+    ep_len: usize,
+    ep_terms: Vec<f64>,
+    /// Statistics of the episode that ended in the last step (valid where `has_final`).
+    done_return: f64,
+    done_len: usize,
+    done_terms: Vec<f64>,
+}
+
+/// Shapes and options shared by all workers during one step.
+struct Ctx<'a> {
+    obs: usize,
+    act: usize,
+    privileged: Option<usize>,
+    terms: usize,
+    limit: Option<usize>,
+    clip: Option<&'a Space>,
+    seed: u64,
+}
+
+/// The rows of a contiguous range of envs, starting at env `offset`.
+struct Part<'a, E> {
+    offset: usize,
+    slots: &'a mut [Slot<E>],
+    actions: &'a [f32],
+    obs: &'a mut [f32],
+    privileged: &'a mut [f32],
+    final_obs: &'a mut [f32],
+    final_privileged: &'a mut [f32],
+    rewards: &'a mut [f32],
+    terms: &'a mut [f32],
+    terminated: &'a mut [bool],
+    truncated: &'a mut [bool],
+    failed: &'a mut [bool],
+    has_final: &'a mut [bool],
+}
+
+impl<'a, E> Part<'a, E> {
+    /// Splits after the first `k` envs.
+    fn split(self, k: usize, c: &Ctx<'_>) -> (Self, Self) {
+        let p = c.privileged.unwrap_or(0);
+        let (s0, s1) = self.slots.split_at_mut(k);
+        let (a0, a1) = self.actions.split_at(if self.actions.is_empty() { 0 } else { k * c.act });
+        let (o0, o1) = self.obs.split_at_mut(k * c.obs);
+        let (p0, p1) = self.privileged.split_at_mut(k * p);
+        let (fo0, fo1) = self.final_obs.split_at_mut(k * c.obs);
+        let (fp0, fp1) = self.final_privileged.split_at_mut(k * p);
+        let (r0, r1) = self.rewards.split_at_mut(k);
+        let (t0, t1) = self.terms.split_at_mut(k * c.terms);
+        let (te0, te1) = self.terminated.split_at_mut(k);
+        let (tr0, tr1) = self.truncated.split_at_mut(k);
+        let (f0, f1) = self.failed.split_at_mut(k);
+        let (h0, h1) = self.has_final.split_at_mut(k);
+        let left = Part {
+            offset: self.offset,
+            slots: s0,
+            actions: a0,
+            obs: o0,
+            privileged: p0,
+            final_obs: fo0,
+            final_privileged: fp0,
+            rewards: r0,
+            terms: t0,
+            terminated: te0,
+            truncated: tr0,
+            failed: f0,
+            has_final: h0,
+        };
+        let right = Part {
+            offset: self.offset + k,
+            slots: s1,
+            actions: a1,
+            obs: o1,
+            privileged: p1,
+            final_obs: fo1,
+            final_privileged: fp1,
+            rewards: r1,
+            terms: t1,
+            terminated: te1,
+            truncated: tr1,
+            failed: f1,
+            has_final: h1,
+        };
+        (left, right)
+    }
+}
+
+/// Runs `f` on parts of at most `chunk` envs, splitting in halves with `rayon::join`.
+fn run_split<E, F>(part: Part<'_, E>, chunk: usize, c: &Ctx<'_>, f: &F)
+where
+    E: Env,
+    F: Fn(Part<'_, E>, &Ctx<'_>) + Sync,
+{
+    let n = part.slots.len();
+    if n <= chunk {
+        f(part, c);
+    } else {
+        let (a, b) = part.split(n / 2, c);
+        rayon::join(|| run_split(a, chunk, c, f), || run_split(b, chunk, c, f));
+    }
+}
+
+fn all_finite(x: &[f32]) -> bool {
+    x.iter().all(|v| v.is_finite())
+}
+
+/// Replaces non-finite entries by 0; returns whether any were found.
+fn sanitize(x: &mut [f32]) -> bool {
+    let mut bad = false;
+    for v in x.iter_mut().filter(|v| !v.is_finite()) {
+        *v = 0.0;
+        bad = true;
+    }
+    bad
+}
+
+/// Resets every env of the part with its derived seed.
+fn reset_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
+    for (i, slot) in p.slots.iter_mut().enumerate() {
+        let obs = &mut p.obs[i * c.obs..(i + 1) * c.obs];
+        slot.env.reset_into(Some(derive_seed(c.seed, (p.offset + i) as u64)), obs);
+        sanitize(obs);
+        if let Some(d) = c.privileged {
+            let row = &mut p.privileged[i * d..(i + 1) * d];
+            slot.env.privileged_obs_into(row);
+            sanitize(row);
+        }
+        slot.ep_return = 0.0;
+        slot.ep_len = 0;
+        slot.ep_terms.fill(0.0);
+        p.has_final[i] = false;
+        p.terminated[i] = false;
+        p.truncated[i] = false;
+        p.failed[i] = false;
+        p.rewards[i] = 0.0;
+    }
+    p.terms.fill(0.0);
+}
+
+/// Steps every env of the part: the per-env algorithm of the module docs.
+fn step_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
+    let (od, ad, nt) = (c.obs, c.act, c.terms);
+    let pd = c.privileged.unwrap_or(0);
+    for (i, slot) in p.slots.iter_mut().enumerate() {
+        let Slot { env, action, .. } = slot;
+        let a_row = &p.actions[i * ad..(i + 1) * ad];
+        let act: &[f32] = match c.clip {
+            Some(space) => {
+                action.copy_from_slice(a_row);
+                space.clip(action);
+                action
+            }
+            None => a_row,
+        };
+        let obs = &mut p.obs[i * od..(i + 1) * od];
+        let terms = &mut p.terms[i * nt..(i + 1) * nt];
+        let privileged = &mut p.privileged[i * pd..(i + 1) * pd];
+        terms.fill(0.0);
+        let s = env.step_into(act, obs, terms);
+        if c.privileged.is_some() {
+            env.privileged_obs_into(privileged);
+        }
+        slot.ep_len += 1;
+
+        let failed = s.failed
+            || !s.reward.is_finite()
+            || !all_finite(obs)
+            || !all_finite(terms)
+            || !all_finite(privileged);
+        let (reward, terminated, truncated) = if failed {
+            terms.fill(0.0);
+            (0.0, true, false)
+        } else {
+            let at_limit = c.limit.is_some_and(|l| slot.ep_len >= l);
+            (s.reward, s.terminated, s.truncated || at_limit)
+        };
+        p.rewards[i] = reward;
+        p.terminated[i] = terminated;
+        p.truncated[i] = truncated;
+        p.failed[i] = failed;
+        slot.ep_return += reward as f64;
+        for (acc, &t) in slot.ep_terms.iter_mut().zip(terms.iter()) {
+            *acc += t as f64;
+        }
+
+        let ended = terminated || truncated;
+        p.has_final[i] = ended;
+        if ended {
+            let final_obs = &mut p.final_obs[i * od..(i + 1) * od];
+            let final_priv = &mut p.final_privileged[i * pd..(i + 1) * pd];
+            if failed {
+                final_obs.fill(0.0);
+                final_priv.fill(0.0);
+            } else {
+                final_obs.copy_from_slice(obs);
+                final_priv.copy_from_slice(privileged);
+            }
+            slot.done_return = std::mem::take(&mut slot.ep_return);
+            slot.done_len = std::mem::take(&mut slot.ep_len);
+            std::mem::swap(&mut slot.done_terms, &mut slot.ep_terms);
+            slot.ep_terms.fill(0.0);
+
+            slot.env.reset_into(None, obs);
+            sanitize(obs);
+            if c.privileged.is_some() {
+                slot.env.privileged_obs_into(privileged);
+                sanitize(privileged);
+            }
+        }
+    }
+}
+
+/// N environments of type `E` stepped in parallel. See the module docs for what one step
+/// does; buffers are row-major with one row per env.
+pub struct VecEnv<E: Env> {
+    slots: Vec<Slot<E>>,
+    pool: Option<ThreadPool>,
+    threads: usize,
+    seed: u64,
+    clip_actions: bool,
+    obs_space: Space,
+    act_space: Space,
+    priv_space: Option<Space>,
+    term_names: Vec<&'static str>,
+    limit: Option<usize>,
+    obs: Vec<f32>,
+    privileged: Vec<f32>,
+    final_obs: Vec<f32>,
+    final_privileged: Vec<f32>,
+    rewards: Vec<f32>,
+    terms: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    failed: Vec<bool>,
+    has_final: Vec<bool>,
+    num_failed: usize,
+    total_failed: u64,
+    total_steps: u64,
+    log: EpisodeLog,
+}
+
+impl<E: Env> VecEnv<E> {
+    /// Builds the vector env and resets env `i` with `derive_seed(seed, i)`.
+    ///
+    /// `threads` is the size of the owned rayon pool; 1 steps on the calling thread with no
+    /// pool, 0 means one thread per available core. Fails if `envs` is empty, if the envs
+    /// disagree on spaces, reward terms or time limit, or if a space is malformed.
+    pub fn new(envs: Vec<E>, seed: u64, threads: usize) -> Result<Self> {
+        let op = "VecEnv::new";
+        let first = envs.first().ok_or_else(|| Error::invalid(op, "no envs given"))?;
+        let obs_space = first.observation_space();
+        let act_space = first.action_space();
+        let priv_space = first.privileged_space();
+        let term_names = first.reward_terms().to_vec();
+        let limit = first.max_episode_steps();
+        for (name, sp) in [("observation", Some(&obs_space)), ("action", Some(&act_space))]
+            .into_iter()
+            .chain([("privileged", priv_space.as_ref())])
+        {
+            if let Some(p) = sp.map(Space::problems).and_then(|p| p.into_iter().next()) {
+                return Err(Error::invalid(op, format!("{name} space: {p}")));
+            }
+        }
+        for (i, e) in envs.iter().enumerate().skip(1) {
+            if e.observation_space() != obs_space
+                || e.action_space() != act_space
+                || e.privileged_space() != priv_space
+                || e.reward_terms() != term_names.as_slice()
+                || e.max_episode_steps() != limit
+            {
+                return Err(Error::invalid(
+                    op,
+                    format!("env {i} differs from env 0 in spaces, reward terms or time limit"),
+                ));
+            }
+        }
+        let threads = match threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            t => t,
+        };
+        let pool = if threads > 1 {
+            let p = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .thread_name(|i| format!("vec-env-{i}"))
+                .build()
+                .map_err(|e| Error::invalid(op, format!("cannot build thread pool: {e}")))?;
+            Some(p)
+        } else {
+            None
+        };
+
+        let n = envs.len();
+        let (od, ad, nt) = (obs_space.dim(), act_space.dim(), term_names.len());
+        let pd = priv_space.as_ref().map_or(0, Space::dim);
+        let slots = envs
+            .into_iter()
+            .map(|env| Slot {
+                env,
+                action: vec![0.0; ad],
+                ep_return: 0.0,
+                ep_len: 0,
+                ep_terms: vec![0.0; nt],
+                done_return: 0.0,
+                done_len: 0,
+                done_terms: vec![0.0; nt],
+            })
+            .collect();
+        let mut v = VecEnv {
+            slots,
+            pool,
+            threads,
+            seed,
+            clip_actions: true,
+            obs_space,
+            act_space,
+            priv_space,
+            term_names,
+            limit,
+            obs: vec![0.0; n * od],
+            privileged: vec![0.0; n * pd],
+            final_obs: vec![0.0; n * od],
+            final_privileged: vec![0.0; n * pd],
+            rewards: vec![0.0; n],
+            terms: vec![0.0; n * nt],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            failed: vec![false; n],
+            has_final: vec![false; n],
+            num_failed: 0,
+            total_failed: 0,
+            total_steps: 0,
+            log: EpisodeLog::new(100, nt),
+        };
+        v.reset(seed);
+        Ok(v)
+    }
+
+    /// Sets the episode-statistics window (default 100) and clears the log.
+    pub fn with_stats_window(mut self, window: usize) -> Self {
+        self.log = EpisodeLog::new(window, self.term_names.len());
+        self
+    }
+
+    /// Whether Box actions are clamped into the action bounds before the env sees them
+    /// (default on; pitfall P2). The caller's buffer is never modified.
+    pub fn set_clip_actions(&mut self, on: bool) {
+        self.clip_actions = on;
+    }
+
+    /// See [`VecEnv::set_clip_actions`].
+    pub fn clip_actions(&self) -> bool {
+        self.clip_actions
+    }
+
+    /// Splits all buffers into parts and runs `f` on them, in parallel when there is a pool.
+    fn run<F>(&mut self, actions: &[f32], clip: bool, f: F)
+    where
+        F: Fn(Part<'_, E>, &Ctx<'_>) + Sync,
+    {
+        let n = self.slots.len();
+        let ctx = Ctx {
+            obs: self.obs_space.dim(),
+            act: self.act_space.dim(),
+            privileged: self.priv_space.as_ref().map(Space::dim),
+            terms: self.term_names.len(),
+            limit: self.limit,
+            clip: (clip && matches!(self.act_space, Space::Box { .. })).then_some(&self.act_space),
+            seed: self.seed,
+        };
+        let part = Part {
+            offset: 0,
+            slots: &mut self.slots,
+            actions,
+            obs: &mut self.obs,
+            privileged: &mut self.privileged,
+            final_obs: &mut self.final_obs,
+            final_privileged: &mut self.final_privileged,
+            rewards: &mut self.rewards,
+            terms: &mut self.terms,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            failed: &mut self.failed,
+            has_final: &mut self.has_final,
+        };
+        match &self.pool {
+            None => f(part, &ctx),
+            Some(pool) => {
+                // Two parts per thread lets work stealing even out uneven step costs.
+                let chunk = n.div_ceil(2 * self.threads).max(1);
+                pool.install(|| run_split(part, chunk, &ctx, &f));
+            }
+        }
+    }
+
+    /// Re-seeds env `i` with `derive_seed(seed, i)` and starts new episodes everywhere.
+    /// Unfinished episodes are dropped from the statistics; the log is kept.
+    pub fn reset(&mut self, seed: u64) {
+        self.seed = seed;
+        self.run(&[], false, reset_part);
+        self.num_failed = 0;
+    }
+
+    /// Steps every env with its row of `actions` (`[N × act_dim]`, row-major).
+    ///
+    /// Errors, before any env moves: wrong length ([`Error::Shape`]); a non-finite action
+    /// ([`Error::NonFinite`], naming the env and element); for a `Discrete` action space a
+    /// value that is not an index in `0..n` ([`Error::Invalid`]).
+    pub fn step(&mut self, actions: &[f32]) -> Result<()> {
+        let (n, ad) = (self.slots.len(), self.act_space.dim());
+        if actions.len() != n * ad {
+            return Err(Error::shape("VecEnv::step (actions)", &[actions.len()], &[n, ad]));
+        }
+        if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(Error::NonFinite {
+                origin: format!("action of env {}, element {} ({})", k / ad, k % ad, actions[k]),
+            });
+        }
+        if let Space::Discrete(m) = self.act_space {
+            if let Some(k) = actions.iter().position(|&a| !self.act_space.contains(&[a])) {
+                return Err(Error::invalid(
+                    "VecEnv::step",
+                    format!("action of env {k} is {}, not an index in 0..{m}", actions[k]),
+                ));
+            }
+        }
+        self.run(actions, self.clip_actions, step_part);
+
+        self.num_failed = 0;
+        for (i, slot) in self.slots.iter().enumerate() {
+            if self.has_final[i] {
+                self.log.push(slot.done_return, slot.done_len, self.failed[i], &slot.done_terms);
+            }
+            self.num_failed += self.failed[i] as usize;
+        }
+        self.total_failed += self.num_failed as u64;
+        self.total_steps += n as u64;
+        Ok(())
+    }
+
+    /// Number of envs N.
+    pub fn num_envs(&self) -> usize {
+        self.slots.len()
+    }
+    /// Threads stepping the envs.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+    /// The seed of the last reset.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+    /// Observation space of every env.
+    pub fn observation_space(&self) -> &Space {
+        &self.obs_space
+    }
+    /// Action space of every env.
+    pub fn action_space(&self) -> &Space {
+        &self.act_space
+    }
+    /// Privileged observation space, if the envs have one.
+    pub fn privileged_space(&self) -> Option<&Space> {
+        self.priv_space.as_ref()
+    }
+    /// Length of one observation row.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_space.dim()
+    }
+    /// Length of one action row (1 for `Discrete`).
+    pub fn act_dim(&self) -> usize {
+        self.act_space.dim()
+    }
+    /// Length of one privileged row (0 without privileged observations).
+    pub fn priv_dim(&self) -> usize {
+        self.priv_space.as_ref().map_or(0, Space::dim)
+    }
+    /// Names of the reward terms, the columns of [`VecEnv::terms`].
+    pub fn reward_terms(&self) -> &[&'static str] {
+        &self.term_names
+    }
+    /// Time limit shared by the envs.
+    pub fn max_episode_steps(&self) -> Option<usize> {
+        self.limit
+    }
+
+    /// Current observations `[N × obs_dim]`; for an env that just ended, the first
+    /// observation of its new episode.
+    pub fn obs(&self) -> &[f32] {
+        &self.obs
+    }
+    /// Current privileged observations `[N × priv_dim]`, if the envs have them.
+    pub fn privileged(&self) -> Option<&[f32]> {
+        self.priv_space.as_ref().map(|_| self.privileged.as_slice())
+    }
+    /// Last observations of the episodes that ended in the last step `[N × obs_dim]`; row
+    /// `i` is meaningful only where `has_final()[i]` (zeros for a failed env).
+    pub fn final_obs(&self) -> &[f32] {
+        &self.final_obs
+    }
+    /// Last privileged observations, like [`VecEnv::final_obs`].
+    pub fn final_privileged(&self) -> Option<&[f32]> {
+        self.priv_space.as_ref().map(|_| self.final_privileged.as_slice())
+    }
+    /// `[N]`: the env's episode ended in the last step and was reset (`terminated ||
+    /// truncated`).
+    pub fn has_final(&self) -> &[bool] {
+        &self.has_final
+    }
+    /// Rewards of the last step `[N]` (0 for a failed env).
+    pub fn rewards(&self) -> &[f32] {
+        &self.rewards
+    }
+    /// Weighted reward terms of the last step `[N × n_terms]`; each row sums to the reward.
+    pub fn terms(&self) -> &[f32] {
+        &self.terms
+    }
+    /// `[N]` MDP terminals of the last step (no bootstrap), including failed envs.
+    pub fn terminated(&self) -> &[bool] {
+        &self.terminated
+    }
+    /// `[N]` time-limit ends of the last step; bootstrap from `final_obs` where
+    /// `truncated && !terminated`.
+    pub fn truncated(&self) -> &[bool] {
+        &self.truncated
+    }
+    /// `[N]` envs whose last step failed (see the module docs).
+    pub fn failed(&self) -> &[bool] {
+        &self.failed
+    }
+    /// Number of envs that failed in the last step.
+    pub fn num_failed(&self) -> usize {
+        self.num_failed
+    }
+    /// Failed steps since construction.
+    pub fn total_failed(&self) -> u64 {
+        self.total_failed
+    }
+    /// Env steps taken since construction (N per call of `step`).
+    pub fn total_steps(&self) -> u64 {
+        self.total_steps
+    }
+    /// Statistics of recently finished episodes.
+    pub fn episodes(&self) -> &EpisodeLog {
+        &self.log
+    }
+    /// Steps taken so far in env `i`'s current episode.
+    pub fn episode_len(&self, i: usize) -> Option<usize> {
+        self.slots.get(i).map(|s| s.ep_len)
+    }
+    /// Env `i`.
+    pub fn env(&self, i: usize) -> Option<&E> {
+        self.slots.get(i).map(|s| &s.env)
+    }
+    /// Env `i`, mutably (curriculum updates and the like take effect at its next reset or
+    /// step).
+    pub fn env_mut(&mut self, i: usize) -> Option<&mut E> {
+        self.slots.get_mut(i).map(|s| &mut s.env)
+    }
+}
+
