@@ -37,7 +37,9 @@
 pub mod check;
 pub mod classic;
 pub mod env;
+mod episode_log;
 pub mod vec_env;
+mod vec_step;
 
 pub use check::{CheckOptions, CheckReport, check_env, check_env_with};
 pub use env::{Env, Info, Space, Step, StepResult, derive_seed};
