@@ -27,7 +27,10 @@ pub enum Space {
 impl Space {
     /// A box whose elements all share the bounds `[low, high]`.
     pub fn uniform(dim: usize, low: f32, high: f32) -> Space {
-        Space::Box { low: vec![low; dim], high: vec![high; dim] }
+        Space::Box {
+            low: vec![low; dim],
+            high: vec![high; dim],
+        }
     }
 
     /// Length of the flat vector that holds one element of the space (1 for `Discrete`).
@@ -60,7 +63,9 @@ impl Space {
         match self {
             Space::Box { low, high } => {
                 x.len() == low.len()
-                    && x.iter().zip(low.iter().zip(high)).all(|(&v, (&l, &h))| v >= l && v <= h)
+                    && x.iter()
+                        .zip(low.iter().zip(high))
+                        .all(|(&v, (&l, &h))| v >= l && v <= h)
             }
             Space::Discrete(n) => {
                 x.len() == 1 && x[0] >= 0.0 && x[0].fract() == 0.0 && (x[0] as f64) < *n as f64
@@ -75,7 +80,11 @@ impl Space {
         match self {
             Space::Box { low, high } => {
                 if low.len() != high.len() {
-                    out.push(format!("low has {} entries but high has {}", low.len(), high.len()));
+                    out.push(format!(
+                        "low has {} entries but high has {}",
+                        low.len(),
+                        high.len()
+                    ));
                 }
                 for (i, (&l, &h)) in low.iter().zip(high).enumerate() {
                     if l.is_nan() || h.is_nan() {
@@ -243,7 +252,11 @@ pub trait Env: Send {
             reward: s.reward,
             terminated: s.terminated,
             truncated: s.truncated,
-            info: Info { terms, privileged: self.privileged_obs(), failed: s.failed },
+            info: Info {
+                terms,
+                privileged: self.privileged_obs(),
+                failed: s.failed,
+            },
         }
     }
 
@@ -311,7 +324,10 @@ mod tests {
 
     #[test]
     fn box_contains_and_clip() {
-        let s = Space::Box { low: vec![-1.0, 0.0], high: vec![1.0, f32::INFINITY] };
+        let s = Space::Box {
+            low: vec![-1.0, 0.0],
+            high: vec![1.0, f32::INFINITY],
+        };
         assert_eq!(s.dim(), 2);
         assert_eq!(s.shape(), vec![2]);
         assert!(s.contains(&[0.5, 1e30]));
@@ -322,7 +338,10 @@ mod tests {
         s.clip(&mut a);
         assert_eq!(a, [1.0, 0.0]);
         assert!(s.problems().is_empty());
-        let bad = Space::Box { low: vec![1.0, 0.0], high: vec![0.0] };
+        let bad = Space::Box {
+            low: vec![1.0, 0.0],
+            high: vec![0.0],
+        };
         assert_eq!(bad.problems().len(), 2);
     }
 
@@ -336,7 +355,10 @@ mod tests {
         for _ in 0..100 {
             assert!(s.contains(&s.sample(&mut rng)));
         }
-        let b = Space::Box { low: vec![-2.0, f32::NEG_INFINITY], high: vec![2.0, 5.0] };
+        let b = Space::Box {
+            low: vec![-2.0, f32::NEG_INFINITY],
+            high: vec![2.0, 5.0],
+        };
         for _ in 0..100 {
             assert!(b.contains(&b.sample(&mut rng)));
         }

@@ -78,13 +78,17 @@ impl EpisodeLog {
     }
 
     /// Per-term episode sums averaged over the window, `[n_terms]`, in the order of
-    /// [`VecEnv::reward_terms`].
+    /// [`VecEnv::reward_terms`](super::VecEnv::reward_terms).
     pub fn mean_terms(&self) -> Option<Vec<f64>> {
         if self.is_empty() {
             return None;
         }
         let mut m = vec![0.0; self.n_terms];
-        for row in self.term_sums.chunks_exact(self.n_terms.max(1)).take(self.len()) {
+        for row in self
+            .term_sums
+            .chunks_exact(self.n_terms.max(1))
+            .take(self.len())
+        {
             for (a, v) in m.iter_mut().zip(row) {
                 *a += v;
             }

@@ -43,4 +43,4 @@ mod vec_step;
 
 pub use check::{CheckOptions, CheckReport, check_env, check_env_with};
 pub use env::{Env, Info, Space, Step, StepResult, derive_seed};
-pub use vec_env::{EpisodeLog, VecEnv};
+pub use vec_env::{EpisodeLog, Failure, VecEnv};

@@ -6,22 +6,53 @@
 //! 2. the observation, reward, flags and reward terms are written into row `i` of the flat
 //!    buffers;
 //! 3. a *failed* step — `Step::failed`, or a non-finite observation, privileged observation,
-//!    reward or term — is turned into `terminated` with reward 0, terms 0 and a final
-//!    observation of zeros, and counted in [`VecEnv::num_failed`];
+//!    reward or term ([`Failure`] says which) — is turned into `terminated` with reward 0,
+//!    terms 0 and a final observation of zeros, and counted in [`VecEnv::num_failed`];
+//!    otherwise `truncated` is also set once the episode reaches the shared time limit,
+//!    whether or not the env reported it;
 //! 4. if the episode ended (`terminated || truncated`), the last observation is copied to
 //!    [`VecEnv::final_obs`] (flag [`VecEnv::has_final`]), the episode's return, length and
 //!    per-term sums go to the [`EpisodeLog`], and the env is reset with `reset(None)`, so
-//!    [`VecEnv::obs`] holds the first observation of the next episode.
+//!    [`VecEnv::obs`] holds the first observation of the next episode (non-finite entries of
+//!    a reset observation are replaced by 0; `check_env` reports such envs).
 //!
 //! Every env owns its RNG and its rows; workers never share mutable state and the log is
 //! filled in env order afterwards, so results are bit-identical for any thread count.
 
 use rayon::ThreadPool;
 
-pub use super::episode_log::EpisodeLog;
 use super::env::{Env, Space};
+pub use super::episode_log::EpisodeLog;
 use super::vec_step::{Ctx, Part, Slot, reset_part, run_split, step_part};
 use crate::error::{Error, Result};
+
+/// Why a [`VecEnv`] ended an env's episode as failed (the first cause found, checked in
+/// this order).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Failure {
+    /// The env set [`Step::failed`](super::Step::failed).
+    Flagged,
+    /// The reward was not finite.
+    Reward(f32),
+    /// Observation entry `index` was not finite.
+    Observation { index: usize, value: f32 },
+    /// Privileged observation entry `index` was not finite.
+    Privileged { index: usize, value: f32 },
+    /// Reward term `index` was not finite.
+    Term { index: usize, value: f32 },
+}
+
+impl std::fmt::Display for Failure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Failure::Flagged => write!(f, "the env reported a failed step"),
+            Failure::Reward(r) => write!(f, "reward = {r}"),
+            Failure::Observation { index, value } => write!(f, "observation[{index}] = {value}"),
+            Failure::Privileged { index, value } => write!(f, "privileged[{index}] = {value}"),
+            Failure::Term { index, value } => write!(f, "reward term {index} = {value}"),
+        }
+    }
+}
 
 /// N environments of type `E` stepped in parallel. See the module docs for what one step
 /// does; buffers are row-major with one row per env.
@@ -60,15 +91,20 @@ impl<E: Env> VecEnv<E> {
     /// disagree on spaces, reward terms or time limit, or if a space is malformed.
     pub fn new(envs: Vec<E>, seed: u64, threads: usize) -> Result<Self> {
         let op = "VecEnv::new";
-        let first = envs.first().ok_or_else(|| Error::invalid(op, "no envs given"))?;
+        let first = envs
+            .first()
+            .ok_or_else(|| Error::invalid(op, "no envs given"))?;
         let obs_space = first.observation_space();
         let act_space = first.action_space();
         let priv_space = first.privileged_space();
         let term_names = first.reward_terms().to_vec();
         let limit = first.max_episode_steps();
-        for (name, sp) in [("observation", Some(&obs_space)), ("action", Some(&act_space))]
-            .into_iter()
-            .chain([("privileged", priv_space.as_ref())])
+        for (name, sp) in [
+            ("observation", Some(&obs_space)),
+            ("action", Some(&act_space)),
+        ]
+        .into_iter()
+        .chain([("privileged", priv_space.as_ref())])
         {
             if let Some(p) = sp.map(Space::problems).and_then(|p| p.into_iter().next()) {
                 return Err(Error::invalid(op, format!("{name} space: {p}")));
@@ -116,6 +152,7 @@ impl<E: Env> VecEnv<E> {
                 done_return: 0.0,
                 done_len: 0,
                 done_terms: vec![0.0; nt],
+                failure: None,
             })
             .collect();
         let mut v = VecEnv {
@@ -221,27 +258,44 @@ impl<E: Env> VecEnv<E> {
     pub fn step(&mut self, actions: &[f32]) -> Result<()> {
         let (n, ad) = (self.slots.len(), self.act_space.dim());
         if actions.len() != n * ad {
-            return Err(Error::shape("VecEnv::step (actions)", &[actions.len()], &[n, ad]));
+            return Err(Error::shape(
+                "VecEnv::step (actions)",
+                &[actions.len()],
+                &[n, ad],
+            ));
         }
         if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
             return Err(Error::NonFinite {
-                origin: format!("action of env {}, element {} ({})", k / ad, k % ad, actions[k]),
+                origin: format!(
+                    "action of env {}, element {} ({})",
+                    k / ad,
+                    k % ad,
+                    actions[k]
+                ),
             });
         }
-        if let Space::Discrete(m) = self.act_space {
-            if let Some(k) = actions.iter().position(|&a| !self.act_space.contains(&[a])) {
-                return Err(Error::invalid(
-                    "VecEnv::step",
-                    format!("action of env {k} is {}, not an index in 0..{m}", actions[k]),
-                ));
-            }
+        if let Space::Discrete(m) = self.act_space
+            && let Some(k) = actions.iter().position(|&a| !self.act_space.contains(&[a]))
+        {
+            return Err(Error::invalid(
+                "VecEnv::step",
+                format!(
+                    "action of env {k} is {}, not an index in 0..{m}",
+                    actions[k]
+                ),
+            ));
         }
         self.run(actions, self.clip_actions, step_part);
 
         self.num_failed = 0;
         for (i, slot) in self.slots.iter().enumerate() {
             if self.has_final[i] {
-                self.log.push(slot.done_return, slot.done_len, self.failed[i], &slot.done_terms);
+                self.log.push(
+                    slot.done_return,
+                    slot.done_len,
+                    self.failed[i],
+                    &slot.done_terms,
+                );
             }
             self.num_failed += self.failed[i] as usize;
         }
@@ -311,7 +365,9 @@ impl<E: Env> VecEnv<E> {
     }
     /// Last privileged observations, like [`VecEnv::final_obs`].
     pub fn final_privileged(&self) -> Option<&[f32]> {
-        self.priv_space.as_ref().map(|_| self.final_privileged.as_slice())
+        self.priv_space
+            .as_ref()
+            .map(|_| self.final_privileged.as_slice())
     }
     /// `[N]`: the env's episode ended in the last step and was reset (`terminated ||
     /// truncated`).
@@ -338,6 +394,10 @@ impl<E: Env> VecEnv<E> {
     /// `[N]` envs whose last step failed (see the module docs).
     pub fn failed(&self) -> &[bool] {
         &self.failed
+    }
+    /// Why env `i` failed in the last step; `None` if it did not (or `i` is out of range).
+    pub fn failure(&self, i: usize) -> Option<Failure> {
+        self.slots.get(i).and_then(|s| s.failure)
     }
     /// Number of envs that failed in the last step.
     pub fn num_failed(&self) -> usize {

@@ -2,6 +2,7 @@
 //! range that can run on different threads. Only `vec_env.rs` uses this module.
 
 use super::env::{Env, Space, derive_seed};
+use super::vec_env::Failure;
 
 /// Per-env bookkeeping that lives beside the env.
 pub(crate) struct Slot<E> {
@@ -15,6 +16,8 @@ pub(crate) struct Slot<E> {
     pub(crate) done_return: f64,
     pub(crate) done_len: usize,
     pub(crate) done_terms: Vec<f64>,
+    /// Why the last step failed, if it did.
+    pub(crate) failure: Option<Failure>,
 }
 
 /// Shapes and options shared by all workers during one step.
@@ -50,7 +53,11 @@ impl<'a, E> Part<'a, E> {
     fn split(self, k: usize, c: &Ctx<'_>) -> (Self, Self) {
         let p = c.privileged.unwrap_or(0);
         let (s0, s1) = self.slots.split_at_mut(k);
-        let (a0, a1) = self.actions.split_at(if self.actions.is_empty() { 0 } else { k * c.act });
+        let (a0, a1) = self.actions.split_at(if self.actions.is_empty() {
+            0
+        } else {
+            k * c.act
+        });
         let (o0, o1) = self.obs.split_at_mut(k * c.obs);
         let (p0, p1) = self.privileged.split_at_mut(k * p);
         let (fo0, fo1) = self.final_obs.split_at_mut(k * c.obs);
@@ -110,10 +117,6 @@ where
     }
 }
 
-fn all_finite(x: &[f32]) -> bool {
-    x.iter().all(|v| v.is_finite())
-}
-
 /// Replaces non-finite entries by 0; returns whether any were found.
 fn sanitize(x: &mut [f32]) -> bool {
     let mut bad = false;
@@ -128,7 +131,8 @@ fn sanitize(x: &mut [f32]) -> bool {
 pub(crate) fn reset_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
     for (i, slot) in p.slots.iter_mut().enumerate() {
         let obs = &mut p.obs[i * c.obs..(i + 1) * c.obs];
-        slot.env.reset_into(Some(derive_seed(c.seed, (p.offset + i) as u64)), obs);
+        slot.env
+            .reset_into(Some(derive_seed(c.seed, (p.offset + i) as u64)), obs);
         sanitize(obs);
         if let Some(d) = c.privileged {
             let row = &mut p.privileged[i * d..(i + 1) * d];
@@ -138,6 +142,7 @@ pub(crate) fn reset_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
         slot.ep_return = 0.0;
         slot.ep_len = 0;
         slot.ep_terms.fill(0.0);
+        slot.failure = None;
         p.has_final[i] = false;
         p.terminated[i] = false;
         p.truncated[i] = false;
@@ -172,11 +177,28 @@ pub(crate) fn step_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
         }
         slot.ep_len += 1;
 
-        let failed = s.failed
-            || !s.reward.is_finite()
-            || !all_finite(obs)
-            || !all_finite(terms)
-            || !all_finite(privileged);
+        let bad = |x: &[f32]| x.iter().position(|v| !v.is_finite());
+        slot.failure = if s.failed {
+            Some(Failure::Flagged)
+        } else if !s.reward.is_finite() {
+            Some(Failure::Reward(s.reward))
+        } else if let Some(k) = bad(obs) {
+            Some(Failure::Observation {
+                index: k,
+                value: obs[k],
+            })
+        } else if let Some(k) = bad(privileged) {
+            Some(Failure::Privileged {
+                index: k,
+                value: privileged[k],
+            })
+        } else {
+            bad(terms).map(|k| Failure::Term {
+                index: k,
+                value: terms[k],
+            })
+        };
+        let failed = slot.failure.is_some();
         let (reward, terminated, truncated) = if failed {
             terms.fill(0.0);
             (0.0, true, false)

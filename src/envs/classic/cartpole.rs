@@ -97,7 +97,10 @@ impl Env for CartPole {
         let x = (Self::X_THRESHOLD * 2.0) as f32;
         let th = (Self::THETA_THRESHOLD * 2.0) as f32;
         let inf = f32::INFINITY;
-        Space::Box { low: vec![-x, -inf, -th, -inf], high: vec![x, inf, th, inf] }
+        Space::Box {
+            low: vec![-x, -inf, -th, -inf],
+            high: vec![x, inf, th, inf],
+        }
     }
 
     fn action_space(&self) -> Space {
@@ -126,7 +129,11 @@ impl Env for CartPole {
 
     fn step_into(&mut self, action: &[f32], obs: &mut [f32], terms: &mut [f32]) -> Step {
         // Action 1 pushes right; anything else (0, or an invalid value) pushes left.
-        let force = if action.first() == Some(&1.0) { Self::FORCE_MAG } else { -Self::FORCE_MAG };
+        let force = if action.first() == Some(&1.0) {
+            Self::FORCE_MAG
+        } else {
+            -Self::FORCE_MAG
+        };
         let [mut x, mut x_dot, mut theta, mut theta_dot] = self.state;
         let total_mass = Self::MASS_POLE + Self::MASS_CART;
         let polemass_length = Self::MASS_POLE * Self::LENGTH;
@@ -145,6 +152,9 @@ impl Env for CartPole {
         self.state = [x, x_dot, theta, theta_dot];
         self.steps += 1;
 
+        // Written as gymnasium writes it (a NaN state does not terminate here; a VecEnv
+        // catches it as a failure).
+        #[allow(clippy::manual_range_contains)]
         let terminated = x < -Self::X_THRESHOLD
             || x > Self::X_THRESHOLD
             || theta < -Self::THETA_THRESHOLD
@@ -189,7 +199,12 @@ mod tests {
         let temp = (10.0 + 0.05 * 0.0016 * s) / 1.1;
         let th_acc = (9.8 * s - c * temp) / (0.5 * (4.0 / 3.0 - 0.1 * c * c / 1.1));
         let x_acc = temp - 0.05 * th_acc * c / 1.1;
-        let want = [0.01 + 0.02 * -0.02, -0.02 + 0.02 * x_acc, 0.03 + 0.02 * 0.04, 0.04 + 0.02 * th_acc];
+        let want = [
+            0.01 + 0.02 * -0.02,
+            -0.02 + 0.02 * x_acc,
+            0.03 + 0.02 * 0.04,
+            0.04 + 0.02 * th_acc,
+        ];
         assert_eq!(env.state(), want);
         assert_eq!(r.obs, want.map(|v| v as f32).to_vec());
         assert_eq!((r.reward, r.terminated, r.truncated), (1.0, false, false));
@@ -219,7 +234,11 @@ mod tests {
         let mut env = CartPole::new();
         let mut obs = env.reset(Some(5));
         for t in 1..=500 {
-            let a = if obs[2] + 0.5 * obs[3] > 0.0 { 1.0 } else { 0.0 };
+            let a = if obs[2] + 0.5 * obs[3] > 0.0 {
+                1.0
+            } else {
+                0.0
+            };
             let r = env.step(&[a]);
             obs = r.obs;
             assert!(!r.terminated, "fell at step {t}");

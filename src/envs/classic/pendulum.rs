@@ -98,7 +98,10 @@ fn angle_normalize(x: f64) -> f64 {
 impl Env for Pendulum {
     fn observation_space(&self) -> Space {
         let v = Self::MAX_SPEED as f32;
-        Space::Box { low: vec![-1.0, -1.0, -v], high: vec![1.0, 1.0, v] }
+        Space::Box {
+            low: vec![-1.0, -1.0, -v],
+            high: vec![1.0, 1.0, v],
+        }
     }
 
     fn action_space(&self) -> Space {
@@ -203,7 +206,12 @@ mod tests {
         // The applied torque is 2, and θ̇ hits the 8 rad/s cap.
         assert_eq!(env.state().1, 8.0);
         let cost = (std::f64::consts::FRAC_PI_2).powi(2) + 0.1 * 7.9 * 7.9 + 0.001 * 4.0;
-        assert!((r.reward as f64 + cost).abs() < 1e-5, "{} vs {}", r.reward, -cost);
+        assert!(
+            (r.reward as f64 + cost).abs() < 1e-5,
+            "{} vs {}",
+            r.reward,
+            -cost
+        );
     }
 
     #[test]
