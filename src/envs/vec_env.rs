@@ -1,0 +1,435 @@
+//! [`VecEnv`]: N environments of one type stepped together, on a thread pool the vector env
+//! owns, into flat row-major buffers.
+//!
+//! Each step, for every env `i`:
+//! 1. its action row is (optionally) clipped into the action box and passed to the env;
+//! 2. the observation, reward, flags and reward terms are written into row `i` of the flat
+//!    buffers;
+//! 3. a *failed* step — `Step::failed`, or a non-finite observation, privileged observation,
+//!    reward or term ([`Failure`] says which) — is turned into `terminated` with reward 0,
+//!    terms 0 and a final observation of zeros, and counted in [`VecEnv::num_failed`];
+//!    otherwise `truncated` is also set once the episode reaches the shared time limit,
+//!    whether or not the env reported it;
+//! 4. if the episode ended (`terminated || truncated`), the last observation is copied to
+//!    [`VecEnv::final_obs`] (flag [`VecEnv::has_final`]), the episode's return, length and
+//!    per-term sums go to the [`EpisodeLog`], and the env is reset with `reset(None)`, so
+//!    [`VecEnv::obs`] holds the first observation of the next episode (non-finite entries of
+//!    a reset observation are replaced by 0; `check_env` reports such envs).
+//!
+//! Every env owns its RNG and its rows; workers never share mutable state and the log is
+//! filled in env order afterwards, so results are bit-identical for any thread count.
+
+use rayon::ThreadPool;
+
+use super::env::{Env, Space};
+pub use super::episode_log::EpisodeLog;
+use super::vec_step::{Ctx, Part, Slot, reset_part, run_split, step_part};
+use crate::error::{Error, Result};
+
+/// Why a [`VecEnv`] ended an env's episode as failed (the first cause found, checked in
+/// this order).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Failure {
+    /// The env set [`Step::failed`](super::Step::failed).
+    Flagged,
+    /// The reward was not finite.
+    Reward(f32),
+    /// Observation entry `index` was not finite.
+    Observation { index: usize, value: f32 },
+    /// Privileged observation entry `index` was not finite.
+    Privileged { index: usize, value: f32 },
+    /// Reward term `index` was not finite.
+    Term { index: usize, value: f32 },
+}
+
+impl std::fmt::Display for Failure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Failure::Flagged => write!(f, "the env reported a failed step"),
+            Failure::Reward(r) => write!(f, "reward = {r}"),
+            Failure::Observation { index, value } => write!(f, "observation[{index}] = {value}"),
+            Failure::Privileged { index, value } => write!(f, "privileged[{index}] = {value}"),
+            Failure::Term { index, value } => write!(f, "reward term {index} = {value}"),
+        }
+    }
+}
+
+/// N environments of type `E` stepped in parallel. See the module docs for what one step
+/// does; buffers are row-major with one row per env.
+pub struct VecEnv<E: Env> {
+    slots: Vec<Slot<E>>,
+    pool: Option<ThreadPool>,
+    threads: usize,
+    seed: u64,
+    clip_actions: bool,
+    obs_space: Space,
+    act_space: Space,
+    priv_space: Option<Space>,
+    term_names: Vec<&'static str>,
+    limit: Option<usize>,
+    obs: Vec<f32>,
+    privileged: Vec<f32>,
+    final_obs: Vec<f32>,
+    final_privileged: Vec<f32>,
+    rewards: Vec<f32>,
+    terms: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    failed: Vec<bool>,
+    has_final: Vec<bool>,
+    num_failed: usize,
+    total_failed: u64,
+    total_steps: u64,
+    log: EpisodeLog,
+}
+
+impl<E: Env> VecEnv<E> {
+    /// Builds the vector env and resets env `i` with `derive_seed(seed, i)`.
+    ///
+    /// `threads` is the size of the owned rayon pool; 1 steps on the calling thread with no
+    /// pool, 0 means one thread per available core. Fails if `envs` is empty, if the envs
+    /// disagree on spaces, reward terms or time limit, or if a space is malformed.
+    pub fn new(envs: Vec<E>, seed: u64, threads: usize) -> Result<Self> {
+        let op = "VecEnv::new";
+        let first = envs
+            .first()
+            .ok_or_else(|| Error::invalid(op, "no envs given"))?;
+        let obs_space = first.observation_space();
+        let act_space = first.action_space();
+        let priv_space = first.privileged_space();
+        let term_names = first.reward_terms().to_vec();
+        let limit = first.max_episode_steps();
+        for (name, sp) in [
+            ("observation", Some(&obs_space)),
+            ("action", Some(&act_space)),
+        ]
+        .into_iter()
+        .chain([("privileged", priv_space.as_ref())])
+        {
+            if let Some(p) = sp.map(Space::problems).and_then(|p| p.into_iter().next()) {
+                return Err(Error::invalid(op, format!("{name} space: {p}")));
+            }
+        }
+        for (i, e) in envs.iter().enumerate().skip(1) {
+            if e.observation_space() != obs_space
+                || e.action_space() != act_space
+                || e.privileged_space() != priv_space
+                || e.reward_terms() != term_names.as_slice()
+                || e.max_episode_steps() != limit
+            {
+                return Err(Error::invalid(
+                    op,
+                    format!("env {i} differs from env 0 in spaces, reward terms or time limit"),
+                ));
+            }
+        }
+        let threads = match threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            t => t,
+        };
+        let pool = if threads > 1 {
+            let p = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .thread_name(|i| format!("vec-env-{i}"))
+                .build()
+                .map_err(|e| Error::invalid(op, format!("cannot build thread pool: {e}")))?;
+            Some(p)
+        } else {
+            None
+        };
+
+        let n = envs.len();
+        let (od, ad, nt) = (obs_space.dim(), act_space.dim(), term_names.len());
+        let pd = priv_space.as_ref().map_or(0, Space::dim);
+        let slots = envs
+            .into_iter()
+            .map(|env| Slot {
+                env,
+                action: vec![0.0; ad],
+                ep_return: 0.0,
+                ep_len: 0,
+                ep_terms: vec![0.0; nt],
+                done_return: 0.0,
+                done_len: 0,
+                done_terms: vec![0.0; nt],
+                failure: None,
+            })
+            .collect();
+        let mut v = VecEnv {
+            slots,
+            pool,
+            threads,
+            seed,
+            clip_actions: true,
+            obs_space,
+            act_space,
+            priv_space,
+            term_names,
+            limit,
+            obs: vec![0.0; n * od],
+            privileged: vec![0.0; n * pd],
+            final_obs: vec![0.0; n * od],
+            final_privileged: vec![0.0; n * pd],
+            rewards: vec![0.0; n],
+            terms: vec![0.0; n * nt],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            failed: vec![false; n],
+            has_final: vec![false; n],
+            num_failed: 0,
+            total_failed: 0,
+            total_steps: 0,
+            log: EpisodeLog::new(100, nt),
+        };
+        v.reset(seed);
+        Ok(v)
+    }
+
+    /// Sets the episode-statistics window (default 100) and clears the log.
+    pub fn with_stats_window(mut self, window: usize) -> Self {
+        self.log = EpisodeLog::new(window, self.term_names.len());
+        self
+    }
+
+    /// Whether Box actions are clamped into the action bounds before the env sees them
+    /// (default on; pitfall P2). The caller's buffer is never modified.
+    pub fn set_clip_actions(&mut self, on: bool) {
+        self.clip_actions = on;
+    }
+
+    /// See [`VecEnv::set_clip_actions`].
+    pub fn clip_actions(&self) -> bool {
+        self.clip_actions
+    }
+
+    /// Splits all buffers into parts and runs `f` on them, in parallel when there is a pool.
+    fn run<F>(&mut self, actions: &[f32], clip: bool, f: F)
+    where
+        F: Fn(Part<'_, E>, &Ctx<'_>) + Sync,
+    {
+        let n = self.slots.len();
+        let ctx = Ctx {
+            obs: self.obs_space.dim(),
+            act: self.act_space.dim(),
+            privileged: self.priv_space.as_ref().map(Space::dim),
+            terms: self.term_names.len(),
+            limit: self.limit,
+            clip: (clip && matches!(self.act_space, Space::Box { .. })).then_some(&self.act_space),
+            seed: self.seed,
+        };
+        let part = Part {
+            offset: 0,
+            slots: &mut self.slots,
+            actions,
+            obs: &mut self.obs,
+            privileged: &mut self.privileged,
+            final_obs: &mut self.final_obs,
+            final_privileged: &mut self.final_privileged,
+            rewards: &mut self.rewards,
+            terms: &mut self.terms,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            failed: &mut self.failed,
+            has_final: &mut self.has_final,
+        };
+        match &self.pool {
+            None => f(part, &ctx),
+            Some(pool) => {
+                // Two parts per thread lets work stealing even out uneven step costs.
+                let chunk = n.div_ceil(2 * self.threads).max(1);
+                pool.install(|| run_split(part, chunk, &ctx, &f));
+            }
+        }
+    }
+
+    /// Re-seeds env `i` with `derive_seed(seed, i)` and starts new episodes everywhere.
+    /// Unfinished episodes are dropped from the statistics; the log is kept.
+    pub fn reset(&mut self, seed: u64) {
+        self.seed = seed;
+        self.run(&[], false, reset_part);
+        self.num_failed = 0;
+    }
+
+    /// Steps every env with its row of `actions` (`[N × act_dim]`, row-major).
+    ///
+    /// Errors, before any env moves: wrong length ([`Error::Shape`]); a non-finite action
+    /// ([`Error::NonFinite`], naming the env and element); for a `Discrete` action space a
+    /// value that is not an index in `0..n` ([`Error::Invalid`]).
+    pub fn step(&mut self, actions: &[f32]) -> Result<()> {
+        let (n, ad) = (self.slots.len(), self.act_space.dim());
+        if actions.len() != n * ad {
+            return Err(Error::shape(
+                "VecEnv::step (actions)",
+                &[actions.len()],
+                &[n, ad],
+            ));
+        }
+        if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(Error::NonFinite {
+                origin: format!(
+                    "action of env {}, element {} ({})",
+                    k / ad,
+                    k % ad,
+                    actions[k]
+                ),
+            });
+        }
+        if let Space::Discrete(m) = self.act_space
+            && let Some(k) = actions.iter().position(|&a| !self.act_space.contains(&[a]))
+        {
+            return Err(Error::invalid(
+                "VecEnv::step",
+                format!(
+                    "action of env {k} is {}, not an index in 0..{m}",
+                    actions[k]
+                ),
+            ));
+        }
+        self.run(actions, self.clip_actions, step_part);
+
+        self.num_failed = 0;
+        for (i, slot) in self.slots.iter().enumerate() {
+            if self.has_final[i] {
+                self.log.push(
+                    slot.done_return,
+                    slot.done_len,
+                    self.failed[i],
+                    &slot.done_terms,
+                );
+            }
+            self.num_failed += self.failed[i] as usize;
+        }
+        self.total_failed += self.num_failed as u64;
+        self.total_steps += n as u64;
+        Ok(())
+    }
+
+    /// Number of envs N.
+    pub fn num_envs(&self) -> usize {
+        self.slots.len()
+    }
+    /// Threads stepping the envs.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+    /// The seed of the last reset.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+    /// Observation space of every env.
+    pub fn observation_space(&self) -> &Space {
+        &self.obs_space
+    }
+    /// Action space of every env.
+    pub fn action_space(&self) -> &Space {
+        &self.act_space
+    }
+    /// Privileged observation space, if the envs have one.
+    pub fn privileged_space(&self) -> Option<&Space> {
+        self.priv_space.as_ref()
+    }
+    /// Length of one observation row.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_space.dim()
+    }
+    /// Length of one action row (1 for `Discrete`).
+    pub fn act_dim(&self) -> usize {
+        self.act_space.dim()
+    }
+    /// Length of one privileged row (0 without privileged observations).
+    pub fn priv_dim(&self) -> usize {
+        self.priv_space.as_ref().map_or(0, Space::dim)
+    }
+    /// Names of the reward terms, the columns of [`VecEnv::terms`].
+    pub fn reward_terms(&self) -> &[&'static str] {
+        &self.term_names
+    }
+    /// Time limit shared by the envs.
+    pub fn max_episode_steps(&self) -> Option<usize> {
+        self.limit
+    }
+
+    /// Current observations `[N × obs_dim]`; for an env that just ended, the first
+    /// observation of its new episode.
+    pub fn obs(&self) -> &[f32] {
+        &self.obs
+    }
+    /// Current privileged observations `[N × priv_dim]`, if the envs have them.
+    pub fn privileged(&self) -> Option<&[f32]> {
+        self.priv_space.as_ref().map(|_| self.privileged.as_slice())
+    }
+    /// Last observations of the episodes that ended in the last step `[N × obs_dim]`; row
+    /// `i` is meaningful only where `has_final()[i]` (zeros for a failed env).
+    pub fn final_obs(&self) -> &[f32] {
+        &self.final_obs
+    }
+    /// Last privileged observations, like [`VecEnv::final_obs`].
+    pub fn final_privileged(&self) -> Option<&[f32]> {
+        self.priv_space
+            .as_ref()
+            .map(|_| self.final_privileged.as_slice())
+    }
+    /// `[N]`: the env's episode ended in the last step and was reset (`terminated ||
+    /// truncated`).
+    pub fn has_final(&self) -> &[bool] {
+        &self.has_final
+    }
+    /// Rewards of the last step `[N]` (0 for a failed env).
+    pub fn rewards(&self) -> &[f32] {
+        &self.rewards
+    }
+    /// Weighted reward terms of the last step `[N × n_terms]`; each row sums to the reward.
+    pub fn terms(&self) -> &[f32] {
+        &self.terms
+    }
+    /// `[N]` MDP terminals of the last step (no bootstrap), including failed envs.
+    pub fn terminated(&self) -> &[bool] {
+        &self.terminated
+    }
+    /// `[N]` time-limit ends of the last step; bootstrap from `final_obs` where
+    /// `truncated && !terminated`.
+    pub fn truncated(&self) -> &[bool] {
+        &self.truncated
+    }
+    /// `[N]` envs whose last step failed (see the module docs).
+    pub fn failed(&self) -> &[bool] {
+        &self.failed
+    }
+    /// Why env `i` failed in the last step; `None` if it did not (or `i` is out of range).
+    pub fn failure(&self, i: usize) -> Option<Failure> {
+        self.slots.get(i).and_then(|s| s.failure)
+    }
+    /// Number of envs that failed in the last step.
+    pub fn num_failed(&self) -> usize {
+        self.num_failed
+    }
+    /// Failed steps since construction.
+    pub fn total_failed(&self) -> u64 {
+        self.total_failed
+    }
+    /// Env steps taken since construction (N per call of `step`).
+    pub fn total_steps(&self) -> u64 {
+        self.total_steps
+    }
+    /// Statistics of recently finished episodes.
+    pub fn episodes(&self) -> &EpisodeLog {
+        &self.log
+    }
+    /// Steps taken so far in env `i`'s current episode.
+    pub fn episode_len(&self, i: usize) -> Option<usize> {
+        self.slots.get(i).map(|s| s.ep_len)
+    }
+    /// Env `i`.
+    pub fn env(&self, i: usize) -> Option<&E> {
+        self.slots.get(i).map(|s| &s.env)
+    }
+    /// Env `i`, mutably (curriculum updates and the like take effect at its next reset or
+    /// step).
+    pub fn env_mut(&mut self, i: usize) -> Option<&mut E> {
+        self.slots.get_mut(i).map(|s| &mut s.env)
+    }
+}
+
+#[cfg(test)]
+#[path = "vec_env_tests.rs"]
+mod tests;
