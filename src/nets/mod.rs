@@ -6,6 +6,7 @@
 //! modules, which run on plain tensors with preallocated buffers and record nothing.
 
 pub mod checkpoint;
+pub mod dist;
 pub mod gradcheck;
 pub mod init;
 pub mod linear;
@@ -20,6 +21,7 @@ pub mod tape;
 pub mod tensor;
 
 pub use checkpoint::{AnyTensor, Checkpoint};
+pub use dist::Gaussian;
 pub use linear::{Activation, Linear};
 pub use mlp::{Mlp, MlpConfig, MlpScratch};
 pub use module::{Grads, Module, Param, ParamId, join};
