@@ -51,6 +51,16 @@ pub trait Real:
     /// (relative error below 2e-7 on the clamped range, auto-vectorizes); for `f64` the
     /// exact `exp` so that gradient checks see exact math.
     fn fast_exp(self) -> Self;
+    /// `Σ a[i]·b[i]` over the common length. `f32` uses AVX-512 or AVX2+FMA kernels when the
+    /// CPU has them (the batch-1 inference path); the order of summation depends only on
+    /// the length and the CPU's kernel, so repeated calls agree bit for bit.
+    fn dot(a: &[Self], b: &[Self]) -> Self {
+        let mut s = Self::ZERO;
+        for (x, y) in a.iter().zip(b) {
+            s += *x * *y;
+        }
+        s
+    }
     /// `C ← α·op(A)·op(B) + β·C` on raw strided row-major storage.
     ///
     /// # Safety
@@ -75,7 +85,7 @@ pub trait Real:
 }
 
 macro_rules! impl_real {
-    ($t:ty, $dt:expr, $gemm:path) => {
+    ($t:ty, $dt:expr, $gemm:path, $dot:path) => {
         impl Real for $t {
             const ZERO: Self = 0.0;
             const ONE: Self = 1.0;
@@ -124,6 +134,10 @@ macro_rules! impl_real {
             fn fast_exp(self) -> Self {
                 fast_exp_impl(self)
             }
+            #[inline]
+            fn dot(a: &[Self], b: &[Self]) -> Self {
+                $dot(a, b)
+            }
             unsafe fn gemm(
                 m: usize,
                 k: usize,
@@ -144,6 +158,107 @@ macro_rules! impl_real {
             }
         }
     };
+}
+
+fn dot_generic(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let ca = a.chunks_exact(4);
+    let cb = b.chunks_exact(4);
+    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+fn dot_f32(a: &[f32], b: &[f32]) -> f32 {
+    let n = a.len().min(b.len());
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the feature was detected; both slices hold at least n values.
+            return unsafe { dot_f32_avx512(&a[..n], &b[..n]) };
+        }
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: as above.
+            return unsafe { dot_f32_avx2(&a[..n], &b[..n]) };
+        }
+    }
+    let mut acc = [0.0f32; 8];
+    let ca = a[..n].chunks_exact(8);
+    let cb = b[..n].chunks_exact(8);
+    let tail: f32 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn dot_f32_avx512(a: &[f32], b: &[f32]) -> f32 {
+    use std::arch::x86_64::*;
+    let n = a.len();
+    let (pa, pb) = (a.as_ptr(), b.as_ptr());
+    let mut acc = [_mm512_setzero_ps(); 4];
+    let mut i = 0;
+    // SAFETY (all loads): i + width ≤ n.
+    unsafe {
+        while i + 64 <= n {
+            for (j, accj) in acc.iter_mut().enumerate() {
+                *accj = _mm512_fmadd_ps(_mm512_loadu_ps(pa.add(i + 16 * j)), _mm512_loadu_ps(pb.add(i + 16 * j)), *accj);
+            }
+            i += 64;
+        }
+        while i + 16 <= n {
+            acc[0] = _mm512_fmadd_ps(_mm512_loadu_ps(pa.add(i)), _mm512_loadu_ps(pb.add(i)), acc[0]);
+            i += 16;
+        }
+    }
+    let v = _mm512_add_ps(_mm512_add_ps(acc[0], acc[1]), _mm512_add_ps(acc[2], acc[3]));
+    let mut s = _mm512_reduce_add_ps(v);
+    while i < n {
+        s += a[i] * b[i];
+        i += 1;
+    }
+    s
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn dot_f32_avx2(a: &[f32], b: &[f32]) -> f32 {
+    use std::arch::x86_64::*;
+    let n = a.len();
+    let (pa, pb) = (a.as_ptr(), b.as_ptr());
+    let mut acc = [_mm256_setzero_ps(); 4];
+    let mut i = 0;
+    // SAFETY (all loads): i + width ≤ n.
+    unsafe {
+        while i + 32 <= n {
+            for (j, accj) in acc.iter_mut().enumerate() {
+                *accj = _mm256_fmadd_ps(_mm256_loadu_ps(pa.add(i + 8 * j)), _mm256_loadu_ps(pb.add(i + 8 * j)), *accj);
+            }
+            i += 32;
+        }
+        while i + 8 <= n {
+            acc[0] = _mm256_fmadd_ps(_mm256_loadu_ps(pa.add(i)), _mm256_loadu_ps(pb.add(i)), acc[0]);
+            i += 8;
+        }
+    }
+    let v = _mm256_add_ps(_mm256_add_ps(acc[0], acc[1]), _mm256_add_ps(acc[2], acc[3]));
+    let mut lanes = [0.0f32; 8];
+    // SAFETY: lanes holds 8 floats.
+    unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), v) };
+    let mut s = lanes.iter().sum::<f32>();
+    while i < n {
+        s += a[i] * b[i];
+        i += 1;
+    }
+    s
 }
 
 #[inline(always)]
@@ -186,8 +301,8 @@ fn fast_exp_impl<T: FastExp>(x: T) -> T {
     x.fast()
 }
 
-impl_real!(f32, "F32", matrixmultiply::sgemm);
-impl_real!(f64, "F64", matrixmultiply::dgemm);
+impl_real!(f32, "F32", matrixmultiply::sgemm, dot_f32);
+impl_real!(f64, "F64", matrixmultiply::dgemm, dot_generic);
 
 /// Runs `f` compiled for AVX-512/AVX2+FMA when the CPU has them, so that the loops inlined
 /// into it vectorize wider than the x86-64 baseline. The result is bit-identical either way
@@ -218,51 +333,58 @@ pub fn simd<R>(f: impl FnOnce() -> R) -> R {
 /// known at compile time (dispatch on a runtime kind *outside* the call, not inside `f`).
 #[inline(always)]
 pub fn map1<T: Real>(x: &[T], f: impl Fn(T) -> T) -> Vec<T> {
-    let mut out = vec![T::ZERO; x.len()];
+    let mut out = Vec::with_capacity(x.len());
     simd(
         #[inline(always)]
         || {
-            let o = &mut out[..];
-            let x = &x[..o.len()];
+            let o = &mut out.spare_capacity_mut()[..x.len()];
             for i in 0..o.len() {
-                o[i] = f(x[i]);
+                o[i].write(f(x[i]));
             }
         },
     );
+    // SAFETY: the loop above initialised all x.len() elements.
+    unsafe { out.set_len(x.len()) };
     out
 }
 
 /// `out[i] = f(a[i], b[i])` over equally long slices (see [`map1`]).
 #[inline(always)]
 pub fn map2<T: Real>(a: &[T], b: &[T], f: impl Fn(T, T) -> T) -> Vec<T> {
-    let mut out = vec![T::ZERO; a.len()];
+    let n = a.len();
+    let mut out = Vec::with_capacity(n);
     simd(
         #[inline(always)]
         || {
-            let o = &mut out[..];
-            let (a, b) = (&a[..o.len()], &b[..o.len()]);
-            for i in 0..o.len() {
-                o[i] = f(a[i], b[i]);
+            let o = &mut out.spare_capacity_mut()[..n];
+            let b = &b[..n];
+            for i in 0..n {
+                o[i].write(f(a[i], b[i]));
             }
         },
     );
+    // SAFETY: the loop above initialised all n elements.
+    unsafe { out.set_len(n) };
     out
 }
 
 /// `out[i] = f(a[i], b[i], c[i])` over equally long slices (see [`map1`]).
 #[inline(always)]
 pub fn map3<T: Real>(a: &[T], b: &[T], c: &[T], f: impl Fn(T, T, T) -> T) -> Vec<T> {
-    let mut out = vec![T::ZERO; a.len()];
+    let n = a.len();
+    let mut out = Vec::with_capacity(n);
     simd(
         #[inline(always)]
         || {
-            let o = &mut out[..];
-            let (a, b, c) = (&a[..o.len()], &b[..o.len()], &c[..o.len()]);
-            for i in 0..o.len() {
-                o[i] = f(a[i], b[i], c[i]);
+            let o = &mut out.spare_capacity_mut()[..n];
+            let (b, c) = (&b[..n], &c[..n]);
+            for i in 0..n {
+                o[i].write(f(a[i], b[i], c[i]));
             }
         },
     );
+    // SAFETY: the loop above initialised all n elements.
+    unsafe { out.set_len(n) };
     out
 }
 

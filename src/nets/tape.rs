@@ -185,7 +185,7 @@ impl<T: Real> Tape<T> {
                 }
                 continue;
             }
-            super::ops::backward::numeric(self, Var(i), &g, &mut grads)?;
+            super::ops::backward::numeric(self, Var(i), g, &mut grads)?;
         }
         Ok(result)
     }

@@ -203,15 +203,17 @@ pub fn gemm_into<T: Real>(m: usize, k: usize, n: usize, alpha: T, a: &[T], ta: b
 /// output is a contiguous dot product; otherwise rows of B are accumulated (axpy).
 #[allow(clippy::too_many_arguments)]
 fn gemv<T: Real>(k: usize, n: usize, alpha: T, x: &[T], b: &[T], tb: bool, beta: T, y: &mut [T]) {
+    if tb {
+        for j in 0..n {
+            let d = T::dot(&x[..k], &b[j * k..(j + 1) * k]);
+            y[j] = alpha * d + if beta == T::ZERO { T::ZERO } else { beta * y[j] };
+        }
+        return;
+    }
     super::real::simd(
         #[inline(always)]
         || {
-            if tb {
-                for j in 0..n {
-                    let d = dot(&x[..k], &b[j * k..(j + 1) * k]);
-                    y[j] = alpha * d + if beta == T::ZERO { T::ZERO } else { beta * y[j] };
-                }
-            } else {
+            {
                 for v in y[..n].iter_mut() {
                     *v = if beta == T::ZERO { T::ZERO } else { *v * beta };
                 }
@@ -225,31 +227,6 @@ fn gemv<T: Real>(k: usize, n: usize, alpha: T, x: &[T], b: &[T], tb: bool, beta:
             }
         },
     )
-}
-
-/// Dot product with 16 independent accumulators so it vectorizes; the summation order is
-/// fixed, so the result does not depend on the CPU.
-#[inline(always)]
-pub fn dot<T: Real>(a: &[T], b: &[T]) -> T {
-    const L: usize = 16;
-    let mut acc = [T::ZERO; L];
-    let ca = a.chunks_exact(L);
-    let cb = b.chunks_exact(L);
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for l in 0..L {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    let mut tail = T::ZERO;
-    for (x, y) in ra.iter().zip(rb) {
-        tail += *x * *y;
-    }
-    let mut s = T::ZERO;
-    for v in acc {
-        s += v;
-    }
-    s + tail
 }
 
 #[cfg(test)]

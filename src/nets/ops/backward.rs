@@ -53,8 +53,34 @@ fn zip_map<T: Real>(a: &Tensor<T>, b: &Tensor<T>, f: impl Fn(T, T) -> T) -> Tens
     Tensor::from_parts(a.shape().to_vec(), map2(a.data(), b.data(), f))
 }
 
+/// The kinds whose derivative can be computed from the output alone (`y > 0 ⇔ x > 0` for
+/// ELU with α > 0 and LeakyReLU with a positive slope).
+fn y_only<T: Real>(k: UnaryKind<T>) -> Option<UnaryKind<T>> {
+    match k {
+        UnaryKind::Elu(a) if a > T::ZERO => Some(k),
+        UnaryKind::LeakyRelu(s) if s > T::ZERO => Some(k),
+        UnaryKind::Relu | UnaryKind::Tanh | UnaryKind::Sigmoid | UnaryKind::Exp => Some(k),
+        _ => None,
+    }
+}
+
+/// `g[i] *= f(y[i])`, vectorized.
+#[inline(always)]
+fn simd_scale<T: Real>(g: &mut [T], y: &[T], f: impl Fn(T) -> T) {
+    crate::nets::real::simd(
+        #[inline(always)]
+        || {
+            let y = &y[..g.len()];
+            for i in 0..g.len() {
+                g[i] *= f(y[i]);
+            }
+        },
+    )
+}
+
 /// Accumulates the input gradients of node `out` (whose output gradient is `g`).
-pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g: &Tensor<T>, grads: &mut [Option<Tensor<T>>]) -> Result<()> {
+pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, grads: &mut [Option<Tensor<T>>]) -> Result<()> {
+    let g = &g_owned;
     let node = &tape.nodes[out.0];
     let val = |v: Var| tape.value(v);
     let need = |v: Var| tape.needs(v);
@@ -126,7 +152,15 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g: &Tensor<T>, grads: &
             }
         }
         Op::Unary { kind, a } => {
-            let (xv, yv) = (val(*a).data(), node.value.data());
+            let yv = node.value.data();
+            if let Some(k) = y_only(*kind) {
+                // the derivative is a function of the output alone: scale g in place
+                let mut g = g_owned;
+                super::elementwise::with_kind!(k, K, p => simd_scale(g.data_mut(), yv, move |y| super::elementwise::dfy_k::<T, K>(p, y)));
+                accumulate(grads, *a, g);
+                return Ok(());
+            }
+            let xv = val(*a).data();
             let d = super::elementwise::with_kind!(*kind, K, p => map3(g.data(), xv, yv, #[inline(always)] move |gv, x, y| gv * super::elementwise::df_k::<T, K>(p, x, y)));
             accumulate(grads, *a, Tensor::from_parts(g.shape().to_vec(), d));
         }

@@ -186,6 +186,27 @@ pub(crate) fn df_k<T: Real, const K: u8>(p: T, x: T, y: T) -> T {
     }
 }
 
+/// dy/dx from the output alone, for the kinds where that is possible (see `backward::y_only`).
+#[inline(always)]
+pub(crate) fn dfy_k<T: Real, const K: u8>(p: T, y: T) -> T {
+    use code::*;
+    match K {
+        EXP => y,
+        TANH => T::ONE - y * y,
+        SIGMOID => y * (T::ONE - y),
+        RELU => {
+            if y > T::ZERO { T::ONE } else { T::ZERO }
+        }
+        ELU => {
+            if y > T::ZERO { T::ONE } else { y + p }
+        }
+        LEAKY => {
+            if y > T::ZERO { T::ONE } else { p }
+        }
+        _ => T::ZERO,
+    }
+}
+
 impl<T: Real> UnaryKind<T> {
     /// `y = f(x)` for one value.
     #[inline(always)]
