@@ -23,3 +23,6 @@ pub mod norm;
 pub use linear::{Activation, Linear};
 pub use mlp::{Mlp, MlpConfig, MlpScratch};
 pub use norm::LayerNorm;
+pub mod conv;
+pub mod rnn;
+pub use rnn::{Rnn, RnnKind, RnnLayer, RnnScratch};
