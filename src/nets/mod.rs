@@ -26,3 +26,4 @@ pub use norm::LayerNorm;
 pub mod conv;
 pub mod rnn;
 pub use rnn::{Rnn, RnnKind, RnnLayer, RnnScratch};
+pub use conv::{Conv1d, Conv1dEncoder, Conv1dEncoderConfig, Conv2d, ConvEncoder, ConvEncoderConfig};
