@@ -6,6 +6,7 @@
 //! modules, which run on plain tensors with preallocated buffers and record nothing.
 
 pub mod checkpoint;
+pub mod conv;
 pub mod dist;
 pub mod gradcheck;
 pub mod init;
@@ -17,10 +18,12 @@ pub mod normalizer;
 pub mod ops;
 pub mod optim;
 pub mod real;
+pub mod rnn;
 pub mod tape;
 pub mod tensor;
 
 pub use checkpoint::{AnyTensor, Checkpoint};
+pub use conv::{Conv1d, Conv1dEncoder, Conv1dEncoderConfig, Conv2d, ConvEncoder, ConvEncoderConfig};
 pub use dist::Gaussian;
 pub use linear::{Activation, Linear};
 pub use mlp::{Mlp, MlpConfig, MlpScratch};
@@ -29,5 +32,6 @@ pub use norm::LayerNorm;
 pub use normalizer::{Normalizer, NormalizerConfig};
 pub use optim::{GroupStats, OptimKind, Optimizer, ParamGroup, StepStats};
 pub use real::Real;
+pub use rnn::{Rnn, RnnKind, RnnLayer, RnnScratch};
 pub use tape::{Tape, Var};
 pub use tensor::Tensor;
