@@ -392,7 +392,7 @@ encoder_module!(ConvEncoder, Conv1dEncoder);
 mod tests {
     use super::*;
     use crate::nets::gradcheck::{check_module, sample};
-    use crate::nets::rnn::tests::Adam;
+    use crate::nets::{OptimKind, Optimizer, ParamGroup};
     use rand::{Rng, SeedableRng};
 
     fn rng(seed: u64) -> rand_chacha::ChaCha8Rng {
@@ -497,7 +497,7 @@ mod tests {
         let cfg = ConvEncoderConfig { height: 12, width: 12, channels: vec![8, 8], kernels: vec![3, 3], strides: vec![1, 2], paddings: vec![1, 1], hidden: vec![32], latent: 2, ..Default::default() };
         let mut r = rng(13);
         let mut m: ConvEncoder<f32> = ConvEncoder::new(cfg, &mut r).unwrap();
-        let mut adam = Adam::new(1e-2);
+        let mut adam = Optimizer::<f32>::new(OptimKind::adam(), ParamGroup::new("all", 1e-2)).unwrap();
         let batch = |r: &mut rand_chacha::ChaCha8Rng, n: usize| {
             let mut img: Vec<f32> = (0..n * 144).map(|_| r.random::<f32>() * 0.1).collect();
             let mut target = Vec::with_capacity(2 * n);
@@ -520,8 +520,7 @@ mod tests {
         for _ in 0..400 {
             let (x, t) = batch(&mut r, 32);
             let (_, grads) = loss_of(&m, x, t);
-            adam.tick();
-            adam.update(&mut m, &grads);
+            adam.step(&mut m, &grads).unwrap();
         }
         let (after, _) = loss_of(&m, x_eval, t_eval);
         // guessing the centre scores ≈ 0.39 (the variance of the normalised coordinates)

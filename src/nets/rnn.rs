@@ -373,4 +373,5 @@ impl<T: Real> Module<T> for Rnn<T> {
 }
 
 #[cfg(test)]
-pub(crate) mod tests;
+#[cfg(test)]
+mod tests;

@@ -1,42 +1,9 @@
-//! Tests of the recurrent layers, and a small Adam that the learning tests of `nets` share.
+//! Tests of the recurrent layers.
 
 use super::*;
 use crate::nets::gradcheck::{check_module, sample};
-use crate::nets::module::{Grads, ParamId};
-use crate::nets::{Linear, Tensor};
+use crate::nets::{Linear, OptimKind, Optimizer, ParamGroup, Tensor};
 use rand::{Rng, SeedableRng};
-use std::collections::HashMap;
-
-/// A plain Adam for the learning tests (no optimizer module exists at this layer yet).
-pub(crate) struct Adam {
-    lr: f64,
-    t: i32,
-    moments: HashMap<ParamId, (Vec<f64>, Vec<f64>)>,
-}
-
-impl Adam {
-    pub(crate) fn new(lr: f64) -> Self {
-        Adam { lr, t: 0, moments: HashMap::new() }
-    }
-    /// Starts a new iteration (advances the bias-correction counter).
-    pub(crate) fn tick(&mut self) {
-        self.t += 1;
-    }
-    pub(crate) fn update<T: Real, M: Module<T>>(&mut self, m: &mut M, grads: &Grads<T>) {
-        let (b1, b2, t) = (0.9f64, 0.999f64, self.t);
-        m.visit_mut("", &mut |_, p| {
-            let Some(g) = grads.param(p) else { return };
-            let (mo, v) = self.moments.entry(p.id()).or_insert_with(|| (vec![0.0; g.len()], vec![0.0; g.len()]));
-            for (i, w) in p.value.data_mut().iter_mut().enumerate() {
-                let gi = g.data()[i].to_f64();
-                mo[i] = b1 * mo[i] + (1.0 - b1) * gi;
-                v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
-                let (mh, vh) = (mo[i] / (1.0 - b1.powi(t)), v[i] / (1.0 - b2.powi(t)));
-                *w -= T::from_f64(self.lr * mh / (vh.sqrt() + 1e-8));
-            }
-        });
-    }
-}
 
 fn rnn<T: Real>(kind: RnnKind, input: usize, hidden: usize, layers: usize, seed: u64) -> Rnn<T> {
     Rnn::with_layers(kind, input, hidden, layers, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed)).unwrap()
@@ -262,7 +229,8 @@ fn learns_a_two_step_delay() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
         let mut m: Rnn<f32> = Rnn::new(kind, 1, hidden, &mut rng).unwrap();
         let mut head: Linear<f32> = Linear::new(hidden, 1, true, &mut rng);
-        let mut adam = Adam::new(1e-2);
+        let adam = || Optimizer::<f32>::new(OptimKind::adam(), ParamGroup::new("all", 1e-2)).unwrap();
+        let (mut opt_rnn, mut opt_head) = (adam(), adam());
         let loss_of = |m: &Rnn<f32>, head: &Linear<f32>, rng: &mut rand_chacha::ChaCha8Rng| {
             let x: Vec<f32> = (0..steps * b).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
             let target = Tensor::new(&[(steps - delay) * b, 1], x[..(steps - delay) * b].to_vec()).unwrap();
@@ -280,9 +248,8 @@ fn learns_a_two_step_delay() {
         let mut last = f32::INFINITY;
         for it in 0..400 {
             let (loss, grads) = loss_of(&m, &head, &mut rng);
-            adam.tick();
-            adam.update(&mut m, &grads);
-            adam.update(&mut head, &grads);
+            opt_rnn.step(&mut m, &grads).unwrap();
+            opt_head.step(&mut head, &grads).unwrap();
             if it >= 390 {
                 last = last.min(loss);
             }
