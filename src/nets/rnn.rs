@@ -373,5 +373,4 @@ impl<T: Real> Module<T> for Rnn<T> {
 }
 
 #[cfg(test)]
-#[cfg(test)]
 mod tests;
