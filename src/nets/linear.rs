@@ -48,10 +48,14 @@ impl Activation {
     /// Applies the activation in place, with the same arithmetic as the tape op.
     pub fn apply_inplace<T: Real>(self, x: &mut [T]) {
         if let Some(k) = self.kind::<T>() {
-            simd(
+            crate::nets::ops::elementwise::with_kind!(k, K, p => simd(
                 #[inline(always)]
-                || x.iter_mut().for_each(|v| *v = k.f(*v)),
-            )
+                move || {
+                    for i in 0..x.len() {
+                        x[i] = crate::nets::ops::elementwise::f_k::<T, K>(p, x[i]);
+                    }
+                },
+            ))
         }
     }
 }
@@ -90,6 +94,14 @@ impl<T: Real> Linear<T> {
     /// Inference on plain storage: `x [rows, in]` into `out [rows, out]`; no allocation.
     pub fn infer_into(&self, x: &[T], rows: usize, out: &mut [T]) {
         let (k, n) = (self.in_features(), self.out_features());
+        if rows == 1 {
+            // matrix–vector product, then the bias (no temporary)
+            T::gemv_rows(x, self.weight.value.data(), n, k, out);
+            if let Some(b) = &self.bias {
+                out[..n].iter_mut().zip(b.value.data()).for_each(|(o, &b)| *o += b);
+            }
+            return;
+        }
         let beta = match &self.bias {
             Some(b) => {
                 for r in out[..rows * n].chunks_exact_mut(n) {

@@ -61,6 +61,13 @@ pub trait Real:
         }
         s
     }
+    /// `out[j] = Σ_i x[i]·w[j·k + i]` for `j < n`: a matrix–vector product with `w` stored
+    /// `[n, k]` (a Linear weight). `f32` has an AVX-512 kernel working on 8 rows at once.
+    fn gemv_rows(x: &[Self], w: &[Self], n: usize, k: usize, out: &mut [Self]) {
+        for j in 0..n {
+            out[j] = Self::dot(&x[..k], &w[j * k..(j + 1) * k]);
+        }
+    }
     /// `C ← α·op(A)·op(B) + β·C` on raw strided row-major storage.
     ///
     /// # Safety
@@ -138,6 +145,9 @@ macro_rules! impl_real {
             fn dot(a: &[Self], b: &[Self]) -> Self {
                 $dot(a, b)
             }
+            fn gemv_rows(x: &[Self], w: &[Self], n: usize, k: usize, out: &mut [Self]) {
+                gemv_rows_impl(x, w, n, k, out)
+            }
             unsafe fn gemm(
                 m: usize,
                 k: usize,
@@ -158,6 +168,83 @@ macro_rules! impl_real {
             }
         }
     };
+}
+
+trait GemvRows: Sized {
+    fn run(x: &[Self], w: &[Self], n: usize, k: usize, out: &mut [Self]);
+}
+impl GemvRows for f64 {
+    fn run(x: &[f64], w: &[f64], n: usize, k: usize, out: &mut [f64]) {
+        for j in 0..n {
+            out[j] = dot_generic(&x[..k], &w[j * k..(j + 1) * k]);
+        }
+    }
+}
+impl GemvRows for f32 {
+    fn run(x: &[f32], w: &[f32], n: usize, k: usize, out: &mut [f32]) {
+        assert!(x.len() >= k && w.len() >= n * k && out.len() >= n, "gemv_rows: operand sizes");
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: feature detected; sizes checked above.
+            unsafe { gemv_rows_f32_avx512(x, w, n, k, out) };
+            return;
+        }
+        for j in 0..n {
+            out[j] = dot_f32(&x[..k], &w[j * k..(j + 1) * k]);
+        }
+    }
+}
+fn gemv_rows_impl<T: GemvRows>(x: &[T], w: &[T], n: usize, k: usize, out: &mut [T]) {
+    T::run(x, w, n, k, out)
+}
+
+/// Eight output rows at a time, so that eight independent FMA chains hide the latency and
+/// each chunk of `x` is loaded once for eight rows.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn gemv_rows_f32_avx512(x: &[f32], w: &[f32], n: usize, k: usize, out: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let full = k / 16 * 16;
+    let tail_mask: __mmask16 = ((1u32 << (k - full)) - 1) as __mmask16;
+    let (px, pw) = (x.as_ptr(), w.as_ptr());
+    let mut j = 0;
+    // SAFETY (all loads): rows j..j+8 < n, columns < k; masked loads stay inside the row.
+    unsafe {
+        while j + 8 <= n {
+            let mut acc = [_mm512_setzero_ps(); 8];
+            let mut i = 0;
+            while i < full {
+                let xv = _mm512_loadu_ps(px.add(i));
+                for (r, a) in acc.iter_mut().enumerate() {
+                    *a = _mm512_fmadd_ps(xv, _mm512_loadu_ps(pw.add((j + r) * k + i)), *a);
+                }
+                i += 16;
+            }
+            if tail_mask != 0 {
+                let xv = _mm512_maskz_loadu_ps(tail_mask, px.add(full));
+                for (r, a) in acc.iter_mut().enumerate() {
+                    *a = _mm512_fmadd_ps(xv, _mm512_maskz_loadu_ps(tail_mask, pw.add((j + r) * k + full)), *a);
+                }
+            }
+            for (r, a) in acc.iter().enumerate() {
+                out[j + r] = _mm512_reduce_add_ps(*a);
+            }
+            j += 8;
+        }
+        while j < n {
+            let mut a = _mm512_setzero_ps();
+            let mut i = 0;
+            while i < full {
+                a = _mm512_fmadd_ps(_mm512_loadu_ps(px.add(i)), _mm512_loadu_ps(pw.add(j * k + i)), a);
+                i += 16;
+            }
+            if tail_mask != 0 {
+                a = _mm512_fmadd_ps(_mm512_maskz_loadu_ps(tail_mask, px.add(full)), _mm512_maskz_loadu_ps(tail_mask, pw.add(j * k + full)), a);
+            }
+            out[j] = _mm512_reduce_add_ps(a);
+            j += 1;
+        }
+    }
 }
 
 fn dot_generic(a: &[f64], b: &[f64]) -> f64 {

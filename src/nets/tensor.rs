@@ -204,9 +204,14 @@ pub fn gemm_into<T: Real>(m: usize, k: usize, n: usize, alpha: T, a: &[T], ta: b
 #[allow(clippy::too_many_arguments)]
 fn gemv<T: Real>(k: usize, n: usize, alpha: T, x: &[T], b: &[T], tb: bool, beta: T, y: &mut [T]) {
     if tb {
+        if alpha == T::ONE && beta == T::ZERO {
+            T::gemv_rows(x, b, n, k, y);
+            return;
+        }
+        let mut tmp = vec![T::ZERO; n];
+        T::gemv_rows(x, b, n, k, &mut tmp);
         for j in 0..n {
-            let d = T::dot(&x[..k], &b[j * k..(j + 1) * k]);
-            y[j] = alpha * d + if beta == T::ZERO { T::ZERO } else { beta * y[j] };
+            y[j] = alpha * tmp[j] + if beta == T::ZERO { T::ZERO } else { beta * y[j] };
         }
         return;
     }
