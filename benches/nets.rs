@@ -2,7 +2,7 @@
 //! Single-threaded unless the line says otherwise.
 
 use legged_rl::nets::tensor::gemm_into;
-use legged_rl::nets::{Mlp, MlpConfig, MlpScratch, Module, OptimKind, Optimizer, ParamGroup, Tape, Tensor};
+use legged_rl::nets::{ConvEncoder, ConvEncoderConfig, Mlp, MlpConfig, MlpScratch, Module, OptimKind, Optimizer, ParamGroup, Rnn, RnnKind, Tape, Tensor};
 use rand::SeedableRng;
 use std::time::Instant;
 
@@ -74,5 +74,35 @@ fn main() {
         }
     });
     line("mlp_infer_b1_us", s * 1e6 / 1000.0, "us", &format!(", \"params\": {}", mlp.num_params()));
+    }
+
+    if wanted("lstm_step_ms") {
+        // one LSTM step, hidden 256, batch 4096, input 48: forward + backward
+        let lstm: Rnn<f32> = Rnn::new(RnnKind::Lstm, 48, 256, &mut rng).unwrap();
+        let state0 = lstm.zero_state(4096);
+        let mut tape = Tape::new();
+        let s = median_secs(2, 9, || {
+            tape.clear();
+            let xv = tape.constant(x.clone());
+            let st = tape.constant(state0.clone());
+            let (h, _) = lstm.step(&mut tape, xv, st).unwrap();
+            let l = tape.mean(h);
+            std::hint::black_box(tape.backward(l).unwrap());
+        });
+        line("lstm_step_ms", s * 1e3, "ms", ", \"hidden\": 256, \"batch\": 4096, \"input\": 48, \"includes\": \"forward+backward\"");
+    }
+    if wanted("conv_encoder_ms") {
+        // 64 depth images 64×48 → conv 5×5/2 → conv 3×3/2 → MLP → 32, forward + backward
+        let enc: ConvEncoder<f32> = ConvEncoder::new(ConvEncoderConfig::default(), &mut rng).unwrap();
+        let imgs: Tensor<f32> = Tensor::from_fn(&[64, 1, 48, 64], |i| ((i * 13 % 101) as f32) / 101.0);
+        let mut tape = Tape::new();
+        let s = median_secs(2, 9, || {
+            tape.clear();
+            let xv = tape.constant(imgs.clone());
+            let z = enc.forward(&mut tape, xv).unwrap();
+            let l = tape.mean(z);
+            std::hint::black_box(tape.backward(l).unwrap());
+        });
+        line("conv_encoder_ms", s * 1e3, "ms", ", \"images\": \"64x1x48x64\", \"includes\": \"forward+backward\"");
     }
 }
