@@ -17,6 +17,7 @@
 pub mod envs;
 pub mod error;
 pub mod nets;
+pub mod sim;
 
 pub use error::{Error, Result};
 pub use nets::{Tape, Tensor, Var};

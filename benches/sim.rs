@@ -1,0 +1,133 @@
+//! Physics throughput of one quadruped on one thread, and the configuration comparison of
+//! `docs/physics.md`.
+//!
+//! `cargo bench --bench sim` prints one JSON object per line (default configuration).
+//! `cargo bench --bench sim -- --compare` prints the markdown table of configurations
+//! (throughput and the 30 s stand test of each).
+
+use std::time::Instant;
+
+use legged_rl::sim::{JointModel, MotorModel, QuadrupedSim, SimConfig};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+struct Stand {
+    z2: f32,
+    dz: f32,
+    min_up: f32,
+    drift: f32,
+    failed: bool,
+}
+
+/// Stand 30 s at the default pose: height range relative to t = 2 s, min up_z, max |q − q0| after 2 s.
+fn stand(cfg: &SimConfig, seconds: f32) -> Stand {
+    let mut sim = QuadrupedSim::new(cfg.clone(), 0).expect("sim");
+    let q0 = sim.default_pose();
+    let steps = (seconds / (cfg.dt * cfg.decimation as f32)).round() as usize;
+    let two = (2.0 / (cfg.dt * cfg.decimation as f32)).round() as usize;
+    let mut r = Stand { z2: 0.0, dz: 0.0, min_up: 1.0, drift: 0.0, failed: false };
+    for k in 0..steps {
+        if sim.step(&q0) != &legged_rl::sim::SimStatus::Ok {
+            r.failed = true;
+            break;
+        }
+        let b = sim.base_state();
+        if k + 1 == two {
+            r.z2 = b.position.z;
+        }
+        if k + 1 >= two {
+            r.dz = r.dz.max((b.position.z - r.z2).abs());
+            r.min_up = r.min_up.min((b.orientation * legged_rl::sim::world_up()).z);
+            let q = sim.joint_pos();
+            for i in 0..12 {
+                r.drift = r.drift.max((q[i] - q0[i]).abs());
+            }
+        }
+    }
+    r
+}
+
+/// Physics steps per wall second: `standing` holds the default pose, otherwise random targets.
+fn throughput(cfg: &SimConfig, standing: bool, seconds: f32) -> f64 {
+    let mut sim = QuadrupedSim::new(cfg.clone(), 0).expect("sim");
+    let q0 = sim.default_pose();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let policy_steps = (seconds / (cfg.dt * cfg.decimation as f32)) as usize;
+    for _ in 0..50 {
+        sim.step(&q0);
+    }
+    let mut n = 0usize;
+    let t = Instant::now();
+    for k in 0..policy_steps {
+        let mut target = q0;
+        if !standing {
+            for q in target.iter_mut() {
+                *q += 0.25 * rng.random_range(-1.0f32..1.0);
+            }
+        }
+        if sim.step(&target) != &legged_rl::sim::SimStatus::Ok || (k % 500 == 499 && !standing) {
+            let z = sim.standing_height(&q0);
+            sim.reset(legged_rl::sim::BaseState::at(legged_rl::sim::Vec3::new(0.0, 0.0, z)), &q0, &[0.0; 12]);
+        }
+        n += cfg.decimation;
+    }
+    n as f64 / t.elapsed().as_secs_f64()
+}
+
+fn configs() -> Vec<(String, SimConfig)> {
+    let mut out = Vec::new();
+    let base = SimConfig::default();
+    for (jm, name) in [(JointModel::Impulse, "impulse"), (JointModel::Multibody, "multibody")] {
+        for mm in [MotorModel::Explicit, MotorModel::ImplicitMotor] {
+            for it in [1usize, 2, 4, 8] {
+                if jm == JointModel::Multibody && it == 8 {
+                    continue;
+                }
+                let mut c = base.clone();
+                c.joint_model = jm;
+                c.motor_model = mm;
+                c.solver_iterations = it;
+                let m = if mm == MotorModel::Explicit { "explicit PD" } else { "implicit motor" };
+                out.push((format!("{name}, {m}, {it} it, dt 5 ms"), c));
+            }
+        }
+    }
+    out
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if args.iter().any(|a| a == "--compare") {
+        println!("| configuration | physics steps/s (stand) | steps/s (random targets) | realtime × | stand 30 s | height drift | min up_z | joint drift |");
+        println!("|---|---|---|---|---|---|---|---|");
+        let filter = args.iter().position(|a| a == "--only").map(|i| args[i + 1].clone());
+        for (name, cfg) in configs() {
+            if let Some(f) = &filter {
+                if !name.contains(f.as_str()) {
+                    continue;
+                }
+            }
+            let sps = throughput(&cfg, true, 10.0);
+            let spr = throughput(&cfg, false, 10.0);
+            let s = stand(&cfg, 30.0);
+            let pass = !s.failed && s.dz < 0.02 && s.min_up > 0.9 && s.drift < 0.05;
+            println!(
+                "| {name} | {sps:.0} | {spr:.0} | {:.0} | {} | {:.1} mm | {:.4} | {:.3} rad |",
+                sps * cfg.dt as f64,
+                if pass { "pass" } else { "FAIL" },
+                s.dz * 1000.0,
+                s.min_up,
+                s.drift
+            );
+        }
+        return;
+    }
+    let cfg = SimConfig::default();
+    let sps = throughput(&cfg, true, 20.0);
+    let spr = throughput(&cfg, false, 20.0);
+    let desc = format!("{:?}/{:?}/{} it/dt {}", cfg.joint_model, cfg.motor_model, cfg.solver_iterations, cfg.dt);
+    println!("{{\"bench\": \"sim/physics_steps_per_s/stand\", \"value\": {sps:.0}, \"unit\": \"steps/s\", \"threads\": 1, \"config\": \"{desc}\"}}");
+    println!("{{\"bench\": \"sim/physics_steps_per_s/random_targets\", \"value\": {spr:.0}, \"unit\": \"steps/s\", \"threads\": 1, \"config\": \"{desc}\"}}");
+    println!("{{\"bench\": \"sim/realtime_factor/stand\", \"value\": {:.1}, \"unit\": \"x\", \"threads\": 1, \"config\": \"{desc}\"}}", sps * cfg.dt as f64);
+    println!("{{\"bench\": \"sim/realtime_factor/random_targets\", \"value\": {:.1}, \"unit\": \"x\", \"threads\": 1, \"config\": \"{desc}\"}}", spr * cfg.dt as f64);
+}

@@ -1,0 +1,269 @@
+//! A legged robot loaded from URDF: the joint table (order, limits, gains, torque limits,
+//! default pose), the kinematic tree, forward kinematics and analytic leg IK.
+//!
+//! Frames: the base link frame, x forward, y left, z up. Joint order is the order of
+//! [`RobotConfig::joints`]; for the Go2 that is FR, FL, RR, RL × hip, thigh, calf.
+
+use std::path::{Path, PathBuf};
+
+use rapier3d::glamx::DVec3;
+use rapier3d_urdf::urdf_rs;
+use serde::{Deserialize, Serialize};
+
+use super::kinematics::{Frame, JointKind, KinematicTree, LegGeometry};
+use crate::error::{Error, Result};
+
+/// Which URDF elements make up the robot and how its joints are driven.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default)]
+pub struct RobotConfig {
+    /// URDF file. Relative paths are resolved against the crate root (`CARGO_MANIFEST_DIR`)
+    /// when they do not exist relative to the working directory.
+    pub urdf: PathBuf,
+    /// Actuated joints, in the order used by every array of the sim (targets, torques, q, q̇).
+    pub joints: Vec<String>,
+    /// Foot frames (URDF links), one per leg, in leg order.
+    pub feet: Vec<String>,
+    /// Default (standing) joint positions, rad, in joint order.
+    pub default_pose: Vec<f32>,
+    /// Proportional gain per joint, N·m/rad (one value → all joints).
+    pub kp: Vec<f32>,
+    /// Derivative gain per joint, N·m·s/rad (one value → all joints).
+    pub kd: Vec<f32>,
+    /// Torque limit per joint, N·m; empty → the URDF `limit.effort` of each joint.
+    pub torque_limits: Vec<f32>,
+}
+
+/// Go2 leg names, in leg order.
+pub const GO2_LEGS: [&str; 4] = ["FR", "FL", "RR", "RL"];
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        let mut joints = Vec::new();
+        let mut pose = Vec::new();
+        for leg in GO2_LEGS {
+            for part in ["hip", "thigh", "calf"] {
+                joints.push(format!("{leg}_{part}_joint"));
+            }
+            let left = leg.ends_with('L');
+            let front = leg.starts_with('F');
+            pose.extend([if left { 0.1 } else { -0.1 }, if front { 0.8 } else { 1.0 }, -1.5]);
+        }
+        RobotConfig {
+            urdf: PathBuf::from("assets/robots/go2/go2.urdf"),
+            joints,
+            feet: GO2_LEGS.iter().map(|l| format!("{l}_foot")).collect(),
+            default_pose: pose,
+            kp: vec![25.0],
+            kd: vec![0.5],
+            torque_limits: Vec::new(),
+        }
+    }
+}
+
+/// One actuated joint of the joint table.
+#[derive(Clone, Debug)]
+pub struct JointInfo {
+    /// URDF name.
+    pub name: String,
+    /// Index in [`KinematicTree::joints`].
+    pub tree_index: usize,
+    /// Position limits `[lower, upper]`, rad.
+    pub limits: [f32; 2],
+    /// Velocity limit from the URDF, rad/s.
+    pub velocity_limit: f32,
+    /// Torque limit, N·m.
+    pub torque_limit: f32,
+    /// Proportional gain, N·m/rad.
+    pub kp: f32,
+    /// Derivative gain, N·m·s/rad.
+    pub kd: f32,
+    /// Default (standing) position, rad.
+    pub default: f32,
+}
+
+/// A URDF-loaded robot: the parsed URDF, its kinematic tree, the joint table and the legs.
+#[derive(Clone, Debug)]
+pub struct Robot {
+    /// The file it came from (resolved).
+    pub path: PathBuf,
+    /// The parsed URDF (as the rapier loader sees it).
+    pub urdf: urdf_rs::Robot,
+    /// The link/joint tree used for kinematics.
+    pub tree: KinematicTree,
+    /// Actuated joints, in sim order.
+    pub joints: Vec<JointInfo>,
+    /// Foot link indices in the tree, in leg order.
+    pub feet: Vec<usize>,
+    /// Analytic IK geometry per leg (present when the robot has three joints per foot
+    /// arranged hip(x)–thigh(y)–calf(y)); `None` otherwise.
+    pub legs: Option<Vec<LegGeometry>>,
+    /// Total mass from the URDF inertials, kg.
+    pub total_mass: f64,
+}
+
+/// Resolves `path` against the working directory, then against the crate root.
+pub fn resolve_path(path: &Path) -> PathBuf {
+    if path.is_absolute() || path.exists() {
+        return path.to_path_buf();
+    }
+    let alt = Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
+    if alt.exists() { alt } else { path.to_path_buf() }
+}
+
+impl Robot {
+    /// Loads the URDF named by `cfg.urdf` and builds the joint table.
+    pub fn load(cfg: &RobotConfig) -> Result<Robot> {
+        let path = resolve_path(&cfg.urdf);
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        Robot::from_urdf_str(&text, &path, cfg)
+    }
+
+    /// Parses URDF `text` (reported as coming from `path`) and builds the joint table.
+    /// Errors name the file and the element at fault: XML that does not parse, missing or
+    /// duplicate links and joints, unsupported geometry (meshes) or joint types, a configured
+    /// joint or foot that the URDF lacks, gain vectors of the wrong length.
+    pub fn from_urdf_str(text: &str, path: &Path, cfg: &RobotConfig) -> Result<Robot> {
+        let fmt = |location: String, msg: String| Error::Format { path: path.to_path_buf(), location, msg };
+        let urdf = urdf_rs::read_from_string(text).map_err(|e| fmt("XML".into(), format!("not a valid URDF: {e}")))?;
+        for link in &urdf.links {
+            for (k, c) in link.collision.iter().enumerate() {
+                if let urdf_rs::Geometry::Mesh { filename, .. } = &c.geometry {
+                    return Err(fmt(
+                        format!("link `{}`, collision {k}", link.name),
+                        format!("mesh geometry `{filename}` is not supported; use box, cylinder, capsule or sphere"),
+                    ));
+                }
+            }
+            let i = &link.inertial;
+            let m = i.mass.value;
+            if !(m.is_finite() && m >= 0.0) {
+                return Err(fmt(format!("link `{}`, inertial", link.name), format!("invalid mass {m}")));
+            }
+        }
+        let tree = KinematicTree::from_urdf(&urdf, path)?;
+        let n = cfg.joints.len();
+        let per_joint = |v: &[f32], field: &str| -> Result<Vec<f32>> {
+            match v.len() {
+                1 => Ok(vec![v[0]; n]),
+                l if l == n => Ok(v.to_vec()),
+                0 if field == "torque_limits" => Ok(Vec::new()),
+                l => Err(Error::Config { field: format!("robot.{field}"), msg: format!("{l} values for {n} joints") }),
+            }
+        };
+        let kp = per_joint(&cfg.kp, "kp")?;
+        let kd = per_joint(&cfg.kd, "kd")?;
+        let tl = per_joint(&cfg.torque_limits, "torque_limits")?;
+        if cfg.default_pose.len() != n {
+            return Err(Error::Config {
+                field: "robot.default_pose".into(),
+                msg: format!("{} values for {n} joints", cfg.default_pose.len()),
+            });
+        }
+        let mut joints = Vec::with_capacity(n);
+        for (k, name) in cfg.joints.iter().enumerate() {
+            let ti = tree.joint(name).ok_or_else(|| fmt(format!("joint `{name}`"), "no such joint in the URDF".into()))?;
+            let tj = &tree.joints[ti];
+            if !matches!(tj.kind, JointKind::Revolute | JointKind::Continuous) {
+                return Err(fmt(format!("joint `{name}`"), format!("actuated joints must be revolute, found {:?}", tj.kind)));
+            }
+            let torque_limit = if tl.is_empty() { tj.effort as f32 } else { tl[k] };
+            if !(torque_limit > 0.0) {
+                return Err(fmt(format!("joint `{name}`"), format!("torque limit {torque_limit} must be > 0 (set limit effort)")));
+            }
+            joints.push(JointInfo {
+                name: name.clone(),
+                tree_index: ti,
+                limits: [tj.limits[0] as f32, tj.limits[1] as f32],
+                velocity_limit: tj.velocity as f32,
+                torque_limit,
+                kp: kp[k],
+                kd: kd[k],
+                default: cfg.default_pose[k],
+            });
+        }
+        let mut feet = Vec::new();
+        for f in &cfg.feet {
+            feet.push(tree.link(f).ok_or_else(|| fmt(format!("link `{f}`"), "foot link not found in the URDF".into()))?);
+        }
+        let legs = if n == 3 * feet.len() && !feet.is_empty() {
+            let mut legs = Vec::new();
+            for (l, &foot) in feet.iter().enumerate() {
+                let js = [joints[3 * l].tree_index, joints[3 * l + 1].tree_index, joints[3 * l + 2].tree_index];
+                match LegGeometry::from_tree(&tree, js, foot, path) {
+                    Ok(g) => legs.push(g),
+                    Err(_) => return Ok(Robot::finish(path, urdf, tree, joints, feet, None)),
+                }
+            }
+            Some(legs)
+        } else {
+            None
+        };
+        Ok(Robot::finish(path, urdf, tree, joints, feet, legs))
+    }
+
+    fn finish(
+        path: &Path,
+        urdf: urdf_rs::Robot,
+        tree: KinematicTree,
+        joints: Vec<JointInfo>,
+        feet: Vec<usize>,
+        legs: Option<Vec<LegGeometry>>,
+    ) -> Robot {
+        let total_mass = urdf.links.iter().map(|l| l.inertial.mass.value).sum();
+        Robot { path: path.to_path_buf(), urdf, tree, joints, feet, legs, total_mass }
+    }
+
+    /// Number of actuated joints.
+    pub fn num_joints(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// Default joint positions, rad, in joint order.
+    pub fn default_pose(&self) -> Vec<f32> {
+        self.joints.iter().map(|j| j.default).collect()
+    }
+
+    /// Expands actuated joint positions (joint order, rad) to one displacement per tree joint.
+    pub fn tree_positions(&self, q: &[f32]) -> Vec<f64> {
+        let mut full = vec![0.0; self.tree.joints.len()];
+        for (j, &v) in self.joints.iter().zip(q) {
+            full[j.tree_index] = v as f64;
+        }
+        full
+    }
+
+    /// Pose of every URDF link in the base frame for actuated positions `q` (rad).
+    pub fn link_frames(&self, q: &[f32]) -> Vec<Frame> {
+        self.tree.link_frames(&self.tree_positions(q))
+    }
+
+    /// Foot positions in the base frame, m, for joint positions `q` (rad, joint order), computed
+    /// from the URDF joint tree. Shape: one `[x, y, z]` per foot.
+    pub fn feet_positions(&self, q: &[f32]) -> Vec<[f32; 3]> {
+        let frames = self.link_frames(q);
+        self.feet.iter().map(|&f| frames[f].pos.as_vec3().to_array()).collect()
+    }
+
+    /// Joint angles `[hip, thigh, calf]` (rad) that put foot `leg` at `target` (base frame, m).
+    /// Needs the hip(x)–thigh(y)–calf(y) structure; errors when it is missing, when the target
+    /// is out of reach, or when no solution fits the joint limits.
+    pub fn leg_ik(&self, leg: usize, target: [f32; 3]) -> Result<[f32; 3]> {
+        let legs = self.legs.as_ref().ok_or_else(|| {
+            Error::Unsupported(format!("{}: leg IK needs three joints per foot (hip x, thigh y, calf y)", self.path.display()))
+        })?;
+        let g = legs.get(leg).ok_or_else(|| Error::invalid("leg IK", format!("leg {leg} of {}", legs.len())))?;
+        let name = self.tree.links[self.feet[leg]].clone();
+        let q = g.ik(DVec3::new(target[0] as f64, target[1] as f64, target[2] as f64), &name)?;
+        Ok([q[0] as f32, q[1] as f32, q[2] as f32])
+    }
+
+    /// IK for all legs at once: foot targets in the base frame (one per leg) → joint positions.
+    pub fn ik(&self, targets: &[[f32; 3]]) -> Result<Vec<f32>> {
+        let mut q = Vec::with_capacity(3 * targets.len());
+        for (l, t) in targets.iter().enumerate() {
+            q.extend(self.leg_ik(l, *t)?);
+        }
+        Ok(q)
+    }
+}

@@ -1,0 +1,207 @@
+//! What the robot can sense: IMU-style base velocities and projected gravity (base frame),
+//! joint encoders, foot contact forces and states from the narrow phase, feet positions,
+//! and terrain heights on a grid around the base (from [`super::Terrain::height`]).
+//! Optional uniform noise per sensor, drawn from the sim's seeded stream.
+
+use rand::Rng;
+use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::world::{BaseState, QuadrupedSim};
+use super::{NUM_FEET, NUM_JOINTS};
+
+/// Half-widths of uniform noise added to each reading (0 = exact). Units as the reading.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SensorNoise {
+    /// Base linear velocity, m/s.
+    pub lin_vel: f32,
+    /// Base angular velocity, rad/s.
+    pub ang_vel: f32,
+    /// Projected gravity (unit vector components).
+    pub gravity: f32,
+    /// Joint positions, rad.
+    pub joint_pos: f32,
+    /// Joint velocities, rad/s.
+    pub joint_vel: f32,
+    /// Terrain heights, m.
+    pub height: f32,
+}
+
+/// One reading of every sensor. Frames: "base" = the base link frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SensorReadings {
+    /// Base linear velocity in the base frame, m/s.
+    pub lin_vel: [f32; 3],
+    /// Base angular velocity in the base frame, rad/s.
+    pub ang_vel: [f32; 3],
+    /// Unit gravity direction in the base frame (`[0, 0, −1]` when level).
+    pub projected_gravity: [f32; 3],
+    /// Joint positions, rad.
+    pub joint_pos: [f32; NUM_JOINTS],
+    /// Joint velocities, rad/s.
+    pub joint_vel: [f32; NUM_JOINTS],
+    /// Normal contact force magnitude per foot, N.
+    pub foot_forces: [f32; NUM_FEET],
+    /// Foot in contact (force above [`super::SimConfig::contact_threshold`]).
+    pub foot_contacts: [bool; NUM_FEET],
+}
+
+impl QuadrupedSim {
+    /// Base state (world frame; velocity of the base link origin).
+    pub fn base_state(&self) -> BaseState {
+        let b = &self.state.bodies[self.base];
+        let pos = b.translation();
+        BaseState { position: pos, orientation: *b.rotation(), lin_vel: b.velocity_at_point(pos), ang_vel: b.angvel() }
+    }
+
+    /// Base linear velocity in the base frame, m/s.
+    pub fn base_lin_vel(&self) -> Vector {
+        let s = self.base_state();
+        s.orientation.inverse() * s.lin_vel
+    }
+
+    /// Base angular velocity in the base frame, rad/s.
+    pub fn base_ang_vel(&self) -> Vector {
+        let s = self.base_state();
+        s.orientation.inverse() * s.ang_vel
+    }
+
+    /// Gravity direction (unit) in the base frame.
+    pub fn projected_gravity(&self) -> Vector {
+        self.state.bodies[self.base].rotation().inverse() * Vector::new(0.0, 0.0, -1.0)
+    }
+
+    /// Joint positions, rad (as of the end of the last step).
+    pub fn joint_pos(&self) -> &[f32; NUM_JOINTS] {
+        &self.q
+    }
+
+    /// Joint velocities, rad/s.
+    pub fn joint_vel(&self) -> &[f32; NUM_JOINTS] {
+        &self.qd
+    }
+
+    /// Normal contact force magnitude per foot, N: the normal impulses of every contact pair of
+    /// the foot collider in the last physics step, divided by dt.
+    pub fn foot_forces(&self) -> [f32; NUM_FEET] {
+        let mut out = [0.0; NUM_FEET];
+        for (f, &c) in self.foot_colliders.iter().enumerate() {
+            out[f] = self.collider_force(c);
+        }
+        out
+    }
+
+    fn collider_force(&self, c: ColliderHandle) -> f32 {
+        let mut imp = 0.0;
+        for pair in self.state.narrow_phase.contact_pairs_with(c) {
+            if pair.has_any_active_contact() {
+                imp += pair.total_impulse_magnitude();
+            }
+        }
+        imp / self.cfg.dt
+    }
+
+    /// Feet in contact (normal force above the threshold).
+    pub fn foot_contacts(&self) -> [bool; NUM_FEET] {
+        self.foot_forces().map(|f| f > self.cfg.contact_threshold)
+    }
+
+    /// Whether any base (trunk) collider touches anything: a termination contact.
+    pub fn base_contact(&self) -> bool {
+        self.base_colliders.iter().any(|&c| self.collider_force(c) > self.cfg.contact_threshold)
+    }
+
+    /// Whether any non-foot collider of a link other than the base touches the ground (thighs,
+    /// calves): the "undesired contacts" of legged_gym.
+    pub fn leg_contact(&self) -> bool {
+        self.bodies.iter().filter(|&&b| b != self.base).any(|&b| {
+            self.state.bodies[b]
+                .colliders()
+                .iter()
+                .filter(|c| !self.foot_colliders.contains(c))
+                .any(|&c| self.collider_force(c) > self.cfg.contact_threshold)
+        })
+    }
+
+    /// Foot positions in the world frame, m: the foot frames of the URDF (from the simulated
+    /// calf poses, so they include any joint drift).
+    pub fn feet_pos_world(&self) -> [Vector; NUM_FEET] {
+        let frames0 = &self.robot.tree;
+        let mut out = [Vector::ZERO; NUM_FEET];
+        for (f, &c) in self.foot_colliders.iter().enumerate() {
+            let _ = frames0;
+            out[f] = self.state.colliders[c].position().translation;
+        }
+        out
+    }
+
+    /// Foot positions in the base frame, m (forward kinematics of the measured joint angles).
+    pub fn feet_pos_base(&self) -> [Vector; NUM_FEET] {
+        let p = self.robot.feet_positions(&self.q);
+        [0, 1, 2, 3].map(|i| Vector::from_array(p[i]))
+    }
+
+    /// Terrain heights (m, world z) at a grid of points around the base: `nx × ny` points with
+    /// spacing `step` (m) centred on the base, the grid aligned with the base yaw; x-major
+    /// order (index `i·ny + j`, `i` along the heading). Returned relative to the world, not
+    /// the base; subtract the base height for a legged_gym-style scan.
+    pub fn height_scan(&self, nx: usize, ny: usize, step: f32) -> Vec<f32> {
+        let s = self.base_state();
+        let fwd = s.orientation * Vector::X;
+        let yaw = fwd.y.atan2(fwd.x);
+        let (sy, cy) = yaw.sin_cos();
+        let mut out = Vec::with_capacity(nx * ny);
+        for i in 0..nx {
+            for j in 0..ny {
+                let x = (i as f32 - (nx as f32 - 1.0) / 2.0) * step;
+                let y = (j as f32 - (ny as f32 - 1.0) / 2.0) * step;
+                let wx = s.position.x + cy * x - sy * y;
+                let wy = s.position.y + sy * x + cy * y;
+                out.push(self.cfg.terrain.height(wx, wy));
+            }
+        }
+        out
+    }
+
+    /// Reads every proprioceptive sensor, adding the configured noise (advances the noise
+    /// stream only when some noise is non-zero).
+    pub fn read_sensors(&mut self) -> SensorReadings {
+        let mut r = SensorReadings {
+            lin_vel: self.base_lin_vel().to_array(),
+            ang_vel: self.base_ang_vel().to_array(),
+            projected_gravity: self.projected_gravity().to_array(),
+            joint_pos: self.q,
+            joint_vel: self.qd,
+            foot_forces: self.foot_forces(),
+            foot_contacts: self.foot_contacts(),
+        };
+        let n = self.cfg.noise.clone();
+        let rng = &mut self.rng;
+        let mut add = |v: &mut [f32], a: f32| {
+            if a > 0.0 {
+                for x in v.iter_mut() {
+                    *x += rng.random_range(-a..a);
+                }
+            }
+        };
+        add(&mut r.lin_vel, n.lin_vel);
+        add(&mut r.ang_vel, n.ang_vel);
+        add(&mut r.projected_gravity, n.gravity);
+        add(&mut r.joint_pos, n.joint_pos);
+        add(&mut r.joint_vel, n.joint_vel);
+        r
+    }
+
+    /// [`Self::height_scan`] with the configured height noise.
+    pub fn read_height_scan(&mut self, nx: usize, ny: usize, step: f32) -> Vec<f32> {
+        let mut h = self.height_scan(nx, ny, step);
+        let a = self.cfg.noise.height;
+        if a > 0.0 {
+            for x in h.iter_mut() {
+                *x += self.rng.random_range(-a..a);
+            }
+        }
+        h
+    }
+}
