@@ -19,13 +19,17 @@ struct Stand {
     failed: bool,
 }
 
-/// Stand 30 s at the default pose: height range relative to t = 2 s, min up_z, max |q − q0| after 2 s.
+/// Stand 30 s at the default pose: height range relative to t = 2 s, min up_z, and the joint
+/// creep max |q(t) − q(5 s)| over 5–30 s (the static PD sag of ≈ 0.25 rad is not creep, and the
+/// slow settling oscillation of Kp 25 / Kd 0.5 lasts until ≈ 4 s).
 fn stand(cfg: &SimConfig, seconds: f32) -> Stand {
     let mut sim = QuadrupedSim::new(cfg.clone(), 0).expect("sim");
     let q0 = sim.default_pose();
     let steps = (seconds / (cfg.dt * cfg.decimation as f32)).round() as usize;
     let two = (2.0 / (cfg.dt * cfg.decimation as f32)).round() as usize;
+    let five = (5.0 / (cfg.dt * cfg.decimation as f32)).round() as usize;
     let mut r = Stand { z2: 0.0, dz: 0.0, min_up: 1.0, drift: 0.0, failed: false };
+    let mut q2 = q0;
     for k in 0..steps {
         if sim.step(&q0) != &legged_rl::sim::SimStatus::Ok {
             r.failed = true;
@@ -35,12 +39,15 @@ fn stand(cfg: &SimConfig, seconds: f32) -> Stand {
         if k + 1 == two {
             r.z2 = b.position.z;
         }
+        if k + 1 == five {
+            q2 = *sim.joint_pos();
+        }
         if k + 1 >= two {
             r.dz = r.dz.max((b.position.z - r.z2).abs());
             r.min_up = r.min_up.min((b.orientation * legged_rl::sim::world_up()).z);
             let q = sim.joint_pos();
-            for i in 0..12 {
-                r.drift = r.drift.max((q[i] - q0[i]).abs());
+            for i in 0..(12 * (k + 1 >= five) as usize) {
+                r.drift = r.drift.max((q[i] - q2[i]).abs());
             }
         }
     }
@@ -48,7 +55,7 @@ fn stand(cfg: &SimConfig, seconds: f32) -> Stand {
 }
 
 /// Physics steps per wall second: `standing` holds the default pose, otherwise random targets.
-fn throughput(cfg: &SimConfig, standing: bool, seconds: f32) -> f64 {
+fn throughput(cfg: &SimConfig, standing: bool, seconds: f32) -> (f64, usize, f32) {
     let mut sim = QuadrupedSim::new(cfg.clone(), 0).expect("sim");
     let q0 = sim.default_pose();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -57,6 +64,8 @@ fn throughput(cfg: &SimConfig, standing: bool, seconds: f32) -> f64 {
         sim.step(&q0);
     }
     let mut n = 0usize;
+    let mut fails = 0usize;
+    let mut jerr: f32 = 0.0;
     let t = Instant::now();
     for k in 0..policy_steps {
         let mut target = q0;
@@ -65,13 +74,18 @@ fn throughput(cfg: &SimConfig, standing: bool, seconds: f32) -> f64 {
                 *q += 0.25 * rng.random_range(-1.0f32..1.0);
             }
         }
-        if sim.step(&target) != &legged_rl::sim::SimStatus::Ok || (k % 500 == 499 && !standing) {
+        let failed = sim.step(&target) != &legged_rl::sim::SimStatus::Ok;
+        fails += failed as usize;
+        if k % 25 == 0 {
+            jerr = jerr.max(sim.joint_error());
+        }
+        if failed || (k % 500 == 499 && !standing) {
             let z = sim.standing_height(&q0);
             sim.reset(legged_rl::sim::BaseState::at(legged_rl::sim::Vec3::new(0.0, 0.0, z)), &q0, &[0.0; 12]);
         }
         n += cfg.decimation;
     }
-    n as f64 / t.elapsed().as_secs_f64()
+    (n as f64 / t.elapsed().as_secs_f64(), fails, jerr)
 }
 
 fn configs() -> Vec<(String, SimConfig)> {
@@ -92,39 +106,68 @@ fn configs() -> Vec<(String, SimConfig)> {
             }
         }
     }
+    let imp = |it: usize| {
+        let mut c = base.clone();
+        c.solver_iterations = it;
+        c
+    };
+    let mut c = imp(1);
+    c.warmstart_joints = true;
+    out.push(("impulse, explicit PD, 1 it + warmstart_joints".into(), c));
+    let mut c = imp(2);
+    c.warmstart_joints = true;
+    out.push(("impulse, explicit PD, 2 it + warmstart_joints".into(), c));
+    let mut c = imp(1);
+    c.pgs_iterations = 2;
+    out.push(("impulse, explicit PD, 1 it × 2 PGS".into(), c));
+    let mut c = imp(1);
+    c.pgs_iterations = 2;
+    c.warmstart_joints = true;
+    out.push(("impulse, explicit PD, 1 it × 2 PGS + warmstart_joints".into(), c));
+    let mut c = imp(1);
+    c.dt = 0.0025;
+    c.decimation = 8;
+    out.push(("impulse, explicit PD, 1 it, dt 2.5 ms".into(), c));
+    let mut c = imp(2);
+    c.contact_recycling = false;
+    out.push(("impulse, explicit PD, 2 it, no contact recycling".into(), c));
+    let mut c = imp(2);
+    c.self_collision = true;
+    out.push(("impulse, explicit PD, 2 it, self-collision on".into(), c));
     out
 }
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.iter().any(|a| a == "--compare") {
-        println!("| configuration | physics steps/s (stand) | steps/s (random targets) | realtime × | stand 30 s | height drift | min up_z | joint drift |");
-        println!("|---|---|---|---|---|---|---|---|");
+        println!("| configuration | physics steps/s (stand) | steps/s (random targets) | realtime × | stand 30 s | height drift | min up_z | joint drift | random targets: blow-ups, max joint error |");
+        println!("|---|---|---|---|---|---|---|---|---|");
         let filter = args.iter().position(|a| a == "--only").map(|i| args[i + 1].clone());
         for (name, cfg) in configs() {
             if let Some(f) = &filter {
-                if !name.contains(f.as_str()) {
+                if !f.split('|').any(|p| name.contains(p)) {
                     continue;
                 }
             }
-            let sps = throughput(&cfg, true, 10.0);
-            let spr = throughput(&cfg, false, 10.0);
+            let (sps, _, _) = throughput(&cfg, true, 10.0);
+            let (spr, fails, jerr) = throughput(&cfg, false, 10.0);
             let s = stand(&cfg, 30.0);
             let pass = !s.failed && s.dz < 0.02 && s.min_up > 0.9 && s.drift < 0.05;
             println!(
-                "| {name} | {sps:.0} | {spr:.0} | {:.0} | {} | {:.1} mm | {:.4} | {:.3} rad |",
+                "| {name} | {sps:.0} | {spr:.0} | {:.0} | {} | {:.1} mm | {:.4} | {:.3} rad | {fails}, {:.1} mm |",
                 sps * cfg.dt as f64,
                 if pass { "pass" } else { "FAIL" },
                 s.dz * 1000.0,
                 s.min_up,
-                s.drift
+                s.drift,
+                jerr * 1000.0
             );
         }
         return;
     }
     let cfg = SimConfig::default();
-    let sps = throughput(&cfg, true, 20.0);
-    let spr = throughput(&cfg, false, 20.0);
+    let (sps, _, _) = throughput(&cfg, true, 20.0);
+    let (spr, _, _) = throughput(&cfg, false, 20.0);
     let desc = format!("{:?}/{:?}/{} it/dt {}", cfg.joint_model, cfg.motor_model, cfg.solver_iterations, cfg.dt);
     println!("{{\"bench\": \"sim/physics_steps_per_s/stand\", \"value\": {sps:.0}, \"unit\": \"steps/s\", \"threads\": 1, \"config\": \"{desc}\"}}");
     println!("{{\"bench\": \"sim/physics_steps_per_s/random_targets\", \"value\": {spr:.0}, \"unit\": \"steps/s\", \"threads\": 1, \"config\": \"{desc}\"}}");

@@ -100,7 +100,7 @@ impl Default for SimConfig {
             action_scale: 0.25,
             joint_model: JointModel::Impulse,
             motor_model: MotorModel::Explicit,
-            solver_iterations: 4,
+            solver_iterations: 2,
             pgs_iterations: 1,
             warmstart_joints: false,
             contact_recycling: true,

@@ -236,7 +236,18 @@ impl QuadrupedSim {
         params.num_internal_pgs_iterations = cfg.pgs_iterations.max(1);
         params.warmstart_joints = cfg.warmstart_joints;
         params.contact_recycling = cfg.contact_recycling;
-        let base_mprops = state.bodies[base].mass_properties().local_mprops;
+        // The URDF inertial of the base, as the loader attached it (colliders have density 0).
+        let base_mprops = match state.bodies[base].mass_properties().additional_local_mprops.as_deref() {
+            Some(RigidBodyAdditionalMassProps::MassProps(mp)) => *mp,
+            _ => state.bodies[base].mass_properties().local_mprops,
+        };
+        if !(base_mprops.inv_mass > 0.0) {
+            return Err(Error::Format {
+                path: robot.path.clone(),
+                location: format!("link `{}`", robot.tree.links[root]),
+                msg: "the base link needs a positive <inertial> mass".into(),
+            });
+        }
         let mut sim = QuadrupedSim {
             pd,
             pipeline: PhysicsPipeline::new(),
@@ -559,6 +570,18 @@ impl QuadrupedSim {
     /// Joint velocities at the start of every substep of the last step, rad/s: `[decimation][12]`.
     pub fn substep_joint_vel(&self) -> &[[f32; NUM_JOINTS]] {
         &self.substep_qd
+    }
+
+    /// Largest joint-constraint violation, m: the distance between the two anchors of any
+    /// actuated joint (0 for a perfect joint; impulse joints drift a little under load).
+    pub fn joint_error(&self) -> f32 {
+        let mut e: f32 = 0.0;
+        for j in &self.joints {
+            let a1 = self.state.bodies[j.parent].position().transform_point(j.frame1.translation);
+            let a2 = self.state.bodies[j.child].position().transform_point(j.frame2.translation);
+            e = e.max((a1 - a2).length());
+        }
+        e
     }
 
     /// Current joint targets, rad.
