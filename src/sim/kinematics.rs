@@ -324,34 +324,43 @@ impl LegGeometry {
         if r2 < 0.0 {
             return Err(fail(format!("closer than {:.4} m to the abduction axis", d.abs())));
         }
-        let wz = -r2.sqrt();
-        let q0 = p.z.atan2(p.y) - wz.atan2(d);
-        // Sagittal plane, coordinates (z, x): Ry(θ) is a standard rotation by θ there.
-        let v = (wz - self.thigh.z, p.x - self.thigh.x);
-        let k = (self.knee.z, self.knee.x);
-        let f = (self.foot.z, self.foot.x);
+        let (k, f) = ((self.knee.z, self.knee.x), (self.foot.z, self.foot.x));
         let (lk, lf) = (k.0.hypot(k.1), f.0.hypot(f.1));
-        let lv2 = v.0 * v.0 + v.1 * v.1;
-        let c = (lv2 - lk * lk - lf * lf) / (2.0 * lk * lf);
-        if !(-1.0..=1.0).contains(&c) {
-            return Err(fail(format!(
-                "thigh-to-foot distance {:.4} m outside [{:.4}, {:.4}] m",
-                lv2.sqrt(),
-                (lk - lf).abs(),
-                lk + lf
-            )));
-        }
         let (ak, af) = (k.1.atan2(k.0), f.1.atan2(f.0));
         let mut best: Option<[f64; 3]> = None;
-        for s in [-1.0, 1.0] {
-            let q2 = wrap(s * c.acos() - af + ak);
-            let rf = rot2(f, q2);
-            let w = (k.0 + rf.0, k.1 + rf.1);
-            let q1 = v.1.atan2(v.0) - w.1.atan2(w.0);
-            let q = [fit(wrap(q0), self.limits[0]), fit(wrap(q1), self.limits[1]), fit(q2, self.limits[2])];
-            if (0..3).all(|i| q[i] >= self.limits[i][0] - 1e-9 && q[i] <= self.limits[i][1] + 1e-9) {
-                best = Some(q);
-                break;
+        let mut reach_err = None;
+        // Foot below the abduction axis first (the usual stance), then above it.
+        'search: for wz in [-r2.sqrt(), r2.sqrt()] {
+            let q0 = p.z.atan2(p.y) - wz.atan2(d);
+            // Sagittal plane, coordinates (z, x): Ry(θ) is a standard rotation by θ there.
+            let v = (wz - self.thigh.z, p.x - self.thigh.x);
+            let lv2 = v.0 * v.0 + v.1 * v.1;
+            let c = (lv2 - lk * lk - lf * lf) / (2.0 * lk * lf);
+            if !(-1.0..=1.0).contains(&c) {
+                reach_err.get_or_insert(format!(
+                    "thigh-to-foot distance {:.4} m outside [{:.4}, {:.4}] m",
+                    lv2.sqrt(),
+                    (lk - lf).abs(),
+                    lk + lf
+                ));
+                continue;
+            }
+            for s in [-1.0, 1.0] {
+                let q2 = wrap(s * c.acos() - af + ak);
+                let rf = rot2(f, q2);
+                let w = (k.0 + rf.0, k.1 + rf.1);
+                let q1 = v.1.atan2(v.0) - w.1.atan2(w.0);
+                let q = [fit(wrap(q0), self.limits[0]), fit(wrap(q1), self.limits[1]), fit(q2, self.limits[2])];
+                if (0..3).all(|i| q[i] >= self.limits[i][0] - 1e-9 && q[i] <= self.limits[i][1] + 1e-9) {
+                    best = Some(q);
+                    break 'search;
+                }
+            }
+            reach_err = Some("reachable, but no solution within the joint limits".into());
+        }
+        if let (None, Some(e)) = (&best, &reach_err) {
+            if e.starts_with("thigh") {
+                return Err(fail(e.clone()));
             }
         }
         best.ok_or_else(|| fail("reachable, but no solution within the joint limits".into()))
