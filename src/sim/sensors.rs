@@ -124,16 +124,10 @@ impl QuadrupedSim {
         })
     }
 
-    /// Foot positions in the world frame, m: the foot frames of the URDF (from the simulated
-    /// calf poses, so they include any joint drift).
+    /// Foot positions in the world frame, m: centres of the foot spheres as simulated (the Go2
+    /// sphere sits 2 mm behind the URDF foot frame).
     pub fn feet_pos_world(&self) -> [Vector; NUM_FEET] {
-        let frames0 = &self.robot.tree;
-        let mut out = [Vector::ZERO; NUM_FEET];
-        for (f, &c) in self.foot_colliders.iter().enumerate() {
-            let _ = frames0;
-            out[f] = self.state.colliders[c].position().translation;
-        }
-        out
+        self.foot_colliders.map(|c| self.state.colliders[c].position().translation)
     }
 
     /// Foot positions in the base frame, m (forward kinematics of the measured joint angles).

@@ -189,9 +189,6 @@ impl QuadrupedSim {
                 link = robot.tree.joints[robot.tree.parent_joint[link].unwrap_or(0)].parent;
             }
             let body = link_bodies[link].unwrap_or(base);
-            let body_pos = state.bodies[body].position();
-            let foot_world = body_pos.transform_point(Vector::ZERO); // body origin, for distance ranking below
-            let _ = foot_world;
             let foot_in_body = (frames0[link].rot.inverse() * (frames0[foot].pos - frames0[link].pos)).as_vec3();
             let mut best: Option<(f32, ColliderHandle)> = None;
             for &ch in state.bodies[body].colliders() {
@@ -623,6 +620,11 @@ impl QuadrupedSim {
         let b = &mut self.state.bodies[self.base];
         b.set_linvel(lin, true);
         b.set_angvel(ang, true);
+    }
+
+    /// The terrain's colliders (fixed, no parent body).
+    pub fn terrain_colliders(&self) -> &[ColliderHandle] {
+        &self.ground
     }
 
     /// Total robot mass including the mass offset, kg.
