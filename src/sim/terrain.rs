@@ -34,7 +34,13 @@ impl Terrain {
         match self {
             Terrain::Flat { z } => {
                 let half = Vector::new(500.0, 500.0, 0.5);
-                vec![ColliderBuilder::cuboid(half.x, half.y, half.z).translation(Vector::new(0.0, 0.0, z - half.z))]
+                vec![
+                    ColliderBuilder::cuboid(half.x, half.y, half.z).translation(Vector::new(
+                        0.0,
+                        0.0,
+                        z - half.z,
+                    )),
+                ]
             }
         }
     }
