@@ -37,6 +37,7 @@
 pub mod check;
 pub mod classic;
 pub mod env;
+pub mod tasks;
 mod episode_log;
 pub mod vec_env;
 mod vec_step;
