@@ -31,3 +31,7 @@ pub use optim::{GroupStats, OptimKind, Optimizer, ParamGroup, StepStats};
 pub use real::Real;
 pub use tape::{Tape, Var};
 pub use tensor::Tensor;
+pub mod conv;
+pub mod rnn;
+pub use rnn::{Rnn, RnnKind, RnnLayer, RnnScratch};
+pub use conv::{Conv1d, Conv1dEncoder, Conv1dEncoderConfig, Conv2d, ConvEncoder, ConvEncoderConfig};

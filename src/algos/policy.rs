@@ -1,0 +1,286 @@
+//! The actor–critic PPO trains: an MLP actor with a Gaussian (learnable state-independent
+//! std) or Categorical head, an MLP critic, optional recurrent cores in front of either MLP,
+//! optional empirical observation normalizers, and separate actor / critic observations
+//! (an asymmetric critic reads the env's privileged observation).
+//!
+//! Two paths compute the same function:
+//! - `*_infer`: rollouts and evaluation, on plain slices for the whole `[N × obs]` batch,
+//!   no tape, no allocation once the scratch buffers have grown;
+//! - `*_tape`: the PPO update, recorded on a [`Tape`].
+//!
+//! Parameter names (checkpoint keys): `actor_rnn.*`, `actor.layers.{i}.*`, `dist.log_std`,
+//! `critic_rnn.*`, `critic.layers.{i}.*`.
+
+use super::ppo::PpoConfig;
+use crate::envs::Space;
+use crate::nets::dist::Gaussian;
+use crate::nets::rnn::{Rnn, RnnScratch};
+use crate::nets::{Mlp, MlpConfig, MlpScratch, Module, Normalizer, NormalizerConfig, Param, Tape, Tensor, Var, join};
+use crate::{Error, Result};
+
+/// What the actor outputs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ActionKind {
+    /// A real vector of this many dims: the actor outputs the Gaussian mean.
+    Continuous(usize),
+    /// One of this many choices: the actor outputs logits; the env gets the index as `f32`.
+    Discrete(usize),
+}
+
+impl ActionKind {
+    /// Width of the actor's output.
+    pub fn out_dim(self) -> usize {
+        match self {
+            ActionKind::Continuous(a) | ActionKind::Discrete(a) => a,
+        }
+    }
+    /// Width of an action row as the env sees it (A, or 1 index).
+    pub fn env_dim(self) -> usize {
+        match self {
+            ActionKind::Continuous(a) => a,
+            ActionKind::Discrete(_) => 1,
+        }
+    }
+    /// Width of the distribution parameters stored per transition (`[μ | σ]` or logits).
+    pub fn dist_dim(self) -> usize {
+        match self {
+            ActionKind::Continuous(a) => 2 * a,
+            ActionKind::Discrete(n) => n,
+        }
+    }
+    pub fn from_space(space: &Space) -> Result<Self> {
+        match space {
+            Space::Box { low, .. } => Ok(ActionKind::Continuous(low.len())),
+            Space::Discrete(n) => Ok(ActionKind::Discrete(*n)),
+        }
+    }
+}
+
+/// Buffers for the no-tape path.
+#[derive(Clone, Debug, Default)]
+pub struct InferScratch {
+    mlp: MlpScratch<f32>,
+    rnn: RnnScratch<f32>,
+    x: Vec<f32>,
+}
+
+/// A recurrent sequence for the tape path: rows are `[T, B]` time-major, the RNN starts from
+/// `state0 [B, S]` and zeroes row b's state before step t where `resets[t·B + b]`.
+pub struct Seq<'a> {
+    pub steps: usize,
+    pub batch: usize,
+    pub state0: &'a [f32],
+    pub resets: &'a [bool],
+}
+
+/// The PPO actor–critic.
+#[derive(Clone, Debug)]
+pub struct ActorCritic {
+    pub action: ActionKind,
+    pub obs_dim: usize,
+    /// Width of the critic observation; equal to `obs_dim` and `asymmetric == false` when
+    /// the critic reads the policy observation.
+    pub critic_dim: usize,
+    pub asymmetric: bool,
+    pub actor_rnn: Option<Rnn<f32>>,
+    pub actor: Mlp<f32>,
+    /// Gaussian head (`None` for a Categorical policy).
+    pub dist: Option<Gaussian<f32>>,
+    pub critic_rnn: Option<Rnn<f32>>,
+    pub critic: Mlp<f32>,
+    /// Normalizer of the policy observation (and of the critic's, when symmetric).
+    pub obs_normalizer: Option<Normalizer>,
+    /// Normalizer of the privileged critic observation (asymmetric critic only).
+    pub critic_normalizer: Option<Normalizer>,
+}
+
+impl ActorCritic {
+    /// Builds the networks for `obs_dim` policy inputs, an optional privileged critic input
+    /// of `critic_dim`, and `action`, with the sizes, activation, RNN and normalization of
+    /// `cfg`. Initialisation is PyTorch's default (as rsl_rl).
+    pub fn new(obs_dim: usize, critic_dim: Option<usize>, action: ActionKind, cfg: &PpoConfig, rng: &mut impl rand::Rng) -> Result<Self> {
+        let asymmetric = critic_dim.is_some();
+        let critic_dim = critic_dim.unwrap_or(obs_dim);
+        let mlp = |inp: usize, hidden: &[usize], out: usize, rng: &mut dyn rand::RngCore| -> Result<Mlp<f32>> {
+            let mut sizes = vec![inp];
+            sizes.extend_from_slice(hidden);
+            sizes.push(out);
+            Mlp::new(MlpConfig { activation: cfg.activation, ..MlpConfig::new(&sizes) }, rng)
+        };
+        let (actor_rnn, critic_rnn) = match cfg.rnn_type {
+            Some(kind) => (
+                Some(Rnn::with_layers(kind, obs_dim, cfg.rnn_hidden_dim, cfg.rnn_num_layers, rng)?),
+                Some(Rnn::with_layers(kind, critic_dim, cfg.rnn_hidden_dim, cfg.rnn_num_layers, rng)?),
+            ),
+            None => (None, None),
+        };
+        let a_in = actor_rnn.as_ref().map_or(obs_dim, |r| r.hidden_size());
+        let c_in = critic_rnn.as_ref().map_or(critic_dim, |r| r.hidden_size());
+        let actor = mlp(a_in, &cfg.actor_hidden_dims, action.out_dim(), rng)?;
+        let critic = mlp(c_in, &cfg.critic_hidden_dims, 1, rng)?;
+        let dist = match action {
+            ActionKind::Continuous(a) => Some(Gaussian::new(a, cfg.init_noise_std, cfg.min_std)),
+            ActionKind::Discrete(_) => None,
+        };
+        // rsl_rl's EmpiricalNormalization: eps 1e-2 on the std, no output clipping.
+        let ncfg = NormalizerConfig { clip: None, ..NormalizerConfig::default() };
+        let obs_normalizer = cfg.empirical_normalization.then(|| Normalizer::new(obs_dim, ncfg.clone())).transpose()?;
+        let critic_normalizer = (cfg.empirical_normalization && asymmetric).then(|| Normalizer::new(critic_dim, ncfg)).transpose()?;
+        Ok(ActorCritic { action, obs_dim, critic_dim, asymmetric, actor_rnn, actor, dist, critic_rnn, critic, obs_normalizer, critic_normalizer })
+    }
+
+    pub fn is_recurrent(&self) -> bool {
+        self.actor_rnn.is_some()
+    }
+    /// Widths of one row of the actor's and the critic's recurrent state (0 if feed-forward).
+    pub fn state_dims(&self) -> (usize, usize) {
+        (self.actor_rnn.as_ref().map_or(0, |r| r.state_size()), self.critic_rnn.as_ref().map_or(0, |r| r.state_size()))
+    }
+    fn critic_norm(&self) -> Option<&Normalizer> {
+        if self.asymmetric { self.critic_normalizer.as_ref() } else { self.obs_normalizer.as_ref() }
+    }
+    /// Normalizes raw policy observations `[rows × obs_dim]` into `out` (a copy without a
+    /// normalizer).
+    pub fn normalize_obs(&self, raw: &[f32], out: &mut Vec<f32>) -> Result<()> {
+        normalize(self.obs_normalizer.as_ref(), raw, out)
+    }
+    /// Like [`ActorCritic::normalize_obs`] for critic observations.
+    pub fn normalize_critic_obs(&self, raw: &[f32], out: &mut Vec<f32>) -> Result<()> {
+        normalize(self.critic_norm(), raw, out)
+    }
+    /// Merges a batch of raw observations into the normalizers' statistics.
+    pub fn update_normalizers(&mut self, obs: &[f32], critic_obs: Option<&[f32]>) -> Result<()> {
+        if let Some(n) = &mut self.obs_normalizer {
+            n.update(obs, obs.len() / self.obs_dim)?;
+        }
+        if let (Some(n), Some(c)) = (&mut self.critic_normalizer, critic_obs) {
+            n.update(c, c.len() / self.critic_dim)?;
+        }
+        Ok(())
+    }
+
+    /// Actor output (Gaussian mean or logits) `[rows × out]` for raw observations
+    /// `[rows × obs_dim]`. A recurrent actor advances `state [rows × S]` in place (pass an
+    /// empty slice when feed-forward).
+    pub fn actor_infer<'s>(&self, raw_obs: &[f32], rows: usize, state: &mut [f32], s: &'s mut InferScratch) -> Result<&'s [f32]> {
+        core_infer(self.obs_normalizer.as_ref(), self.actor_rnn.as_ref(), &self.actor, raw_obs, rows, state, s)
+    }
+    /// Critic values `[rows]` for raw critic observations `[rows × critic_dim]`.
+    pub fn critic_infer<'s>(&self, raw_obs: &[f32], rows: usize, state: &mut [f32], s: &'s mut InferScratch) -> Result<&'s [f32]> {
+        core_infer(self.critic_norm(), self.critic_rnn.as_ref(), &self.critic, raw_obs, rows, state, s)
+    }
+
+    /// Deterministic action for evaluation: the Gaussian mean, or the arg-max index, written
+    /// into `out [rows × env_dim]`.
+    pub fn act_deterministic(&self, raw_obs: &[f32], rows: usize, state: &mut [f32], s: &mut InferScratch, out: &mut [f32]) -> Result<()> {
+        let y = self.actor_infer(raw_obs, rows, state, s)?;
+        match self.action {
+            ActionKind::Continuous(_) => out.copy_from_slice(y),
+            ActionKind::Discrete(n) => {
+                for (o, row) in out.iter_mut().zip(y.chunks_exact(n)) {
+                    let best = row.iter().enumerate().fold(0, |b, (i, &v)| if v > row[b] { i } else { b });
+                    *o = best as f32;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Actor output on the tape for already-normalized observations `obs [R × obs_dim]`
+    /// (`R = T·B` time-major for a recurrent actor, with `seq` describing the sequence).
+    pub fn actor_tape(&self, tape: &mut Tape<f32>, obs: Vec<f32>, seq: Option<&Seq>) -> Result<Var> {
+        core_tape(tape, self.actor_rnn.as_ref(), &self.actor, obs, self.obs_dim, seq)
+    }
+    /// Critic values `[R, 1]` on the tape for normalized critic observations.
+    pub fn critic_tape(&self, tape: &mut Tape<f32>, obs: Vec<f32>, seq: Option<&Seq>) -> Result<Var> {
+        core_tape(tape, self.critic_rnn.as_ref(), &self.critic, obs, self.critic_dim, seq)
+    }
+
+    /// Current action std `[A]` (empty for a Categorical policy).
+    pub fn action_std(&self) -> Vec<f32> {
+        self.dist.as_ref().map_or_else(Vec::new, |d| d.std())
+    }
+
+    /// Name of the first parameter holding a non-finite value, in visiting order.
+    pub fn first_non_finite_param(&self) -> Option<String> {
+        let mut bad = None;
+        self.visit("", &mut |n, p| {
+            if bad.is_none() && !p.value.all_finite() {
+                bad = Some(n.to_string());
+            }
+        });
+        bad
+    }
+}
+
+fn normalize(n: Option<&Normalizer>, raw: &[f32], out: &mut Vec<f32>) -> Result<()> {
+    out.clear();
+    out.extend_from_slice(raw);
+    match n {
+        Some(n) => n.normalize_inplace(out),
+        None => Ok(()),
+    }
+}
+
+fn core_infer<'s>(norm: Option<&Normalizer>, rnn: Option<&Rnn<f32>>, mlp: &Mlp<f32>, raw: &[f32], rows: usize, state: &mut [f32], s: &'s mut InferScratch) -> Result<&'s [f32]> {
+    let InferScratch { mlp: ms, rnn: rs, x } = s;
+    x.resize(raw.len(), 0.0);
+    match norm {
+        Some(n) => n.normalize_into(raw, x)?,
+        None => x.copy_from_slice(raw),
+    }
+    match rnn {
+        Some(r) => {
+            let h = r.infer_step(x, rows, state, rs)?;
+            mlp.infer(h, rows, ms)
+        }
+        None => mlp.infer(x, rows, ms),
+    }
+}
+
+fn core_tape(tape: &mut Tape<f32>, rnn: Option<&Rnn<f32>>, mlp: &Mlp<f32>, obs: Vec<f32>, dim: usize, seq: Option<&Seq>) -> Result<Var> {
+    let rows = obs.len() / dim;
+    match (rnn, seq) {
+        (None, _) => {
+            let x = tape.constant(Tensor::new(&[rows, dim], obs)?);
+            mlp.forward(tape, x)
+        }
+        (Some(r), Some(q)) => {
+            let x = tape.constant(Tensor::new(&[q.steps, q.batch, dim], obs)?);
+            let h0 = tape.constant(Tensor::new(&[q.batch, r.state_size()], q.state0.to_vec())?);
+            let (out, _) = r.forward_seq(tape, x, h0, Some(q.resets), None)?;
+            let flat = tape.reshape(out, &[q.steps * q.batch, r.hidden_size()])?;
+            mlp.forward(tape, flat)
+        }
+        (Some(_), None) => Err(Error::invalid("ActorCritic::*_tape", "a recurrent model needs a sequence description")),
+    }
+}
+
+impl Module<f32> for ActorCritic {
+    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, &Param<f32>)) {
+        if let Some(r) = &self.actor_rnn {
+            r.visit(&join(prefix, "actor_rnn"), f);
+        }
+        self.actor.visit(&join(prefix, "actor"), f);
+        if let Some(d) = &self.dist {
+            d.visit(&join(prefix, "dist"), f);
+        }
+        if let Some(r) = &self.critic_rnn {
+            r.visit(&join(prefix, "critic_rnn"), f);
+        }
+        self.critic.visit(&join(prefix, "critic"), f);
+    }
+    fn visit_mut(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param<f32>)) {
+        if let Some(r) = &mut self.actor_rnn {
+            r.visit_mut(&join(prefix, "actor_rnn"), f);
+        }
+        self.actor.visit_mut(&join(prefix, "actor"), f);
+        if let Some(d) = &mut self.dist {
+            d.visit_mut(&join(prefix, "dist"), f);
+        }
+        if let Some(r) = &mut self.critic_rnn {
+            r.visit_mut(&join(prefix, "critic_rnn"), f);
+        }
+        self.critic.visit_mut(&join(prefix, "critic"), f);
+    }
+}

@@ -1,0 +1,591 @@
+//! PPO as in rsl_rl: `act` → `process_env_step` (× `num_steps_per_env`) → `compute_returns`
+//! → `update`.
+//!
+//! Choices, each where rsl_rl leaves room or is known to be wrong:
+//! - **Time-out bootstrapping** on `truncated && !terminated`: `r_t ← r_t + γ·V(s_final)`
+//!   with the critic on the episode's *final* observation (the privileged one for an
+//!   asymmetric critic). rsl_rl adds `γ·V(s_t)`, the value of the state before the step;
+//!   that is one step off. [`TimeoutBootstrap::CurrentState`] reproduces rsl_rl,
+//!   [`TimeoutBootstrap::None`] treats time-outs as terminals (pitfall P11, for tests).
+//! - **Normalizer timing** (pitfall P4): the empirical normalizers are frozen during
+//!   collection and the update, and updated with the rollout's raw observations *after* the
+//!   update. So the first ratio of every update is exactly 1 and the policy that collected
+//!   is the policy whose log-probs are stored.
+//! - **Adaptive learning rate** from `KL(old‖new)` measured on each minibatch with the
+//!   current parameters, before that minibatch's gradient step; applied to every group.
+//! - **Gradient clipping** per group (actor and critic separately, rsl_rl v5).
+//! - **Recurrent** minibatches are groups of whole envs (`N / num_mini_batches` each, all
+//!   `T` steps). The RNN runs from the recorded pre-rollout state of each env with its state
+//!   zeroed after every done, which is exactly rsl_rl's trajectory split with padding (every
+//!   trajectory starts from its recorded first state, which is zero after a done), without
+//!   the padding.
+
+use super::policy::{ActionKind, ActorCritic, InferScratch, Seq};
+use super::rollout::{self, RolloutStorage};
+use crate::nets::dist::{categorical_entropy, categorical_log_prob, categorical_sample, gaussian_entropy, gaussian_kl_values, gaussian_log_prob};
+use crate::nets::rnn::RnnKind;
+use crate::nets::{Activation, OptimKind, Optimizer, ParamGroup, Tape, Tensor, init};
+use crate::{Error, Result};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Learning-rate schedule.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Schedule {
+    /// Scale the lr by 1.5 down/up when the KL leaves `[desired_kl/2, 2·desired_kl]`.
+    Adaptive,
+    /// Keep `learning_rate`.
+    Fixed,
+}
+
+/// Which value is added to the reward of a time-out step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimeoutBootstrap {
+    /// `γ·V(final observation)` — the correct value of the state the episode was cut in.
+    FinalObs,
+    /// `γ·V(s_t)`, the state before the step (rsl_rl).
+    CurrentState,
+    /// Nothing: time-outs are treated as terminals (biased; pitfall P11).
+    None,
+}
+
+/// PPO hyper-parameters, rsl_rl names. Defaults are rsl_rl's / legged_gym's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PpoConfig {
+    /// Rollout length T per env per iteration. Default 24.
+    pub num_steps_per_env: usize,
+    /// Passes over each rollout. Default 5.
+    pub num_learning_epochs: usize,
+    /// Minibatches per epoch. Default 4.
+    pub num_mini_batches: usize,
+    /// Clip range ε of the ratio and of the value change. Default 0.2.
+    pub clip_param: f64,
+    /// Discount γ. Default 0.99.
+    pub gamma: f64,
+    /// GAE λ. Default 0.95.
+    pub lam: f64,
+    /// Weight of the value loss. Default 1.0.
+    pub value_loss_coef: f64,
+    /// Weight of the entropy bonus. Default 0.01.
+    pub entropy_coef: f64,
+    /// Initial (and, with `schedule = "fixed"`, constant) learning rate. Default 1e-3.
+    pub learning_rate: f64,
+    /// `"adaptive"` or `"fixed"`. Default adaptive.
+    pub schedule: Schedule,
+    /// Target KL of the adaptive schedule. Default 0.01.
+    pub desired_kl: f64,
+    /// Bounds of the adaptive learning rate. Defaults 1e-5 and 1e-2.
+    pub min_lr: f64,
+    pub max_lr: f64,
+    /// Gradient-norm clip, per group (actor, critic). Default 1.0.
+    pub max_grad_norm: f64,
+    /// Clipped value loss `max((V − R)², (V_clip − R)²)`. Default true.
+    pub use_clipped_value_loss: bool,
+    /// Normalize advantages per minibatch instead of over the whole rollout. Default false.
+    pub normalize_advantage_per_mini_batch: bool,
+    /// Initial action std of the Gaussian head. Default 1.0.
+    pub init_noise_std: f64,
+    /// Lower bound of the action std (the log-std is clamped). Default 1e-6 (rsl_rl's range).
+    pub min_std: f64,
+    /// Hidden widths of the actor MLP. Default [256, 256, 256].
+    pub actor_hidden_dims: Vec<usize>,
+    /// Hidden widths of the critic MLP. Default [256, 256, 256].
+    pub critic_hidden_dims: Vec<usize>,
+    /// Hidden activation. Default "elu".
+    pub activation: Activation,
+    /// Running mean/std normalization of actor and critic observations. Default false.
+    pub empirical_normalization: bool,
+    /// `"lstm"` or `"gru"` core before each MLP; absent: feed-forward. Default absent.
+    pub rnn_type: Option<RnnKind>,
+    /// RNN hidden size. Default 256.
+    pub rnn_hidden_dim: usize,
+    /// Stacked RNN layers. Default 1.
+    pub rnn_num_layers: usize,
+    /// Time-out bootstrap, see [`TimeoutBootstrap`]. Default "final_obs".
+    pub timeout_bootstrap: TimeoutBootstrap,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        PpoConfig {
+            num_steps_per_env: 24,
+            num_learning_epochs: 5,
+            num_mini_batches: 4,
+            clip_param: 0.2,
+            gamma: 0.99,
+            lam: 0.95,
+            value_loss_coef: 1.0,
+            entropy_coef: 0.01,
+            learning_rate: 1e-3,
+            schedule: Schedule::Adaptive,
+            desired_kl: 0.01,
+            min_lr: 1e-5,
+            max_lr: 1e-2,
+            max_grad_norm: 1.0,
+            use_clipped_value_loss: true,
+            normalize_advantage_per_mini_batch: false,
+            init_noise_std: 1.0,
+            min_std: 1e-6,
+            actor_hidden_dims: vec![256, 256, 256],
+            critic_hidden_dims: vec![256, 256, 256],
+            activation: Activation::Elu,
+            empirical_normalization: false,
+            rnn_type: None,
+            rnn_hidden_dim: 256,
+            rnn_num_layers: 1,
+            timeout_bootstrap: TimeoutBootstrap::FinalObs,
+        }
+    }
+}
+
+impl PpoConfig {
+    /// Errors naming the first invalid field.
+    pub fn validate(&self, num_envs: usize) -> Result<()> {
+        let bad = |f: &str, msg: String| Err(Error::Config { field: format!("ppo.{f}"), msg });
+        if self.num_steps_per_env == 0 || self.num_learning_epochs == 0 || self.num_mini_batches == 0 {
+            return bad("num_steps_per_env/num_learning_epochs/num_mini_batches", "must all be ≥ 1".into());
+        }
+        let (rows, mb) = (if self.rnn_type.is_some() { num_envs } else { num_envs * self.num_steps_per_env }, self.num_mini_batches);
+        if rows < mb {
+            return bad("num_mini_batches", format!("{mb} minibatches need at least as many {} ({rows})", if self.rnn_type.is_some() { "envs" } else { "transitions" }));
+        }
+        for (f, v) in [("gamma", self.gamma), ("lam", self.lam)] {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(f, format!("must be in [0, 1], got {v}"));
+            }
+        }
+        for (f, v) in [("clip_param", self.clip_param), ("learning_rate", self.learning_rate), ("desired_kl", self.desired_kl), ("max_grad_norm", self.max_grad_norm), ("init_noise_std", self.init_noise_std), ("min_std", self.min_std)] {
+            if !(v > 0.0 && v.is_finite()) {
+                return bad(f, format!("must be positive and finite, got {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Averages over all minibatch updates of one [`Ppo::update`] (the health metrics).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct UpdateStats {
+    pub value_loss: f64,
+    pub surrogate_loss: f64,
+    pub entropy: f64,
+    /// KL(old‖new) of the adaptive schedule, mean over minibatches.
+    pub kl: f64,
+    /// CleanRL's `mean((ρ − 1) − log ρ)`.
+    pub approx_kl: f64,
+    /// Fraction of ratios outside `[1 − ε, 1 + ε]`.
+    pub clip_fraction: f64,
+    /// `1 − Var(R − V)/Var(R)` over the rollout.
+    pub explained_variance: f64,
+    /// Mean action std after the update (0 for Categorical).
+    pub mean_std: f64,
+    /// Learning rate after the update.
+    pub learning_rate: f64,
+    /// Mean pre-clip gradient norm (all groups).
+    pub grad_norm: f64,
+    /// `max |ρ − 1|` on the first minibatch: 0 up to rounding when collection and update
+    /// see the same policy (pitfalls P4, P5).
+    pub first_ratio_dev: f64,
+}
+
+/// The PPO learner: actor–critic, optimizer, rollout storage and the RNG of action sampling
+/// and minibatch shuffling.
+pub struct Ppo {
+    pub config: PpoConfig,
+    pub policy: ActorCritic,
+    pub optimizer: Optimizer<f32>,
+    pub storage: RolloutStorage,
+    pub rng: ChaCha8Rng,
+    /// Current learning rate (adapted by the schedule; saved in checkpoints).
+    pub learning_rate: f64,
+    /// Current recurrent states `[N × S]` (empty when feed-forward).
+    pub actor_state: Vec<f32>,
+    pub critic_state: Vec<f32>,
+    scratch: InferScratch,
+    tmp_obs: Vec<f32>,
+    tmp_state: Vec<f32>,
+    tape: Tape<f32>,
+    last_ev: f64,
+}
+
+impl Ppo {
+    /// A learner for `num_envs` envs. `critic_dim` is the privileged critic observation width
+    /// (`None`: the critic reads the policy observation). Network init and sampling derive
+    /// from `seed`.
+    pub fn new(config: PpoConfig, obs_dim: usize, critic_dim: Option<usize>, action: ActionKind, num_envs: usize, seed: u64) -> Result<Self> {
+        config.validate(num_envs)?;
+        let mut init_rng = ChaCha8Rng::seed_from_u64(seed);
+        let policy = ActorCritic::new(obs_dim, critic_dim, action, &config, &mut init_rng)?;
+        let g = |name: &str, lr| ParamGroup::new(name, lr).max_grad_norm(config.max_grad_norm);
+        let optimizer = Optimizer::new(OptimKind::adam(), g("actor", config.learning_rate).prefix("actor").prefix("actor_rnn").prefix("dist"))?
+            .with_group(g("critic", config.learning_rate).prefix("critic").prefix("critic_rnn"))?;
+        let (sa, sc) = policy.state_dims();
+        let cd = if critic_dim.is_some() { policy.critic_dim } else { 0 };
+        let storage = RolloutStorage::new(config.num_steps_per_env, num_envs, obs_dim, cd, action.env_dim(), action.dist_dim(), sa, sc);
+        Ok(Ppo {
+            learning_rate: config.learning_rate,
+            config,
+            policy,
+            optimizer,
+            storage,
+            rng: ChaCha8Rng::seed_from_u64(crate::envs::derive_seed(seed, 1)),
+            actor_state: vec![0.0; num_envs * sa],
+            critic_state: vec![0.0; num_envs * sc],
+            scratch: InferScratch::default(),
+            tmp_obs: Vec::new(),
+            tmp_state: Vec::new(),
+            tape: Tape::new(),
+            last_ev: f64::NAN,
+        })
+    }
+
+    pub fn num_envs(&self) -> usize {
+        self.storage.num_envs
+    }
+
+    /// Zeroes every recurrent state (new episodes everywhere).
+    pub fn reset_states(&mut self) {
+        self.actor_state.iter_mut().for_each(|v| *v = 0.0);
+        self.critic_state.iter_mut().for_each(|v| *v = 0.0);
+    }
+
+    /// Samples actions for raw observations `obs [N × obs_dim]` (critic observations
+    /// `critic_obs [N × critic_dim]` for an asymmetric critic), records the transition's
+    /// inputs and returns the actions `[N × env_dim]` to pass to the env (Categorical: the
+    /// index as `f32`). Errors with [`Error::NonFinite`] if an action is not finite, naming
+    /// the first non-finite parameter if there is one.
+    pub fn act(&mut self, obs: &[f32], critic_obs: Option<&[f32]>) -> Result<&[f32]> {
+        let st = &mut self.storage;
+        if st.is_full() {
+            return Err(Error::invalid("Ppo::act", "the rollout storage is full; call compute_returns and update"));
+        }
+        let (t, n) = (st.step, st.num_envs);
+        RolloutStorage::block(&mut st.obs, t, n, st.obs_dim).copy_from_slice(obs);
+        if st.critic_dim > 0 {
+            let c = critic_obs.ok_or_else(|| Error::invalid("Ppo::act", "asymmetric critic needs critic observations"))?;
+            RolloutStorage::block(&mut st.critic_obs, t, n, st.critic_dim).copy_from_slice(c);
+        }
+        RolloutStorage::block(&mut st.actor_states, t, n, st.actor_state_dim).copy_from_slice(&self.actor_state);
+        RolloutStorage::block(&mut st.critic_states, t, n, st.critic_state_dim).copy_from_slice(&self.critic_state);
+
+        let out = self.policy.actor_infer(obs, n, &mut self.actor_state, &mut self.scratch)?;
+        let actions = RolloutStorage::block(&mut st.actions, t, n, st.act_dim);
+        let lps = &mut st.log_probs[t * n..(t + 1) * n];
+        let params = RolloutStorage::block(&mut st.dist_params, t, n, st.dist_dim);
+        match self.policy.action {
+            ActionKind::Continuous(a) => {
+                let std = self.policy.action_std();
+                let log_norm: f64 = std.iter().map(|s| (*s as f64).ln() + 0.5 * (2.0 * std::f64::consts::PI).ln()).sum();
+                for i in 0..n {
+                    let (mu, act, par) = (&out[i * a..(i + 1) * a], &mut actions[i * a..(i + 1) * a], &mut params[i * 2 * a..(i + 1) * 2 * a]);
+                    // a = μ + σ·ε, log π(a) = −Σ (ε²/2 + log σ + ½ log 2π)
+                    let mut q = 0.0;
+                    for j in 0..a {
+                        let eps = init::normal(&mut self.rng);
+                        act[j] = mu[j] + std[j] * eps as f32;
+                        q += 0.5 * eps * eps;
+                    }
+                    lps[i] = (-q - log_norm) as f32;
+                    par[..a].copy_from_slice(mu);
+                    par[a..].copy_from_slice(&std);
+                }
+            }
+            ActionKind::Discrete(k) => {
+                for i in 0..n {
+                    let logits = &out[i * k..(i + 1) * k];
+                    let idx = categorical_sample(logits, &mut self.rng);
+                    actions[i] = idx as f32;
+                    lps[i] = log_softmax_at(logits, idx);
+                    params[i * k..(i + 1) * k].copy_from_slice(logits);
+                }
+            }
+        }
+        if let Some(k) = actions.iter().position(|v| !v.is_finite()) {
+            let origin = match self.policy.first_non_finite_param() {
+                Some(p) => format!("parameter `{p}`"),
+                None => format!("action of env {} (policy output from finite parameters; observation normalizer?)", k / st.act_dim),
+            };
+            return Err(Error::NonFinite { origin });
+        }
+        let cobs = if st.critic_dim > 0 { &st.critic_obs[t * n * st.critic_dim..(t + 1) * n * st.critic_dim] } else { obs };
+        let v = self.policy.critic_infer(cobs, n, &mut self.critic_state, &mut self.scratch)?;
+        st.values[t * n..(t + 1) * n].copy_from_slice(v);
+        Ok(&st.actions[t * n * st.act_dim..(t + 1) * n * st.act_dim])
+    }
+
+    /// Records the outcome of the step started by [`Ppo::act`]: `rewards`, `terminated`,
+    /// `truncated` `[N]`, and the final critic observations `[N × critic_dim]` (rows read
+    /// only where `truncated && !terminated`). Applies the time-out bootstrap, marks dones
+    /// and zeroes the recurrent states of done envs.
+    pub fn process_env_step(&mut self, rewards: &[f32], terminated: &[bool], truncated: &[bool], final_critic_obs: &[f32]) -> Result<()> {
+        let (t, n) = (self.storage.step, self.storage.num_envs);
+        if let Some(i) = rewards.iter().position(|r| !r.is_finite()) {
+            return Err(Error::NonFinite { origin: format!("reward of env {i} ({})", rewards[i]) });
+        }
+        let gamma = self.config.gamma as f32;
+        let st = &mut self.storage;
+        let row = t * n;
+        st.rewards[row..row + n].copy_from_slice(rewards);
+        for i in 0..n {
+            st.dones[row + i] = terminated[i] || truncated[i];
+        }
+        let cut: Vec<usize> = (0..n).filter(|&i| truncated[i] && !terminated[i]).collect();
+        if !cut.is_empty() {
+            match self.config.timeout_bootstrap {
+                TimeoutBootstrap::None => {}
+                TimeoutBootstrap::CurrentState => cut.iter().for_each(|&i| st.rewards[row + i] += gamma * st.values[row + i]),
+                TimeoutBootstrap::FinalObs => {
+                    let cd = self.policy.critic_dim;
+                    rollout::gather_rows(final_critic_obs, cd, &cut, &mut self.tmp_obs);
+                    // The critic continues from its state after s_t, on a copy, so the
+                    // bootstrap pass does not disturb the recurrent state (pitfall P3).
+                    rollout::gather_rows(&self.critic_state, st.critic_state_dim, &cut, &mut self.tmp_state);
+                    let v = self.policy.critic_infer(&self.tmp_obs, cut.len(), &mut self.tmp_state, &mut self.scratch)?;
+                    for (&i, &vi) in cut.iter().zip(v) {
+                        st.rewards[row + i] += gamma * vi;
+                    }
+                }
+            }
+        }
+        let dones = &st.dones[row..row + n];
+        for (states, w) in [(&mut self.actor_state, st.actor_state_dim), (&mut self.critic_state, st.critic_state_dim)] {
+            if w > 0 {
+                for (s, &d) in states.chunks_exact_mut(w).zip(dones) {
+                    if d {
+                        s.iter_mut().for_each(|v| *v = 0.0);
+                    }
+                }
+            }
+        }
+        st.step += 1;
+        Ok(())
+    }
+
+    /// GAE over the full rollout with `V(last_critic_obs)` `[N × critic_dim]` as the value
+    /// after the last step, then (unless per-minibatch) advantage normalization.
+    pub fn compute_returns(&mut self, last_critic_obs: &[f32]) -> Result<()> {
+        let n = self.storage.num_envs;
+        if !self.storage.is_full() {
+            return Err(Error::invalid("Ppo::compute_returns", format!("rollout has {} of {} steps", self.storage.step, self.storage.num_steps)));
+        }
+        self.tmp_state.clear();
+        self.tmp_state.extend_from_slice(&self.critic_state);
+        let last = self.policy.critic_infer(last_critic_obs, n, &mut self.tmp_state, &mut self.scratch)?.to_vec();
+        let st = &mut self.storage;
+        rollout::compute_gae(&st.rewards, &st.values, &st.dones, &last, n, self.config.gamma as f32, self.config.lam as f32, &mut st.advantages, &mut st.returns);
+        if let Some(k) = st.returns.iter().position(|r| !r.is_finite()) {
+            return Err(Error::NonFinite { origin: format!("return of env {} at step {} (reward scale or value overflow)", k % n, k / n) });
+        }
+        self.last_ev = rollout::explained_variance(&st.values, &st.returns);
+        if !self.config.normalize_advantage_per_mini_batch {
+            rollout::normalize_advantages(&mut st.advantages);
+        }
+        Ok(())
+    }
+
+    /// `num_learning_epochs × num_mini_batches` gradient steps on the stored rollout, then
+    /// the normalizer update (P4) and a cleared storage.
+    pub fn update(&mut self) -> Result<UpdateStats> {
+        let cfg = self.config.clone();
+        let st = &self.storage;
+        let (n, tsteps) = (st.num_envs, st.num_steps);
+        let mut nobs = Vec::new();
+        self.policy.normalize_obs(&st.obs, &mut nobs)?;
+        let mut ncobs = Vec::new();
+        if st.critic_dim > 0 {
+            self.policy.normalize_critic_obs(&st.critic_obs, &mut ncobs)?;
+        }
+        let recurrent = self.policy.is_recurrent();
+        let batches: Vec<(Vec<usize>, Vec<usize>)> = if recurrent {
+            (0..cfg.num_learning_epochs).flat_map(|_| (0..cfg.num_mini_batches).map(|k| rollout::env_minibatch(tsteps, n, cfg.num_mini_batches, k))).collect()
+        } else {
+            rollout::shuffled_minibatches(st.len(), cfg.num_learning_epochs, cfg.num_mini_batches, &mut self.rng).into_iter().map(|r| (r, Vec::new())).collect()
+        };
+        let mut stats = UpdateStats::default();
+        let mut buf = Vec::new();
+        for (k, (rows, envs)) in batches.iter().enumerate() {
+            let mb = self.minibatch_step(&cfg, rows, envs, &nobs, &ncobs, &mut buf, k)?;
+            if k == 0 {
+                stats.first_ratio_dev = mb.first_ratio_dev;
+            }
+            stats.value_loss += mb.value_loss;
+            stats.surrogate_loss += mb.surrogate_loss;
+            stats.entropy += mb.entropy;
+            stats.kl += mb.kl;
+            stats.approx_kl += mb.approx_kl;
+            stats.clip_fraction += mb.clip_fraction;
+            stats.grad_norm += mb.grad_norm;
+        }
+        let m = batches.len() as f64;
+        for v in [&mut stats.value_loss, &mut stats.surrogate_loss, &mut stats.entropy, &mut stats.kl, &mut stats.approx_kl, &mut stats.clip_fraction, &mut stats.grad_norm] {
+            *v /= m;
+        }
+        if let Some(p) = self.policy.first_non_finite_param() {
+            return Err(Error::NonFinite { origin: format!("parameter `{p}` after the update") });
+        }
+        let critic_obs = (self.storage.critic_dim > 0).then_some(self.storage.critic_obs.as_slice());
+        self.policy.update_normalizers(&self.storage.obs, critic_obs)?;
+        self.storage.clear();
+        stats.explained_variance = self.last_ev;
+        let std = self.policy.action_std();
+        stats.mean_std = if std.is_empty() { 0.0 } else { std.iter().map(|&s| s as f64).sum::<f64>() / std.len() as f64 };
+        stats.learning_rate = self.learning_rate;
+        Ok(stats)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn minibatch_step(&mut self, cfg: &PpoConfig, rows: &[usize], envs: &[usize], nobs: &[f32], ncobs: &[f32], buf: &mut Vec<f32>, k: usize) -> Result<UpdateStats> {
+        let st = &self.storage;
+        let (r, eps) = (rows.len(), cfg.clip_param as f32);
+        let (resets, a_state0, c_state0);
+        let seq = if self.policy.is_recurrent() {
+            let n = st.num_envs;
+            // state zeroed before step t where the env was done after step t − 1
+            resets = (0..st.num_steps).flat_map(|t| envs.iter().map(move |&i| t > 0 && st.dones[(t - 1) * n + i])).collect::<Vec<bool>>();
+            let mut s = Vec::new();
+            rollout::gather_rows(&st.actor_states, st.actor_state_dim, envs, &mut s);
+            a_state0 = s;
+            let mut s = Vec::new();
+            rollout::gather_rows(&st.critic_states, st.critic_state_dim, envs, &mut s);
+            c_state0 = s;
+            Some((st.num_steps, envs.len()))
+        } else {
+            (resets, a_state0, c_state0) = (Vec::new(), Vec::new(), Vec::new());
+            None
+        };
+        let aseq = seq.map(|(steps, batch)| Seq { steps, batch, state0: &a_state0, resets: &resets });
+        let cseq = seq.map(|(steps, batch)| Seq { steps, batch, state0: &c_state0, resets: &resets });
+        let col = |v: &[f32]| -> Vec<f32> { rows.iter().map(|&i| v[i]).collect() };
+        let (old_lp, old_v, ret) = (col(&st.log_probs), col(&st.values), col(&st.returns));
+        let mut adv = col(&st.advantages);
+        if cfg.normalize_advantage_per_mini_batch {
+            rollout::normalize_advantages(&mut adv);
+        }
+
+        let tape = &mut self.tape;
+        tape.clear();
+        rollout::gather_rows(nobs, st.obs_dim, rows, buf);
+        let out = self.policy.actor_tape(tape, buf.clone(), aseq.as_ref())?;
+        let (lp, ent) = match self.policy.action {
+            ActionKind::Continuous(a) => {
+                let ls = self.policy.dist.as_ref().expect("continuous policy has a Gaussian").log_std(tape);
+                rollout::gather_rows(&st.actions, a, rows, buf);
+                let x = tape.constant(Tensor::new(&[r, a], buf.clone())?);
+                (gaussian_log_prob(tape, out, ls, x)?, gaussian_entropy(tape, ls)?)
+            }
+            ActionKind::Discrete(_) => {
+                let idx: Vec<usize> = rows.iter().map(|&i| st.actions[i] as usize).collect();
+                (categorical_log_prob(tape, out, &idx)?, categorical_entropy(tape, out)?)
+            }
+        };
+        let cobs_src = if st.critic_dim > 0 { ncobs } else { nobs };
+        rollout::gather_rows(cobs_src, self.policy.critic_dim, rows, buf);
+        let values = self.policy.critic_tape(tape, buf.clone(), cseq.as_ref())?;
+
+        // KL(old‖new) with the parameters before this minibatch's step → adaptive lr.
+        let new_out = tape.value(out).data().to_vec();
+        let kl = match self.policy.action {
+            ActionKind::Continuous(a) => {
+                rollout::gather_rows(&st.dist_params, 2 * a, rows, buf);
+                let (mut mu_old, mut sd_old) = (Vec::with_capacity(r * a), Vec::with_capacity(r * a));
+                for row in buf.chunks_exact(2 * a) {
+                    mu_old.extend_from_slice(&row[..a]);
+                    sd_old.extend_from_slice(&row[a..]);
+                }
+                gaussian_kl_values(&mu_old, &sd_old, &new_out, &self.policy.action_std(), a)
+            }
+            ActionKind::Discrete(c) => {
+                rollout::gather_rows(&st.dist_params, c, rows, buf);
+                categorical_kl_values(buf, &new_out, c)
+            }
+        };
+        if cfg.schedule == Schedule::Adaptive && kl.is_finite() {
+            if kl > 2.0 * cfg.desired_kl {
+                self.learning_rate = (self.learning_rate / 1.5).max(cfg.min_lr);
+            } else if kl > 0.0 && kl < cfg.desired_kl / 2.0 {
+                self.learning_rate = (self.learning_rate * 1.5).min(cfg.max_lr);
+            }
+            self.optimizer.set_lr_all(self.learning_rate)?;
+        }
+
+        let c = |tape: &mut Tape<f32>, v: Vec<f32>| -> Result<crate::Var> { Ok(tape.constant(Tensor::new(&[r, 1], v)?)) };
+        let (old_lp_v, adv_v, old_v_v, ret_v) = (c(tape, old_lp)?, c(tape, adv)?, c(tape, old_v)?, c(tape, ret)?);
+        // ρ = exp(log π − log π_old); L_s = mean(max(−Aρ, −A·clip(ρ, 1 ± ε)))
+        let d = tape.sub(lp, old_lp_v)?;
+        let ratio = tape.exp(d);
+        let s1 = tape.mul(ratio, adv_v)?;
+        let rc = tape.clamp(ratio, 1.0 - eps, 1.0 + eps);
+        let s2 = tape.mul(rc, adv_v)?;
+        let smin = tape.minimum(s1, s2)?;
+        let sm = tape.mean(smin);
+        let surrogate = tape.neg(sm);
+        // L_v = mean(max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²))
+        let dv = tape.sub(values, ret_v)?;
+        let l1 = tape.square(dv);
+        let vl = if cfg.use_clipped_value_loss {
+            let dvo = tape.sub(values, old_v_v)?;
+            let dvc = tape.clamp(dvo, -eps, eps);
+            let vc = tape.add(old_v_v, dvc)?;
+            let dc = tape.sub(vc, ret_v)?;
+            let l2 = tape.square(dc);
+            let m = tape.maximum(l1, l2)?;
+            tape.mean(m)
+        } else {
+            tape.mean(l1)
+        };
+        let entropy = tape.mean(ent);
+        let wv = tape.mul_scalar(vl, cfg.value_loss_coef as f32);
+        let we = tape.mul_scalar(entropy, -cfg.entropy_coef as f32);
+        let loss = tape.add(surrogate, wv)?;
+        let loss = tape.add(loss, we)?;
+        let lv = tape.value(loss).data()[0];
+        if !lv.is_finite() {
+            let part = [("surrogate", surrogate), ("value", vl), ("entropy", entropy)].into_iter().find(|(_, v)| !tape.value(*v).data()[0].is_finite()).map_or("total", |p| p.0);
+            return Err(Error::NonFinite { origin: format!("loss ({part} term) at minibatch {k}") });
+        }
+        let ratios = tape.value(ratio).data();
+        let mut mb = UpdateStats {
+            value_loss: tape.value(vl).data()[0] as f64,
+            surrogate_loss: tape.value(surrogate).data()[0] as f64,
+            entropy: tape.value(entropy).data()[0] as f64,
+            kl,
+            ..Default::default()
+        };
+        for &q in ratios {
+            let q = q as f64;
+            mb.approx_kl += (q - 1.0) - q.ln();
+            mb.clip_fraction += ((q - 1.0).abs() > cfg.clip_param) as u8 as f64;
+            mb.first_ratio_dev = mb.first_ratio_dev.max((q - 1.0).abs());
+        }
+        mb.approx_kl /= r as f64;
+        mb.clip_fraction /= r as f64;
+        let grads = tape.backward(loss)?;
+        let step = self.optimizer.step(&mut self.policy, &grads)?;
+        mb.grad_norm = step.total_grad_norm();
+        Ok(mb)
+    }
+}
+
+/// `log softmax(logits)[idx]` of one row.
+fn log_softmax_at(logits: &[f32], idx: usize) -> f32 {
+    let m = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let lse = logits.iter().map(|&l| ((l - m) as f64).exp()).sum::<f64>().ln() as f32 + m;
+    logits[idx] - lse
+}
+
+/// Mean over rows of `KL(old‖new) = Σ p_old (log p_old − log p_new)` from logits `[rows × c]`.
+fn categorical_kl_values(old: &[f32], new: &[f32], c: usize) -> f64 {
+    let rows = old.len() / c;
+    let mut total = 0.0;
+    for (o, nw) in old.chunks_exact(c).zip(new.chunks_exact(c)) {
+        for j in 0..c {
+            let lo = log_softmax_at(o, j) as f64;
+            total += lo.exp() * (lo - log_softmax_at(nw, j) as f64);
+        }
+    }
+    total / rows.max(1) as f64
+}
