@@ -98,10 +98,10 @@ impl ActorCritic {
     /// Builds the networks for `obs_dim` policy inputs, an optional privileged critic input
     /// of `critic_dim`, and `action`, with the sizes, activation, RNN and normalization of
     /// `cfg`. Initialisation is PyTorch's default (as rsl_rl).
-    pub fn new(obs_dim: usize, critic_dim: Option<usize>, action: ActionKind, cfg: &PpoConfig, rng: &mut impl rand::Rng) -> Result<Self> {
+    pub fn new<R: rand::Rng>(obs_dim: usize, critic_dim: Option<usize>, action: ActionKind, cfg: &PpoConfig, rng: &mut R) -> Result<Self> {
         let asymmetric = critic_dim.is_some();
         let critic_dim = critic_dim.unwrap_or(obs_dim);
-        let mlp = |inp: usize, hidden: &[usize], out: usize, rng: &mut dyn rand::RngCore| -> Result<Mlp<f32>> {
+        let mlp = |inp: usize, hidden: &[usize], out: usize, rng: &mut R| -> Result<Mlp<f32>> {
             let mut sizes = vec![inp];
             sizes.extend_from_slice(hidden);
             sizes.push(out);

@@ -1,0 +1,505 @@
+//! The training loop: rollouts on a [`VecEnv`], PPO updates, metrics, checkpoints, resume
+//! and the non-finite guard.
+//!
+//! # Run directory
+//! With `out_dir` set, a run writes `out_dir/<task>/<timestamp>/`:
+//! - `config.toml`: the full [`TrainConfig`];
+//! - `metrics.csv`: one row per iteration (the [`UpdateStats`] health metrics, timing, mean
+//!   return/length and one `Episode/<term>` column per reward term);
+//! - `checkpoints/model_<it>.safetensors` every `save_interval` iterations and at the end;
+//! - `summary.json`: final mean return, steps, wall seconds, steps/s.
+//!
+//! # Exact resume
+//! A checkpoint holds the parameters, the Adam moments, the normalizers (with counts), the
+//! learning rate, the iteration, the step count and the sampling RNG's exact position.
+//! Env state is not saved; instead the envs are **reset at every checkpoint boundary**
+//! (iterations that are multiples of `save_interval`, including 0) from
+//! `derive_seed(seed, iteration)`, in a straight run and in a resumed one alike, and the
+//! recurrent states are zeroed there. So training N + M iterations straight gives
+//! bit-identical parameters to N, save, load, M whenever N is a multiple of `save_interval`
+//! (always the case for the periodic checkpoints). The cost is one artificial episode cut
+//! every `save_interval` iterations, which the value bootstrap of the rollout's last step
+//! makes harmless. A final checkpoint at another iteration resumes with a fresh env reset.
+//!
+//! # Non-finite guard
+//! Every iteration checks the parameters, the actions, the observations, the rewards, the
+//! returns, the losses and (in the optimizer) the gradients; the first non-finite value
+//! stops training with [`Error::NonFinite`] naming it, the iteration and the last good
+//! checkpoint, which is left untouched.
+
+use super::policy::ActionKind;
+use super::ppo::{Ppo, PpoConfig, UpdateStats};
+use crate::envs::{Env, VecEnv, derive_seed};
+use crate::nets::Checkpoint;
+use crate::{Error, Result};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Loop settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunnerConfig {
+    /// Task name, the run directory's parent. Default "task".
+    pub task: String,
+    /// The one seed: network init, sampling, shuffling, env resets. Default 0.
+    pub seed: u64,
+    /// Parallel envs N. Default 64.
+    pub num_envs: usize,
+    /// Threads stepping the envs (results do not depend on it). Default 1.
+    pub threads: usize,
+    /// Stop after this many iterations in total (counted from 0, across resumes). Default none.
+    pub max_iterations: Option<usize>,
+    /// Stop once this many env steps have been taken in total. Default none.
+    pub max_steps: Option<u64>,
+    /// Wall-clock budget of this call of [`Runner::learn`], minutes. Default none.
+    pub minutes: Option<f64>,
+    /// Stop early once the mean return of the last 100 episodes reaches this. Default none.
+    pub stop_at_return: Option<f64>,
+    /// Checkpoint (and env-reset) period in iterations. Default 50.
+    pub save_interval: usize,
+    /// Root of the run directories; none: write nothing. Default none.
+    pub out_dir: Option<PathBuf>,
+    /// Show the progress bar (hidden anyway when stderr is not a terminal). Default true.
+    pub progress: bool,
+}
+
+impl Default for RunnerConfig {
+    fn default() -> Self {
+        RunnerConfig { task: "task".into(), seed: 0, num_envs: 64, threads: 1, max_iterations: None, max_steps: None, minutes: None, stop_at_return: None, save_interval: 50, out_dir: None, progress: true }
+    }
+}
+
+/// Everything a run is configured by; written to `config.toml`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    pub runner: RunnerConfig,
+    pub ppo: PpoConfig,
+}
+
+impl TrainConfig {
+    /// Reads a TOML file; missing fields keep their defaults.
+    pub fn from_toml_file(path: impl AsRef<Path>) -> Result<Self> {
+        let p = path.as_ref();
+        let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+        toml::from_str(&text).map_err(|e| Error::Format { path: p.into(), location: e.span().map_or("file".into(), |s| format!("byte {}", s.start)), msg: e.message().to_string() })
+    }
+}
+
+/// Final figures of a run (`summary.json`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub task: String,
+    /// Mean return of the last 100 finished training episodes (NaN before the first).
+    pub mean_return: f64,
+    pub mean_episode_length: f64,
+    pub iterations: usize,
+    pub steps: u64,
+    pub wall_seconds: f64,
+    pub steps_per_s: f64,
+    /// Wall seconds until `stop_at_return` was reached, if it was.
+    pub seconds_to_target: Option<f64>,
+    pub run_dir: Option<PathBuf>,
+}
+
+/// Owns the envs and the learner and runs the loop.
+pub struct Runner<E: Env> {
+    pub config: TrainConfig,
+    pub env: VecEnv<E>,
+    pub ppo: Ppo,
+    /// Iterations completed.
+    pub iteration: usize,
+    /// Env steps taken in training.
+    pub total_steps: u64,
+    /// Health metrics of the last iteration.
+    pub last_stats: Option<UpdateStats>,
+    run_dir: Option<PathBuf>,
+    metrics: Option<std::io::BufWriter<std::fs::File>>,
+    last_checkpoint: Option<PathBuf>,
+    steps_this_call: u64,
+}
+
+impl<E: Env> Runner<E> {
+    /// Builds the vector env (`config.runner.num_envs` envs made by `make_env`) and the learner.
+    pub fn new(config: TrainConfig, make_env: impl FnMut(usize) -> E) -> Result<Self> {
+        let rc = &config.runner;
+        if rc.save_interval == 0 {
+            return Err(Error::Config { field: "runner.save_interval".into(), msg: "must be ≥ 1".into() });
+        }
+        let env = VecEnv::new((0..rc.num_envs).map(make_env).collect(), rc.seed, rc.threads)?;
+        let action = ActionKind::from_space(env.action_space())?;
+        let critic_dim = env.privileged_space().map(|s| s.dim());
+        let ppo = Ppo::new(config.ppo.clone(), env.obs_dim(), critic_dim, action, rc.num_envs, rc.seed)?;
+        Ok(Runner { config, env, ppo, iteration: 0, total_steps: 0, last_stats: None, run_dir: None, metrics: None, last_checkpoint: None, steps_this_call: 0 })
+    }
+
+    /// The run directory, once [`Runner::learn`] has created it.
+    pub fn run_dir(&self) -> Option<&Path> {
+        self.run_dir.as_deref()
+    }
+
+    fn target_iterations(&self) -> usize {
+        let rc = &self.config.runner;
+        let per = (rc.num_envs * self.config.ppo.num_steps_per_env) as u64;
+        let from_steps = rc.max_steps.map(|s| s.div_ceil(per) as usize);
+        match (rc.max_iterations, from_steps) {
+            (Some(a), Some(b)) => a.min(b),
+            (Some(a), None) | (None, Some(a)) => a,
+            (None, None) => usize::MAX,
+        }
+    }
+
+    fn open_run_dir(&mut self) -> Result<()> {
+        let Some(root) = self.config.runner.out_dir.clone() else { return Ok(()) };
+        if self.run_dir.is_some() {
+            return Ok(());
+        }
+        let stamp = timestamp();
+        let mut dir = root.join(&self.config.runner.task).join(&stamp);
+        let mut k = 1;
+        while dir.exists() {
+            dir = root.join(&self.config.runner.task).join(format!("{stamp}-{k}"));
+            k += 1;
+        }
+        std::fs::create_dir_all(dir.join("checkpoints")).map_err(|e| Error::io(&dir, e))?;
+        let toml = toml::to_string_pretty(&self.config).map_err(|e| Error::invalid("Runner", format!("config to TOML: {e}")))?;
+        let cpath = dir.join("config.toml");
+        std::fs::write(&cpath, toml).map_err(|e| Error::io(&cpath, e))?;
+        let mpath = dir.join("metrics.csv");
+        let f = std::fs::File::create(&mpath).map_err(|e| Error::io(&mpath, e))?;
+        let mut w = std::io::BufWriter::new(f);
+        let mut header = METRIC_COLUMNS.join(",");
+        for t in self.env.reward_terms() {
+            header.push_str(&format!(",Episode/{t}"));
+        }
+        writeln!(w, "{header}").map_err(|e| Error::io(&mpath, e))?;
+        self.metrics = Some(w);
+        self.run_dir = Some(dir);
+        Ok(())
+    }
+
+    /// Trains until a budget of the config is reached (iterations, steps, minutes, target
+    /// return), then writes the final checkpoint and `summary.json`.
+    pub fn learn(&mut self) -> Result<Summary> {
+        self.open_run_dir()?;
+        let start = Instant::now();
+        let target = self.target_iterations();
+        let rc = self.config.runner.clone();
+        let bar = progress_bar(rc.progress, target, self.iteration);
+        let mut seconds_to_target = None;
+        while self.iteration < target {
+            if let Err(e) = self.iterate(start) {
+                bar.abandon();
+                return Err(self.annotate(e));
+            }
+            let ep = self.env.episodes();
+            let ret = ep.mean_return().unwrap_or(f64::NAN);
+            let sps = self.total_steps_this_call(start);
+            bar.set_position(self.iteration as u64);
+            bar.set_message(format!("{sps:.0} steps/s, return {ret:.1}"));
+            if self.iteration.is_multiple_of(rc.save_interval) {
+                self.save_numbered()?;
+            }
+            if rc.stop_at_return.is_some_and(|t| ret >= t) {
+                seconds_to_target = Some(start.elapsed().as_secs_f64());
+                break;
+            }
+            if rc.minutes.is_some_and(|m| start.elapsed().as_secs_f64() >= m * 60.0) {
+                break;
+            }
+        }
+        bar.finish_and_clear();
+        if !self.iteration.is_multiple_of(rc.save_interval) || self.last_checkpoint.is_none() {
+            self.save_numbered()?;
+        }
+        if let Some(w) = &mut self.metrics {
+            w.flush().map_err(|e| Error::io("metrics.csv", e))?;
+        }
+        let wall = start.elapsed().as_secs_f64();
+        let ep = self.env.episodes();
+        let summary = Summary {
+            task: rc.task.clone(),
+            mean_return: ep.mean_return().unwrap_or(f64::NAN),
+            mean_episode_length: ep.mean_length().unwrap_or(f64::NAN),
+            iterations: self.iteration,
+            steps: self.total_steps,
+            wall_seconds: wall,
+            steps_per_s: self.steps_this_call as f64 / wall.max(1e-9),
+            seconds_to_target,
+            run_dir: self.run_dir.clone(),
+        };
+        if let Some(dir) = &self.run_dir {
+            let p = dir.join("summary.json");
+            let s = serde_json::to_string_pretty(&summary).map_err(|e| Error::invalid("Runner", e.to_string()))?;
+            std::fs::write(&p, s).map_err(|e| Error::io(&p, e))?;
+        }
+        self.steps_this_call = 0;
+        Ok(summary)
+    }
+
+    fn total_steps_this_call(&self, start: Instant) -> f64 {
+        self.steps_this_call as f64 / start.elapsed().as_secs_f64().max(1e-9)
+    }
+
+    fn annotate(&self, e: Error) -> Error {
+        match e {
+            Error::NonFinite { origin } => {
+                let ck = self.last_checkpoint.as_ref().map_or("none".to_string(), |p| p.display().to_string());
+                Error::NonFinite { origin: format!("{origin} (iteration {}; last good checkpoint: {ck})", self.iteration) }
+            }
+            e => e,
+        }
+    }
+
+    /// One iteration: rollout, returns, update, metrics row.
+    pub fn iterate(&mut self, start: Instant) -> Result<UpdateStats> {
+        if self.iteration.is_multiple_of(self.config.runner.save_interval) {
+            self.env.reset(derive_seed(self.config.runner.seed, self.iteration as u64 + 1));
+            self.ppo.reset_states();
+        }
+        if let Some(p) = self.ppo.policy.first_non_finite_param() {
+            return Err(Error::NonFinite { origin: format!("parameter `{p}`") });
+        }
+        let t0 = Instant::now();
+        let asym = self.env.privileged_space().is_some();
+        for _ in 0..self.config.ppo.num_steps_per_env {
+            if let Some(k) = self.env.obs().iter().position(|v| !v.is_finite()) {
+                return Err(Error::NonFinite { origin: format!("observation of env {}, element {}", k / self.env.obs_dim(), k % self.env.obs_dim()) });
+            }
+            let actions = self.ppo.act(self.env.obs(), self.env.privileged())?;
+            self.env.step(actions)?;
+            let fin = if asym { self.env.final_privileged().unwrap_or(&[]) } else { self.env.final_obs() };
+            self.ppo.process_env_step(self.env.rewards(), self.env.terminated(), self.env.truncated(), fin)?;
+        }
+        let last = if asym { self.env.privileged().unwrap_or(&[]) } else { self.env.obs() };
+        self.ppo.compute_returns(last)?;
+        let t1 = Instant::now();
+        let stats = self.ppo.update()?;
+        let t2 = Instant::now();
+        let n = (self.env.num_envs() * self.config.ppo.num_steps_per_env) as u64;
+        self.iteration += 1;
+        self.total_steps += n;
+        self.steps_this_call += n;
+        let (coll, learn) = ((t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64());
+        if let Some(w) = &mut self.metrics {
+            let ep = self.env.episodes();
+            let nan = f64::NAN;
+            let mut row = [
+                self.iteration as f64,
+                self.total_steps as f64,
+                start.elapsed().as_secs_f64(),
+                coll,
+                learn,
+                n as f64 / (coll + learn),
+                ep.mean_return().unwrap_or(nan),
+                ep.mean_length().unwrap_or(nan),
+                stats.value_loss,
+                stats.surrogate_loss,
+                stats.entropy,
+                stats.kl,
+                stats.approx_kl,
+                stats.clip_fraction,
+                stats.explained_variance,
+                stats.mean_std,
+                stats.learning_rate,
+                stats.grad_norm,
+            ]
+            .iter()
+            .map(|v| format!("{v}"))
+            .collect::<Vec<_>>()
+            .join(",");
+            let terms = ep.mean_terms().unwrap_or_else(|| vec![nan; self.env.reward_terms().len()]);
+            for t in terms {
+                row.push_str(&format!(",{t}"));
+            }
+            writeln!(w, "{row}").map_err(|e| Error::io("metrics.csv", e))?;
+        }
+        self.last_stats = Some(stats.clone());
+        Ok(stats)
+    }
+
+    fn save_numbered(&mut self) -> Result<()> {
+        let Some(dir) = &self.run_dir else { return Ok(()) };
+        let p = dir.join("checkpoints").join(format!("model_{}.safetensors", self.iteration));
+        self.save(&p)?;
+        self.last_checkpoint = Some(p);
+        Ok(())
+    }
+
+    /// Everything needed to continue exactly (see the module docs).
+    pub fn checkpoint(&self) -> Checkpoint {
+        let mut ck = Checkpoint::new();
+        ck.insert_module("policy", &self.ppo.policy);
+        self.ppo.optimizer.save_state(&mut ck, "optim");
+        if let Some(n) = &self.ppo.policy.obs_normalizer {
+            n.save_state(&mut ck, "obs_normalizer");
+        }
+        if let Some(n) = &self.ppo.policy.critic_normalizer {
+            n.save_state(&mut ck, "critic_normalizer");
+        }
+        let rng = &self.ppo.rng;
+        ck.metadata = serde_json::json!({
+            "iteration": self.iteration,
+            "total_steps": self.total_steps,
+            "learning_rate": self.ppo.learning_rate,
+            "rng": { "seed": hex(&rng.get_seed()), "stream": rng.get_stream().to_string(), "word_pos": rng.get_word_pos().to_string() },
+            "config": serde_json::to_value(&self.config).unwrap_or(serde_json::Value::Null),
+        });
+        ck
+    }
+
+    /// Writes [`Runner::checkpoint`] atomically to `path`.
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        self.checkpoint().save(path)
+    }
+
+    /// Restores a checkpoint written by [`Runner::save`] (same architecture); training then
+    /// continues at its iteration.
+    pub fn load(&mut self, path: impl AsRef<Path>) -> Result<()> {
+        let ck = Checkpoint::load(path)?;
+        self.restore(&ck)
+    }
+
+    /// Like [`Runner::load`] from an in-memory checkpoint.
+    pub fn restore(&mut self, ck: &Checkpoint) -> Result<()> {
+        let p = &mut self.ppo;
+        ck.load_module("policy", &mut p.policy)?;
+        p.optimizer.load_state(ck, "optim")?;
+        if let Some(n) = &mut p.policy.obs_normalizer {
+            n.load_state(ck, "obs_normalizer")?;
+        }
+        if let Some(n) = &mut p.policy.critic_normalizer {
+            n.load_state(ck, "critic_normalizer")?;
+        }
+        let m = &ck.metadata;
+        let field = |k: &str| Error::Format { path: ck.source().map_or_else(|| "<in-memory checkpoint>".into(), Path::to_path_buf), location: format!("metadata.{k}"), msg: "missing or malformed".into() };
+        let num = |v: &serde_json::Value, k: &str| v.get(k).and_then(|x| x.as_str()).and_then(|s| s.parse::<u128>().ok()).ok_or_else(|| field(k));
+        self.iteration = m.get("iteration").and_then(|v| v.as_u64()).ok_or_else(|| field("iteration"))? as usize;
+        self.total_steps = m.get("total_steps").and_then(|v| v.as_u64()).ok_or_else(|| field("total_steps"))?;
+        p.learning_rate = m.get("learning_rate").and_then(|v| v.as_f64()).ok_or_else(|| field("learning_rate"))?;
+        p.optimizer.set_lr_all(p.learning_rate)?;
+        let r = m.get("rng").ok_or_else(|| field("rng"))?;
+        let seed = r.get("seed").and_then(|s| s.as_str()).and_then(unhex).ok_or_else(|| field("rng.seed"))?;
+        use rand::SeedableRng;
+        let mut rng = ChaCha8Rng::from_seed(seed);
+        rng.set_stream(num(r, "stream")? as u64);
+        rng.set_word_pos(num(r, "word_pos")?);
+        p.rng = rng;
+        p.storage.clear();
+        p.reset_states();
+        self.env.reset(derive_seed(self.config.runner.seed, self.iteration as u64 + 1));
+        Ok(())
+    }
+}
+
+/// Columns of `metrics.csv` before the `Episode/<term>` ones.
+pub const METRIC_COLUMNS: [&str; 18] = [
+    "iteration",
+    "steps",
+    "wall_s",
+    "collection_s",
+    "learning_s",
+    "steps_per_s",
+    "mean_return",
+    "mean_episode_length",
+    "value_loss",
+    "surrogate_loss",
+    "entropy",
+    "kl",
+    "approx_kl",
+    "clip_fraction",
+    "explained_variance",
+    "mean_std",
+    "learning_rate",
+    "grad_norm",
+];
+
+fn progress_bar(show: bool, target: usize, at: usize) -> indicatif::ProgressBar {
+    if !show {
+        return indicatif::ProgressBar::hidden();
+    }
+    let len = if target == usize::MAX { 0 } else { target as u64 };
+    let bar = indicatif::ProgressBar::new(len);
+    let style = indicatif::ProgressStyle::with_template("{spinner} it {pos}/{len} [{bar:30}] {msg} ETA {eta}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+    bar.set_style(style.progress_chars("=> "));
+    bar.set_position(at as u64);
+    bar
+}
+
+fn hex(b: &[u8]) -> String {
+    b.iter().map(|x| format!("{x:02x}")).collect()
+}
+
+fn unhex(s: &str) -> Option<[u8; 32]> {
+    let mut out = [0u8; 32];
+    if s.len() != 64 {
+        return None;
+    }
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = u8::from_str_radix(s.get(2 * i..2 * i + 2)?, 16).ok()?;
+    }
+    Some(out)
+}
+
+/// `YYYY-MM-DD_HH-MM-SS` (UTC) from the system clock, for run directory names only.
+fn timestamp() -> String {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // civil-from-days (Howard Hinnant)
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + (m <= 2) as i64;
+    format!("{y:04}-{m:02}-{d:02}_{:02}-{:02}-{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+}
+
+/// Runs one episode in each of `envs` with the deterministic policy (Gaussian mean or
+/// arg-max, recurrent state reset per episode), starting from `derive_seed(seed, i)`, and
+/// returns the undiscounted returns in env order.
+pub fn evaluate<E: Env>(policy: &super::ActorCritic, envs: Vec<E>, seed: u64) -> Result<Vec<f64>> {
+    let n = envs.len();
+    let mut v = VecEnv::new(envs, seed, 1)?;
+    let (sa, _) = policy.state_dims();
+    let mut state = vec![0.0f32; n * sa];
+    let mut scratch = super::InferScratch::default();
+    let mut actions = vec![0.0f32; n * v.act_dim()];
+    let (mut returns, mut done) = (vec![0.0f64; n], vec![false; n]);
+    let limit = v.max_episode_steps().unwrap_or(100_000);
+    for _ in 0..limit {
+        policy.act_deterministic(v.obs(), n, &mut state, &mut scratch, &mut actions)?;
+        v.step(&actions)?;
+        for i in 0..n {
+            if !done[i] {
+                returns[i] += v.rewards()[i] as f64;
+                done[i] = v.has_final()[i];
+            }
+        }
+        if sa > 0 {
+            for (s, &d) in state.chunks_exact_mut(sa).zip(v.has_final()) {
+                if d {
+                    s.iter_mut().for_each(|x| *x = 0.0);
+                }
+            }
+        }
+        if done.iter().all(|&d| d) {
+            break;
+        }
+    }
+    Ok(returns)
+}
+
+impl TrainConfig {
+    /// The config stored in a checkpoint's metadata by [`Runner::save`].
+    pub fn from_checkpoint(ck: &Checkpoint) -> Result<Self> {
+        let v = ck.metadata.get("config").cloned().unwrap_or(serde_json::Value::Null);
+        serde_json::from_value(v).map_err(|e| Error::Format { path: ck.source().map_or_else(|| "<in-memory checkpoint>".into(), Path::to_path_buf), location: "metadata.config".into(), msg: e.to_string() })
+    }
+}
