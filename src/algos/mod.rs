@@ -13,3 +13,6 @@ pub use policy::{ActionKind, ActorCritic, InferScratch};
 pub use ppo::{Ppo, PpoConfig, Schedule, TimeoutBootstrap, UpdateStats};
 pub use rollout::RolloutStorage;
 pub use runner::{Runner, RunnerConfig, Summary, TrainConfig, evaluate};
+
+#[cfg(test)]
+mod tests;

@@ -503,12 +503,8 @@ impl Ppo {
                 categorical_kl_values(buf, &new_out, c)
             }
         };
-        if cfg.schedule == Schedule::Adaptive && kl.is_finite() {
-            if kl > 2.0 * cfg.desired_kl {
-                self.learning_rate = (self.learning_rate / 1.5).max(cfg.min_lr);
-            } else if kl > 0.0 && kl < cfg.desired_kl / 2.0 {
-                self.learning_rate = (self.learning_rate * 1.5).min(cfg.max_lr);
-            }
+        if cfg.schedule == Schedule::Adaptive {
+            self.learning_rate = adapt_lr(self.learning_rate, kl, cfg);
             self.optimizer.set_lr_all(self.learning_rate)?;
         }
 
@@ -567,6 +563,20 @@ impl Ppo {
         let step = self.optimizer.step(&mut self.policy, &grads)?;
         mb.grad_norm = step.total_grad_norm();
         Ok(mb)
+    }
+}
+
+/// rsl_rl's adaptive rule: `lr/1.5` (≥ `min_lr`) when `KL > 2·desired_kl`, `lr·1.5`
+/// (≤ `max_lr`) when `0 < KL < desired_kl/2`, else unchanged (also for a non-finite KL).
+pub fn adapt_lr(lr: f64, kl: f64, cfg: &PpoConfig) -> f64 {
+    if !kl.is_finite() {
+        lr
+    } else if kl > 2.0 * cfg.desired_kl {
+        (lr / 1.5).max(cfg.min_lr)
+    } else if kl > 0.0 && kl < cfg.desired_kl / 2.0 {
+        (lr * 1.5).min(cfg.max_lr)
+    } else {
+        lr
     }
 }
 

@@ -254,8 +254,10 @@ impl<E: Env> Runner<E> {
         }
     }
 
-    /// One iteration: rollout, returns, update, metrics row.
-    pub fn iterate(&mut self, start: Instant) -> Result<UpdateStats> {
+    /// Collects one rollout of `num_steps_per_env` steps into the learner's storage and
+    /// computes returns and advantages (the first half of [`Runner::iterate`]). Resets the
+    /// envs first at a checkpoint boundary.
+    pub fn collect(&mut self) -> Result<()> {
         if self.iteration.is_multiple_of(self.config.runner.save_interval) {
             self.env.reset(derive_seed(self.config.runner.seed, self.iteration as u64 + 1));
             self.ppo.reset_states();
@@ -263,7 +265,6 @@ impl<E: Env> Runner<E> {
         if let Some(p) = self.ppo.policy.first_non_finite_param() {
             return Err(Error::NonFinite { origin: format!("parameter `{p}`") });
         }
-        let t0 = Instant::now();
         let asym = self.env.privileged_space().is_some();
         for _ in 0..self.config.ppo.num_steps_per_env {
             if let Some(k) = self.env.obs().iter().position(|v| !v.is_finite()) {
@@ -275,7 +276,14 @@ impl<E: Env> Runner<E> {
             self.ppo.process_env_step(self.env.rewards(), self.env.terminated(), self.env.truncated(), fin)?;
         }
         let last = if asym { self.env.privileged().unwrap_or(&[]) } else { self.env.obs() };
-        self.ppo.compute_returns(last)?;
+        self.ppo.compute_returns(last)
+    }
+
+    /// One iteration: rollout, returns, update, metrics row. `start` is the time the
+    /// current [`Runner::learn`] began (for the `wall_s` column).
+    pub fn iterate(&mut self, start: Instant) -> Result<UpdateStats> {
+        let t0 = Instant::now();
+        self.collect()?;
         let t1 = Instant::now();
         let stats = self.ppo.update()?;
         let t2 = Instant::now();

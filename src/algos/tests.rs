@@ -1,0 +1,222 @@
+//! Tests of the PPO mechanics (fast; the learning tests live in `tests/`).
+
+use super::ppo::adapt_lr;
+use super::*;
+use crate::envs::classic::{CartPole, Pendulum};
+use crate::envs::{Env, Space, Step};
+use crate::nets::{Activation, Module};
+use crate::nets::rnn::RnnKind;
+
+fn small(num_envs: usize, steps: usize) -> TrainConfig {
+    let mut c = TrainConfig::default();
+    c.runner.num_envs = num_envs;
+    c.runner.save_interval = 2;
+    c.runner.progress = false;
+    c.ppo.num_steps_per_env = steps;
+    c.ppo.actor_hidden_dims = vec![16];
+    c.ppo.critic_hidden_dims = vec![16];
+    c.ppo.activation = Activation::Tanh;
+    c.ppo.empirical_normalization = true;
+    c
+}
+
+fn params(r: &Runner<impl Env>) -> Vec<(String, Vec<u32>)> {
+    r.ppo.policy.named_tensors().into_iter().map(|(n, t)| (n, t.data().iter().map(|v| v.to_bits()).collect())).collect()
+}
+
+#[test]
+fn adaptive_lr_moves_the_right_way() {
+    let cfg = PpoConfig::default();
+    assert_eq!(adapt_lr(1e-3, 0.05, &cfg), 1e-3 / 1.5);
+    assert_eq!(adapt_lr(1e-3, 0.001, &cfg), 1e-3 * 1.5);
+    assert_eq!(adapt_lr(1e-3, 0.01, &cfg), 1e-3);
+    assert_eq!(adapt_lr(1e-3, 0.0, &cfg), 1e-3, "KL 0 (the first minibatch) changes nothing");
+    assert_eq!(adapt_lr(1e-3, f64::NAN, &cfg), 1e-3);
+    assert_eq!(adapt_lr(1e-5, 1.0, &cfg), 1e-5, "clamped at min_lr");
+    assert_eq!(adapt_lr(1e-2, 1e-9, &cfg), 1e-2, "clamped at max_lr");
+
+    // In a real update: a tiny desired KL drives the lr down, a huge one up.
+    for (desired, down) in [(1e-12, true), (1e3, false)] {
+        let mut c = small(8, 8);
+        c.ppo.desired_kl = desired;
+        let mut r = Runner::new(c, |_| Pendulum::new()).unwrap();
+        let s = r.iterate(std::time::Instant::now()).unwrap();
+        assert!(if down { s.learning_rate < 1e-3 } else { s.learning_rate > 1e-3 }, "desired {desired}: lr {}", s.learning_rate);
+        assert_eq!(r.ppo.optimizer.lr("actor"), Some(s.learning_rate));
+        assert_eq!(r.ppo.optimizer.lr("critic"), Some(s.learning_rate));
+    }
+}
+
+/// Collection and update see the same policy: the first ratio is 1 (normalizer updated
+/// after the update, pitfall P4), for Gaussian and Categorical heads.
+#[test]
+fn first_minibatch_ratio_is_one() {
+    let mut r = Runner::new(small(8, 16), |_| Pendulum::new()).unwrap();
+    for _ in 0..3 {
+        let s = r.iterate(std::time::Instant::now()).unwrap();
+        assert!(s.first_ratio_dev < 1e-5, "{}", s.first_ratio_dev);
+    }
+    let mut r = Runner::new(small(8, 16), |_| CartPole::new()).unwrap();
+    for _ in 0..3 {
+        let s = r.iterate(std::time::Instant::now()).unwrap();
+        assert!(s.first_ratio_dev < 1e-5, "{}", s.first_ratio_dev);
+        assert!(s.entropy > 0.0 && s.mean_std == 0.0);
+    }
+}
+
+/// A time-out adds γ·V(final obs) to the reward; a termination adds nothing.
+#[test]
+fn timeout_bootstraps_from_the_final_observation_and_termination_does_not() {
+    let cfg = PpoConfig { num_mini_batches: 1, ..small(2, 1).ppo };
+    let mut p = Ppo::new(cfg, 3, None, ActionKind::Continuous(1), 2, 0).unwrap();
+    let obs = [0.1, 0.2, 0.3, -0.1, -0.2, -0.3];
+    p.act(&obs, None).unwrap();
+    let fin = [1.0, 0.5, -2.0, 0.7, 0.7, 0.7];
+    p.process_env_step(&[1.0, 1.0], &[false, true], &[true, true], &fin).unwrap();
+    let v_final = p.policy.critic_infer(&fin[..3], 1, &mut [], &mut InferScratch::default()).unwrap()[0];
+    let gamma = p.config.gamma as f32;
+    assert_eq!(p.storage.rewards[0], 1.0 + gamma * v_final, "truncated only: bootstrap");
+    assert_eq!(p.storage.rewards[1], 1.0, "terminated wins over truncated: no bootstrap");
+    assert_eq!(&p.storage.dones[..2], &[true, true]);
+}
+
+fn resume_case(threads: usize, make: impl Fn(usize) -> Pendulum + Copy) {
+    let mut c = small(8, 8);
+    c.runner.threads = threads;
+    // straight: 6 iterations
+    c.runner.max_iterations = Some(6);
+    let mut a = Runner::new(c.clone(), make).unwrap();
+    a.learn().unwrap();
+    // 4, save to a file, load into a fresh runner, 2 more
+    c.runner.max_iterations = Some(4);
+    let mut b = Runner::new(c.clone(), make).unwrap();
+    b.learn().unwrap();
+    let path = std::env::temp_dir().join(format!("legged-rl-resume-{}-{threads}.safetensors", std::process::id()));
+    b.save(&path).unwrap();
+    c.runner.max_iterations = Some(6);
+    let mut resumed = Runner::new(c, make).unwrap();
+    resumed.load(&path).unwrap();
+    std::fs::remove_file(&path).ok();
+    assert_eq!(resumed.iteration, 4);
+    resumed.learn().unwrap();
+    assert_eq!(resumed.iteration, 6);
+    assert_eq!(resumed.total_steps, a.total_steps);
+    assert_eq!(resumed.ppo.learning_rate, a.ppo.learning_rate);
+    assert!(params(&resumed) == params(&a), "resumed parameters differ from the straight run");
+    let (na, nr) = (a.ppo.policy.obs_normalizer.as_ref().unwrap(), resumed.ppo.policy.obs_normalizer.as_ref().unwrap());
+    assert_eq!((na.count(), na.mean()), (nr.count(), nr.mean()));
+}
+
+#[test]
+fn resume_is_bit_identical_to_a_straight_run() {
+    resume_case(1, |_| Pendulum::new());
+}
+
+#[test]
+fn same_seed_same_run_for_one_or_two_threads() {
+    let run = |threads| {
+        let mut c = small(8, 8);
+        c.runner.threads = threads;
+        c.runner.max_iterations = Some(3);
+        let mut r = Runner::new(c, |_| Pendulum::new()).unwrap();
+        r.learn().unwrap();
+        params(&r)
+    };
+    assert!(run(1) == run(2));
+}
+
+#[test]
+fn nan_guard_names_the_parameter() {
+    let mut c = small(4, 8);
+    c.runner.max_iterations = Some(3);
+    let mut r = Runner::new(c, |_| Pendulum::new()).unwrap();
+    r.iterate(std::time::Instant::now()).unwrap();
+    r.ppo.policy.critic.layers[1].weight.value.data_mut()[0] = f32::NAN;
+    let e = r.learn().unwrap_err().to_string();
+    assert!(e.contains("parameter `critic.layers.1.weight`") && e.contains("iteration 1"), "{e}");
+}
+
+/// An env whose rewards overflow the returns: the guard names the return, not a later NaN.
+#[derive(Clone)]
+struct Overflow(usize);
+impl Env for Overflow {
+    fn observation_space(&self) -> Space {
+        Space::uniform(1, -1.0, 1.0)
+    }
+    fn action_space(&self) -> Space {
+        Space::uniform(1, -1.0, 1.0)
+    }
+    fn max_episode_steps(&self) -> Option<usize> {
+        Some(50)
+    }
+    fn reset_into(&mut self, _: Option<u64>, obs: &mut [f32]) {
+        obs[0] = 0.0;
+    }
+    fn step_into(&mut self, _: &[f32], obs: &mut [f32], _: &mut [f32]) -> Step {
+        self.0 += 1;
+        obs[0] = 0.0;
+        // NaN observations from step 3 on are caught by the VecEnv (failed episode);
+        // the huge reward from step 10 on passes and overflows the return.
+        if (3..6).contains(&self.0) {
+            obs[0] = f32::NAN;
+        }
+        Step { reward: if self.0 >= 10 { 3e38 } else { 0.0 }, ..Default::default() }
+    }
+}
+
+#[test]
+fn nan_guard_names_the_return_and_vec_env_absorbs_nan_observations() {
+    let mut c = small(2, 16);
+    c.runner.max_iterations = Some(2);
+    let mut r = Runner::new(c, |_| Overflow(0)).unwrap();
+    let e = r.learn().unwrap_err().to_string();
+    assert!(e.contains("non-finite value in return of env"), "{e}");
+    assert!(r.env.total_failed() > 0, "the NaN observations were turned into failed episodes");
+}
+
+fn recurrent_case(kind: RnnKind, num_envs: usize) {
+    let mut c = small(num_envs, 12);
+    c.ppo.rnn_type = Some(kind);
+    c.ppo.rnn_hidden_dim = 8;
+    c.ppo.num_mini_batches = num_envs.min(2);
+    let mut r = Runner::new(c, |_| Pendulum::new().with_max_episode_steps(Some(5))).unwrap();
+    for it in 0..3 {
+        r.collect().unwrap();
+        // a fresh unroll from the first recorded state, resetting after dones, reproduces
+        // every recorded pre-step state
+        let st = &r.ppo.storage;
+        let (n, s) = (st.num_envs, st.actor_state_dim);
+        let mut state = st.actor_states[..n * s].to_vec();
+        let mut scratch = InferScratch::default();
+        for t in 0..st.num_steps {
+            assert_eq!(&state[..], &st.actor_states[t * n * s..(t + 1) * n * s], "iteration {it}, step {t}");
+            r.ppo.policy.actor_infer(&st.obs[t * n * 3..(t + 1) * n * 3], n, &mut state, &mut scratch).unwrap();
+            for i in 0..n {
+                if st.dones[t * n + i] {
+                    state[i * s..(i + 1) * s].iter_mut().for_each(|v| *v = 0.0);
+                }
+            }
+        }
+        assert!(st.dones.iter().any(|&d| d) && st.actor_states.iter().any(|&v| v != 0.0));
+        let stats = r.ppo.update().unwrap();
+        assert!(stats.first_ratio_dev < 1e-4, "{kind:?}: sequence forward differs from the rollout: {}", stats.first_ratio_dev);
+        r.iteration += 1;
+    }
+}
+
+#[test]
+fn recurrent_states_stay_aligned_lstm_and_gru() {
+    recurrent_case(RnnKind::Lstm, 4);
+    recurrent_case(RnnKind::Gru, 4);
+    recurrent_case(RnnKind::Lstm, 1); // pitfall P5: one env
+}
+
+#[test]
+fn config_round_trips_through_toml_and_rejects_unknown_fields() {
+    let c = small(4, 8);
+    let s = toml::to_string(&c).unwrap();
+    assert_eq!(toml::from_str::<TrainConfig>(&s).unwrap(), c);
+    assert!(toml::from_str::<TrainConfig>("[ppo]\nlearning_rat = 1.0\n").is_err());
+    let e = Ppo::new(PpoConfig { num_mini_batches: 100, ..Default::default() }, 3, None, ActionKind::Continuous(1), 2, 0).err().unwrap();
+    assert!(e.to_string().contains("num_mini_batches"), "{e}");
+}
