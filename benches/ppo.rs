@@ -22,6 +22,7 @@ fn pendulum_config(threads: usize) -> TrainConfig {
     c.runner.progress = false;
     c.runner.num_envs = 64;
     c.runner.threads = threads;
+    c.ppo.update_threads = threads;
     c.ppo.num_steps_per_env = 32;
     c.ppo.num_learning_epochs = 5;
     c.ppo.gamma = 0.95;
@@ -57,26 +58,28 @@ fn main() {
         // 4096 envs × 24 steps, actor and critic 48 → [512, 256, 128] → 12 / 1, ELU,
         // 5 epochs × 4 minibatches of 24 576.
         let (n, t, od, ad) = (4096, 24, 48, 12);
-        let cfg = PpoConfig { actor_hidden_dims: vec![512, 256, 128], critic_hidden_dims: vec![512, 256, 128], ..PpoConfig::default() };
-        let mut ppo = Ppo::new(cfg, od, None, ActionKind::Continuous(ad), n, 0).unwrap();
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let mut times = Vec::new();
-        for _ in 0..3 {
-            for _ in 0..t {
-                let obs: Vec<f32> = (0..n * od).map(|_| rng.random::<f32>() - 0.5).collect();
-                ppo.act(&obs, None).unwrap();
-                let rew: Vec<f32> = (0..n).map(|_| rng.random::<f32>()).collect();
-                let done: Vec<bool> = (0..n).map(|_| rng.random::<f32>() < 0.02).collect();
-                ppo.process_env_step(&rew, &done, &vec![false; n], &[]).unwrap();
+        for threads in [1, 2] {
+            let cfg = PpoConfig { actor_hidden_dims: vec![512, 256, 128], critic_hidden_dims: vec![512, 256, 128], update_threads: threads, ..PpoConfig::default() };
+            let mut ppo = Ppo::new(cfg, od, None, ActionKind::Continuous(ad), n, 0).unwrap();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+            let mut times = Vec::new();
+            for _ in 0..3 {
+                for _ in 0..t {
+                    let obs: Vec<f32> = (0..n * od).map(|_| rng.random::<f32>() - 0.5).collect();
+                    ppo.act(&obs, None).unwrap();
+                    let rew: Vec<f32> = (0..n).map(|_| rng.random::<f32>()).collect();
+                    let done: Vec<bool> = (0..n).map(|_| rng.random::<f32>() < 0.02).collect();
+                    ppo.process_env_step(&rew, &done, &vec![false; n], &[]).unwrap();
+                }
+                let last: Vec<f32> = (0..n * od).map(|_| rng.random::<f32>() - 0.5).collect();
+                ppo.compute_returns(&last).unwrap();
+                let s = Instant::now();
+                ppo.update().unwrap();
+                times.push(s.elapsed().as_secs_f64());
             }
-            let last: Vec<f32> = (0..n * od).map(|_| rng.random::<f32>() - 0.5).collect();
-            ppo.compute_returns(&last).unwrap();
-            let s = Instant::now();
-            ppo.update().unwrap();
-            times.push(s.elapsed().as_secs_f64());
+            times.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            let samples = (n * t * 5) as f64;
+            line("ppo_update_samples_per_s", samples / times[1], "samples/s", &format!(", \"threads\": {threads}, \"update_s\": {:.3}, \"batch\": \"4096x24\", \"net\": \"48-512-256-128-12\", \"epochs\": 5, \"minibatches\": 4", times[1]));
         }
-        times.sort_by(|a, b| a.partial_cmp(b).unwrap());
-        let samples = (n * t * 5) as f64;
-        line("ppo_update_samples_per_s", samples / times[1], "samples/s", &format!(", \"threads\": 1, \"update_s\": {:.3}, \"batch\": \"4096x24\", \"net\": \"48-512-256-128-12\", \"epochs\": 5, \"minibatches\": 4", times[1]));
     }
 }

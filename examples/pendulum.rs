@@ -25,7 +25,7 @@ struct Args {
     /// Parallel envs.
     #[arg(long, default_value_t = 64)]
     envs: usize,
-    /// Threads stepping the envs.
+    /// Threads stepping the envs and computing the update (results do not depend on it).
     #[arg(long, default_value_t = 1)]
     threads: usize,
     /// Root of the run directories.
@@ -88,6 +88,7 @@ fn main() -> legged_rl::Result<()> {
     cfg.runner.minutes = args.minutes;
     cfg.runner.num_envs = args.envs;
     cfg.runner.threads = args.threads;
+    cfg.ppo.update_threads = args.threads;
     cfg.runner.out_dir = Some(args.out.clone());
 
     let mut runner = Runner::new(cfg, |_| Pendulum::new())?;

@@ -4,6 +4,7 @@
 //!
 //! [`VecEnv`]: crate::envs::VecEnv
 
+mod loss;
 pub mod policy;
 pub mod ppo;
 pub mod rollout;

@@ -20,11 +20,16 @@
 //!   trajectory starts from its recorded first state, which is zero after a done), without
 //!   the padding.
 
-use super::policy::{ActionKind, ActorCritic, InferScratch, Seq};
+use super::policy::{ActionKind, ActorCritic, InferScratch};
+use super::loss;
 use super::rollout::{self, RolloutStorage};
-use crate::nets::dist::{categorical_entropy, categorical_log_prob, categorical_sample, gaussian_entropy, gaussian_kl_values, gaussian_log_prob};
+
+/// Every minibatch is computed as this many fixed chunks whose gradients are summed in
+/// order, so one and two update threads give bit-identical results.
+pub const GRAD_CHUNKS: usize = 2;
+use crate::nets::dist::categorical_sample;
 use crate::nets::rnn::RnnKind;
-use crate::nets::{Activation, OptimKind, Optimizer, ParamGroup, Tape, Tensor, init};
+use crate::nets::{Activation, OptimKind, Optimizer, ParamGroup, Tape, init};
 use crate::{Error, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -107,6 +112,9 @@ pub struct PpoConfig {
     pub rnn_num_layers: usize,
     /// Time-out bootstrap, see [`TimeoutBootstrap`]. Default "final_obs".
     pub timeout_bootstrap: TimeoutBootstrap,
+    /// Threads computing the gradient chunks of a minibatch (the result does not depend on
+    /// it). Default 1.
+    pub update_threads: usize,
 }
 
 impl Default for PpoConfig {
@@ -138,6 +146,7 @@ impl Default for PpoConfig {
             rnn_hidden_dim: 256,
             rnn_num_layers: 1,
             timeout_bootstrap: TimeoutBootstrap::FinalObs,
+            update_threads: 1,
         }
     }
 }
@@ -208,7 +217,8 @@ pub struct Ppo {
     scratch: InferScratch,
     tmp_obs: Vec<f32>,
     tmp_state: Vec<f32>,
-    tape: Tape<f32>,
+    tapes: Vec<Tape<f32>>,
+    pool: Option<rayon::ThreadPool>,
     last_ev: f64,
 }
 
@@ -223,6 +233,10 @@ impl Ppo {
         let g = |name: &str, lr| ParamGroup::new(name, lr).max_grad_norm(config.max_grad_norm);
         let optimizer = Optimizer::new(OptimKind::adam(), g("actor", config.learning_rate).prefix("actor").prefix("actor_rnn").prefix("dist"))?
             .with_group(g("critic", config.learning_rate).prefix("critic").prefix("critic_rnn"))?;
+        let pool = match config.update_threads {
+            0 | 1 => None,
+            t => Some(rayon::ThreadPoolBuilder::new().num_threads(t).thread_name(|i| format!("ppo-update-{i}")).build().map_err(|e| Error::invalid("Ppo::new", format!("cannot build the update pool: {e}")))?),
+        };
         let (sa, sc) = policy.state_dims();
         let cd = if critic_dim.is_some() { policy.critic_dim } else { 0 };
         let storage = RolloutStorage::new(config.num_steps_per_env, num_envs, obs_dim, cd, action.env_dim(), action.dist_dim(), sa, sc);
@@ -238,7 +252,8 @@ impl Ppo {
             scratch: InferScratch::default(),
             tmp_obs: Vec::new(),
             tmp_state: Vec::new(),
-            tape: Tape::new(),
+            tapes: Vec::new(),
+            pool,
             last_ev: f64::NAN,
         })
     }
@@ -406,9 +421,8 @@ impl Ppo {
             rollout::shuffled_minibatches(st.len(), cfg.num_learning_epochs, cfg.num_mini_batches, &mut self.rng).into_iter().map(|r| (r, Vec::new())).collect()
         };
         let mut stats = UpdateStats::default();
-        let mut buf = Vec::new();
         for (k, (rows, envs)) in batches.iter().enumerate() {
-            let mb = self.minibatch_step(&cfg, rows, envs, &nobs, &ncobs, &mut buf, k)?;
+            let mb = self.minibatch_step(&cfg, rows, envs, &nobs, &ncobs, k)?;
             if k == 0 {
                 stats.first_ratio_dev = mb.first_ratio_dev;
             }
@@ -437,129 +451,56 @@ impl Ppo {
         Ok(stats)
     }
 
+    /// One minibatch: forward, losses and gradients in `GRAD_CHUNKS` fixed chunks (on the
+    /// update pool when there is one; the sum is taken in chunk order, so the result does
+    /// not depend on the thread count), then KL → adaptive lr → clipped Adam step.
     #[allow(clippy::too_many_arguments)]
-    fn minibatch_step(&mut self, cfg: &PpoConfig, rows: &[usize], envs: &[usize], nobs: &[f32], ncobs: &[f32], buf: &mut Vec<f32>, k: usize) -> Result<UpdateStats> {
+    fn minibatch_step(&mut self, cfg: &PpoConfig, rows: &[usize], envs: &[usize], nobs: &[f32], ncobs: &[f32], k: usize) -> Result<UpdateStats> {
         let st = &self.storage;
-        let (r, eps) = (rows.len(), cfg.clip_param as f32);
-        let (resets, a_state0, c_state0);
-        let seq = if self.policy.is_recurrent() {
-            let n = st.num_envs;
-            // state zeroed before step t where the env was done after step t − 1
-            resets = (0..st.num_steps).flat_map(|t| envs.iter().map(move |&i| t > 0 && st.dones[(t - 1) * n + i])).collect::<Vec<bool>>();
-            let mut s = Vec::new();
-            rollout::gather_rows(&st.actor_states, st.actor_state_dim, envs, &mut s);
-            a_state0 = s;
-            let mut s = Vec::new();
-            rollout::gather_rows(&st.critic_states, st.critic_state_dim, envs, &mut s);
-            c_state0 = s;
-            Some((st.num_steps, envs.len()))
-        } else {
-            (resets, a_state0, c_state0) = (Vec::new(), Vec::new(), Vec::new());
-            None
-        };
-        let aseq = seq.map(|(steps, batch)| Seq { steps, batch, state0: &a_state0, resets: &resets });
-        let cseq = seq.map(|(steps, batch)| Seq { steps, batch, state0: &c_state0, resets: &resets });
-        let col = |v: &[f32]| -> Vec<f32> { rows.iter().map(|&i| v[i]).collect() };
-        let (old_lp, old_v, ret) = (col(&st.log_probs), col(&st.values), col(&st.returns));
-        let mut adv = col(&st.advantages);
+        let mut adv: Vec<f32> = rows.iter().map(|&i| st.advantages[i]).collect();
         if cfg.normalize_advantage_per_mini_batch {
             rollout::normalize_advantages(&mut adv);
         }
-
-        let tape = &mut self.tape;
-        tape.clear();
-        rollout::gather_rows(nobs, st.obs_dim, rows, buf);
-        let out = self.policy.actor_tape(tape, buf.clone(), aseq.as_ref())?;
-        let (lp, ent) = match self.policy.action {
-            ActionKind::Continuous(a) => {
-                let ls = self.policy.dist.as_ref().expect("continuous policy has a Gaussian").log_std(tape);
-                rollout::gather_rows(&st.actions, a, rows, buf);
-                let x = tape.constant(Tensor::new(&[r, a], buf.clone())?);
-                (gaussian_log_prob(tape, out, ls, x)?, gaussian_entropy(tape, ls)?)
+        let chunks = loss::split(st, rows, envs, &adv, GRAD_CHUNKS);
+        let total = rows.len() as f32;
+        let policy = &self.policy;
+        let run = |(c, tape): (&loss::Chunk, &mut Tape<f32>)| loss::chunk_pass(policy, st, cfg, nobs, ncobs, c, c.rows.len() as f32 / total, tape, k);
+        let mut tapes = std::mem::take(&mut self.tapes);
+        tapes.resize_with(chunks.len(), Tape::new);
+        let outs: Vec<Result<loss::ChunkOut>> = match &self.pool {
+            Some(pool) => {
+                use rayon::prelude::*;
+                pool.install(|| chunks.par_iter().zip(tapes.par_iter_mut()).map(run).collect())
             }
-            ActionKind::Discrete(_) => {
-                let idx: Vec<usize> = rows.iter().map(|&i| st.actions[i] as usize).collect();
-                (categorical_log_prob(tape, out, &idx)?, categorical_entropy(tape, out)?)
-            }
+            None => chunks.iter().zip(tapes.iter_mut()).map(run).collect(),
         };
-        let cobs_src = if st.critic_dim > 0 { ncobs } else { nobs };
-        rollout::gather_rows(cobs_src, self.policy.critic_dim, rows, buf);
-        let values = self.policy.critic_tape(tape, buf.clone(), cseq.as_ref())?;
-
+        self.tapes = tapes;
+        let mut mb = UpdateStats::default();
+        let mut grads: Option<crate::nets::Grads<f32>> = None;
+        for o in outs {
+            let o = o?;
+            mb.value_loss += o.value_loss;
+            mb.surrogate_loss += o.surrogate_loss;
+            mb.entropy += o.entropy;
+            mb.kl += o.kl_sum;
+            mb.approx_kl += o.approx_kl_sum;
+            mb.clip_fraction += o.clip_sum;
+            mb.first_ratio_dev = mb.first_ratio_dev.max(o.max_ratio_dev);
+            match &mut grads {
+                Some(g) => g.accumulate(o.grads),
+                None => grads = Some(o.grads),
+            }
+        }
+        let r = rows.len() as f64;
+        mb.kl /= r;
+        mb.approx_kl /= r;
+        mb.clip_fraction /= r;
         // KL(old‖new) with the parameters before this minibatch's step → adaptive lr.
-        let new_out = tape.value(out).data().to_vec();
-        let kl = match self.policy.action {
-            ActionKind::Continuous(a) => {
-                rollout::gather_rows(&st.dist_params, 2 * a, rows, buf);
-                let (mut mu_old, mut sd_old) = (Vec::with_capacity(r * a), Vec::with_capacity(r * a));
-                for row in buf.chunks_exact(2 * a) {
-                    mu_old.extend_from_slice(&row[..a]);
-                    sd_old.extend_from_slice(&row[a..]);
-                }
-                gaussian_kl_values(&mu_old, &sd_old, &new_out, &self.policy.action_std(), a)
-            }
-            ActionKind::Discrete(c) => {
-                rollout::gather_rows(&st.dist_params, c, rows, buf);
-                categorical_kl_values(buf, &new_out, c)
-            }
-        };
         if cfg.schedule == Schedule::Adaptive {
-            self.learning_rate = adapt_lr(self.learning_rate, kl, cfg);
+            self.learning_rate = adapt_lr(self.learning_rate, mb.kl, cfg);
             self.optimizer.set_lr_all(self.learning_rate)?;
         }
-
-        let c = |tape: &mut Tape<f32>, v: Vec<f32>| -> Result<crate::Var> { Ok(tape.constant(Tensor::new(&[r, 1], v)?)) };
-        let (old_lp_v, adv_v, old_v_v, ret_v) = (c(tape, old_lp)?, c(tape, adv)?, c(tape, old_v)?, c(tape, ret)?);
-        // ρ = exp(log π − log π_old); L_s = mean(max(−Aρ, −A·clip(ρ, 1 ± ε)))
-        let d = tape.sub(lp, old_lp_v)?;
-        let ratio = tape.exp(d);
-        let s1 = tape.mul(ratio, adv_v)?;
-        let rc = tape.clamp(ratio, 1.0 - eps, 1.0 + eps);
-        let s2 = tape.mul(rc, adv_v)?;
-        let smin = tape.minimum(s1, s2)?;
-        let sm = tape.mean(smin);
-        let surrogate = tape.neg(sm);
-        // L_v = mean(max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²))
-        let dv = tape.sub(values, ret_v)?;
-        let l1 = tape.square(dv);
-        let vl = if cfg.use_clipped_value_loss {
-            let dvo = tape.sub(values, old_v_v)?;
-            let dvc = tape.clamp(dvo, -eps, eps);
-            let vc = tape.add(old_v_v, dvc)?;
-            let dc = tape.sub(vc, ret_v)?;
-            let l2 = tape.square(dc);
-            let m = tape.maximum(l1, l2)?;
-            tape.mean(m)
-        } else {
-            tape.mean(l1)
-        };
-        let entropy = tape.mean(ent);
-        let wv = tape.mul_scalar(vl, cfg.value_loss_coef as f32);
-        let we = tape.mul_scalar(entropy, -cfg.entropy_coef as f32);
-        let loss = tape.add(surrogate, wv)?;
-        let loss = tape.add(loss, we)?;
-        let lv = tape.value(loss).data()[0];
-        if !lv.is_finite() {
-            let part = [("surrogate", surrogate), ("value", vl), ("entropy", entropy)].into_iter().find(|(_, v)| !tape.value(*v).data()[0].is_finite()).map_or("total", |p| p.0);
-            return Err(Error::NonFinite { origin: format!("loss ({part} term) at minibatch {k}") });
-        }
-        let ratios = tape.value(ratio).data();
-        let mut mb = UpdateStats {
-            value_loss: tape.value(vl).data()[0] as f64,
-            surrogate_loss: tape.value(surrogate).data()[0] as f64,
-            entropy: tape.value(entropy).data()[0] as f64,
-            kl,
-            ..Default::default()
-        };
-        for &q in ratios {
-            let q = q as f64;
-            mb.approx_kl += (q - 1.0) - q.ln();
-            mb.clip_fraction += ((q - 1.0).abs() > cfg.clip_param) as u8 as f64;
-            mb.first_ratio_dev = mb.first_ratio_dev.max((q - 1.0).abs());
-        }
-        mb.approx_kl /= r as f64;
-        mb.clip_fraction /= r as f64;
-        let grads = tape.backward(loss)?;
+        let grads = grads.unwrap_or_default();
         let step = self.optimizer.step(&mut self.policy, &grads)?;
         mb.grad_norm = step.total_grad_norm();
         Ok(mb)
@@ -581,14 +522,14 @@ pub fn adapt_lr(lr: f64, kl: f64, cfg: &PpoConfig) -> f64 {
 }
 
 /// `log softmax(logits)[idx]` of one row.
-fn log_softmax_at(logits: &[f32], idx: usize) -> f32 {
+pub(crate) fn log_softmax_at(logits: &[f32], idx: usize) -> f32 {
     let m = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     let lse = logits.iter().map(|&l| ((l - m) as f64).exp()).sum::<f64>().ln() as f32 + m;
     logits[idx] - lse
 }
 
 /// Mean over rows of `KL(old‖new) = Σ p_old (log p_old − log p_new)` from logits `[rows × c]`.
-fn categorical_kl_values(old: &[f32], new: &[f32], c: usize) -> f64 {
+pub(crate) fn categorical_kl_values(old: &[f32], new: &[f32], c: usize) -> f64 {
     let rows = old.len() / c;
     let mut total = 0.0;
     for (o, nw) in old.chunks_exact(c).zip(new.chunks_exact(c)) {

@@ -117,6 +117,7 @@ fn same_seed_same_run_for_one_or_two_threads() {
     let run = |threads| {
         let mut c = small(8, 8);
         c.runner.threads = threads;
+        c.ppo.update_threads = threads;
         c.runner.max_iterations = Some(3);
         let mut r = Runner::new(c, |_| Pendulum::new()).unwrap();
         r.learn().unwrap();

@@ -1,0 +1,178 @@
+//! The PPO loss of one chunk of a minibatch, recorded on its own tape.
+//!
+//! A minibatch is cut into fixed chunks; each chunk's loss is its mean loss times its share
+//! of the minibatch's rows, so the chunk gradients add up to the minibatch gradient.
+
+use super::policy::{ActionKind, ActorCritic, Seq};
+use super::ppo::{PpoConfig, categorical_kl_values};
+use super::rollout::{self, RolloutStorage};
+use crate::nets::dist::{categorical_entropy, categorical_log_prob, gaussian_entropy, gaussian_kl_values, gaussian_log_prob};
+use crate::nets::{Grads, Tape, Tensor, Var};
+use crate::{Error, Result};
+
+/// Rows of one chunk (time-major `[T, B]` over `envs` for a recurrent policy) and their
+/// advantages.
+pub(crate) struct Chunk {
+    pub rows: Vec<usize>,
+    pub envs: Vec<usize>,
+    pub adv: Vec<f32>,
+}
+
+/// What a chunk hands back: its gradients and its share of the statistics (losses already
+/// weighted by the chunk's share, KL / ratio figures as sums over its rows).
+pub(crate) struct ChunkOut {
+    pub grads: Grads<f32>,
+    pub value_loss: f64,
+    pub surrogate_loss: f64,
+    pub entropy: f64,
+    pub kl_sum: f64,
+    pub approx_kl_sum: f64,
+    pub clip_sum: f64,
+    pub max_ratio_dev: f64,
+}
+
+/// Cuts a minibatch into `k` chunks: consecutive row ranges (feed-forward) or env ranges
+/// (recurrent, each chunk keeping whole env columns).
+pub(crate) fn split(st: &RolloutStorage, rows: &[usize], envs: &[usize], adv: &[f32], k: usize) -> Vec<Chunk> {
+    if envs.is_empty() {
+        let per = rows.len().div_ceil(k.max(1)).max(1);
+        return rows.chunks(per).zip(adv.chunks(per)).map(|(r, a)| Chunk { rows: r.to_vec(), envs: Vec::new(), adv: a.to_vec() }).collect();
+    }
+    let per = envs.len().div_ceil(k.max(1)).max(1);
+    let b = envs.len();
+    envs.chunks(per)
+        .enumerate()
+        .map(|(c, e)| {
+            // position j of env e[j] within the minibatch is c·per + j
+            let mut ch = Chunk { rows: Vec::new(), envs: e.to_vec(), adv: Vec::new() };
+            for t in 0..st.num_steps {
+                for (j, &i) in e.iter().enumerate() {
+                    ch.rows.push(t * st.num_envs + i);
+                    ch.adv.push(adv[t * b + c * per + j]);
+                }
+            }
+            ch
+        })
+        .collect()
+}
+
+fn col(v: &[f32], rows: &[usize]) -> Vec<f32> {
+    rows.iter().map(|&i| v[i]).collect()
+}
+
+/// Forward, loss, non-finite check and backward of one chunk. `weight` = chunk rows /
+/// minibatch rows; `k` names the minibatch in errors.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn chunk_pass(policy: &ActorCritic, st: &RolloutStorage, cfg: &PpoConfig, nobs: &[f32], ncobs: &[f32], c: &Chunk, weight: f32, tape: &mut Tape<f32>, k: usize) -> Result<ChunkOut> {
+    let (rows, r, eps) = (&c.rows[..], c.rows.len(), cfg.clip_param as f32);
+    let n = st.num_envs;
+    let mut buf = Vec::new();
+    let (resets, a0, c0) = if policy.is_recurrent() {
+        // state zeroed before step t where the env was done after step t − 1
+        let resets: Vec<bool> = (0..st.num_steps).flat_map(|t| c.envs.iter().map(move |&i| t > 0 && st.dones[(t - 1) * n + i])).collect();
+        let (mut a0, mut c0) = (Vec::new(), Vec::new());
+        rollout::gather_rows(&st.actor_states, st.actor_state_dim, &c.envs, &mut a0);
+        rollout::gather_rows(&st.critic_states, st.critic_state_dim, &c.envs, &mut c0);
+        (resets, a0, c0)
+    } else {
+        (Vec::new(), Vec::new(), Vec::new())
+    };
+    let seq = |state0| Seq { steps: st.num_steps, batch: c.envs.len(), state0, resets: &resets };
+    let (aseq, cseq) = if policy.is_recurrent() { (Some(seq(&a0)), Some(seq(&c0))) } else { (None, None) };
+
+    tape.clear();
+    rollout::gather_rows(nobs, st.obs_dim, rows, &mut buf);
+    let out = policy.actor_tape(tape, buf.clone(), aseq.as_ref())?;
+    let (lp, ent) = match policy.action {
+        ActionKind::Continuous(a) => {
+            let ls = policy.dist.as_ref().ok_or_else(|| Error::invalid("ppo", "continuous policy without a Gaussian head"))?.log_std(tape);
+            rollout::gather_rows(&st.actions, a, rows, &mut buf);
+            let x = tape.constant(Tensor::new(&[r, a], buf.clone())?);
+            (gaussian_log_prob(tape, out, ls, x)?, gaussian_entropy(tape, ls)?)
+        }
+        ActionKind::Discrete(_) => {
+            let idx: Vec<usize> = rows.iter().map(|&i| st.actions[i] as usize).collect();
+            (categorical_log_prob(tape, out, &idx)?, categorical_entropy(tape, out)?)
+        }
+    };
+    let cobs_src = if st.critic_dim > 0 { ncobs } else { nobs };
+    rollout::gather_rows(cobs_src, policy.critic_dim, rows, &mut buf);
+    let values = policy.critic_tape(tape, buf.clone(), cseq.as_ref())?;
+
+    // KL(old‖new) of this chunk, summed over its rows.
+    let new_out = tape.value(out).data();
+    let kl = match policy.action {
+        ActionKind::Continuous(a) => {
+            rollout::gather_rows(&st.dist_params, 2 * a, rows, &mut buf);
+            let (mut mu_old, mut sd_old) = (Vec::with_capacity(r * a), Vec::with_capacity(r * a));
+            for row in buf.chunks_exact(2 * a) {
+                mu_old.extend_from_slice(&row[..a]);
+                sd_old.extend_from_slice(&row[a..]);
+            }
+            gaussian_kl_values(&mu_old, &sd_old, new_out, &policy.action_std(), a)
+        }
+        ActionKind::Discrete(m) => {
+            rollout::gather_rows(&st.dist_params, m, rows, &mut buf);
+            categorical_kl_values(&buf, new_out, m)
+        }
+    };
+
+    let cst = |tape: &mut Tape<f32>, v: Vec<f32>| -> Result<Var> { Ok(tape.constant(Tensor::new(&[r, 1], v)?)) };
+    let old_lp = cst(tape, col(&st.log_probs, rows))?;
+    let adv = cst(tape, c.adv.clone())?;
+    let old_v = cst(tape, col(&st.values, rows))?;
+    let ret = cst(tape, col(&st.returns, rows))?;
+    // ρ = exp(log π − log π_old); L_s = mean(max(−Aρ, −A·clip(ρ, 1 ± ε)))
+    let d = tape.sub(lp, old_lp)?;
+    let ratio = tape.exp(d);
+    let s1 = tape.mul(ratio, adv)?;
+    let rc = tape.clamp(ratio, 1.0 - eps, 1.0 + eps);
+    let s2 = tape.mul(rc, adv)?;
+    let smin = tape.minimum(s1, s2)?;
+    let sm = tape.mean(smin);
+    let surrogate = tape.neg(sm);
+    // L_v = mean(max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²))
+    let dv = tape.sub(values, ret)?;
+    let l1 = tape.square(dv);
+    let vl = if cfg.use_clipped_value_loss {
+        let dvo = tape.sub(values, old_v)?;
+        let dvc = tape.clamp(dvo, -eps, eps);
+        let vc = tape.add(old_v, dvc)?;
+        let dc = tape.sub(vc, ret)?;
+        let l2 = tape.square(dc);
+        let m = tape.maximum(l1, l2)?;
+        tape.mean(m)
+    } else {
+        tape.mean(l1)
+    };
+    let entropy = tape.mean(ent);
+    // L = L_s + c_v·L_v − c_e·H, times the chunk's share of the minibatch
+    let wv = tape.mul_scalar(vl, cfg.value_loss_coef as f32);
+    let we = tape.mul_scalar(entropy, -cfg.entropy_coef as f32);
+    let loss = tape.add(surrogate, wv)?;
+    let loss = tape.add(loss, we)?;
+    let loss = tape.mul_scalar(loss, weight);
+    let scalar = |tape: &Tape<f32>, v: Var| tape.value(v).data()[0];
+    if !scalar(tape, loss).is_finite() {
+        let part = [("surrogate", surrogate), ("value", vl), ("entropy", entropy)].into_iter().find(|(_, v)| !scalar(tape, *v).is_finite()).map_or("total", |p| p.0);
+        return Err(Error::NonFinite { origin: format!("loss ({part} term) at minibatch {k}") });
+    }
+    let w = weight as f64;
+    let mut o = ChunkOut {
+        grads: tape.backward(loss)?,
+        value_loss: scalar(tape, vl) as f64 * w,
+        surrogate_loss: scalar(tape, surrogate) as f64 * w,
+        entropy: scalar(tape, entropy) as f64 * w,
+        kl_sum: kl * r as f64,
+        approx_kl_sum: 0.0,
+        clip_sum: 0.0,
+        max_ratio_dev: 0.0,
+    };
+    for &q in tape.value(ratio).data() {
+        let q = q as f64;
+        o.approx_kl_sum += (q - 1.0) - q.ln();
+        o.clip_sum += ((q - 1.0).abs() > cfg.clip_param) as u8 as f64;
+        o.max_ratio_dev = o.max_ratio_dev.max((q - 1.0).abs());
+    }
+    Ok(o)
+}
