@@ -8,7 +8,8 @@ use rand::{Rng, SeedableRng};
 use std::time::Instant;
 
 fn line(bench: &str, value: f64, unit: &str, extra: &str) {
-    println!("{{\"bench\": \"{bench}\", \"value\": {value:.3}, \"unit\": \"{unit}\"{extra}}}");
+    let v = if value.is_finite() { format!("{value:.3}") } else { "null".into() };
+    println!("{{\"bench\": \"{bench}\", \"value\": {v}, \"unit\": \"{unit}\"{extra}}}");
 }
 
 fn wanted(name: &str) -> bool {
@@ -24,7 +25,8 @@ fn pendulum_config(threads: usize) -> TrainConfig {
     c.runner.threads = threads;
     c.ppo.update_threads = threads;
     c.ppo.num_steps_per_env = 32;
-    c.ppo.num_learning_epochs = 5;
+    c.ppo.num_learning_epochs = 8;
+    c.ppo.desired_kl = 0.015;
     c.ppo.gamma = 0.95;
     c.ppo.max_lr = 3e-3;
     c.ppo.entropy_coef = 0.0;

@@ -47,7 +47,8 @@ fn default_config() -> TrainConfig {
     c.runner.save_interval = 50;
     let p = &mut c.ppo;
     p.num_steps_per_env = 32;
-    p.num_learning_epochs = 5;
+    p.num_learning_epochs = 8;
+    p.desired_kl = 0.015;
     p.max_lr = 3e-3;
     p.num_mini_batches = 4;
     p.gamma = 0.95;

@@ -23,7 +23,8 @@ fn pendulum_reaches_minus_250_within_500k_steps() {
     c.runner.max_steps = Some(500_000);
     c.runner.stop_at_return = Some(-250.0);
     c.ppo.num_steps_per_env = 32;
-    c.ppo.num_learning_epochs = 5;
+    c.ppo.num_learning_epochs = 8;
+    c.ppo.desired_kl = 0.015;
     c.ppo.gamma = 0.95;
     c.ppo.max_lr = 3e-3;
     let mut r = Runner::new(c, |_| Pendulum::new()).unwrap();
