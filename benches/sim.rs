@@ -191,24 +191,75 @@ fn main() {
         return;
     }
     let cfg = SimConfig::default();
-    let (sps, _, _) = throughput(&cfg, true, 20.0);
-    let (spr, _, _) = throughput(&cfg, false, 20.0);
-    let desc = format!(
-        "{:?}/{:?}/{} it/dt {}",
-        cfg.joint_model, cfg.motor_model, cfg.solver_iterations, cfg.dt
-    );
-    println!(
-        "{{\"bench\": \"sim/physics_steps_per_s/stand\", \"value\": {sps:.0}, \"unit\": \"steps/s\", \"threads\": 1, \"config\": \"{desc}\"}}"
-    );
-    println!(
-        "{{\"bench\": \"sim/physics_steps_per_s/random_targets\", \"value\": {spr:.0}, \"unit\": \"steps/s\", \"threads\": 1, \"config\": \"{desc}\"}}"
-    );
-    println!(
-        "{{\"bench\": \"sim/realtime_factor/stand\", \"value\": {:.1}, \"unit\": \"x\", \"threads\": 1, \"config\": \"{desc}\"}}",
-        sps * cfg.dt as f64
-    );
-    println!(
-        "{{\"bench\": \"sim/realtime_factor/random_targets\", \"value\": {:.1}, \"unit\": \"x\", \"threads\": 1, \"config\": \"{desc}\"}}",
-        spr * cfg.dt as f64
-    );
+    let desc = format!("{:?}/{:?}/{} it/dt {}", cfg.joint_model, cfg.motor_model, cfg.solver_iterations, cfg.dt);
+    if wanted(&args, "physics") {
+        let (sps, _, _) = throughput(&cfg, true, 10.0);
+        let (spr, _, _) = throughput(&cfg, false, 10.0);
+        for (scenario, v) in [("stand", sps), ("random_targets", spr)] {
+            println!("{{\"bench\": \"physics_steps_per_s\", \"value\": {v:.0}, \"unit\": \"steps/s\", \"scenario\": \"{scenario}\", \"threads\": 1, \"config\": \"{desc}\"}}");
+            println!("{{\"bench\": \"realtime_factor\", \"value\": {:.1}, \"unit\": \"x\", \"scenario\": \"{scenario}\", \"threads\": 1, \"config\": \"{desc}\"}}", v * cfg.dt as f64);
+        }
+    }
+    if wanted(&args, "env_steps") {
+        for threads in [1, 2] {
+            let v = walk_env_steps_per_s(ENVS, threads, 6.0);
+            println!("{{\"bench\": \"env_steps_per_s\", \"value\": {v:.0}, \"unit\": \"policy steps/s\", \"task\": \"walk\", \"envs\": {ENVS}, \"threads\": {threads}, \"actions\": \"uniform(-1, 1)\"}}");
+        }
+    }
+    if wanted(&args, "train") {
+        let (v, iters) = walk_train_steps_per_s(64, 2, 40.0);
+        println!("{{\"bench\": \"train_env_steps_per_s\", \"value\": {v:.0}, \"unit\": \"policy steps/s\", \"task\": \"walk\", \"envs\": 64, \"threads\": 2, \"iterations\": {iters}, \"includes\": \"rollout+ppo update\"}}");
+    }
+}
+
+const ENVS: usize = 64;
+
+/// `cargo bench --bench sim -- NAME` runs only the groups whose name contains NAME.
+fn wanted(args: &[String], group: &str) -> bool {
+    let names: Vec<&String> = args.iter().skip(1).filter(|a| !a.starts_with('-')).collect();
+    names.is_empty() || names.iter().any(|n| group.contains(n.as_str()))
+}
+
+/// Policy steps per second of a walk VecEnv under random actions (resets included).
+fn walk_env_steps_per_s(n: usize, threads: usize, seconds: f64) -> f64 {
+    use legged_rl::envs::VecEnv;
+    use legged_rl::envs::tasks::{WalkConfig, WalkEnv};
+    use rand::{Rng, SeedableRng};
+    let envs: Vec<WalkEnv> = (0..n).map(|_| WalkEnv::new(WalkConfig::default()).unwrap()).collect();
+    let mut v = VecEnv::new(envs, 0, threads).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let mut actions = vec![0.0f32; n * 12];
+    let mut step = |v: &mut VecEnv<WalkEnv>| {
+        actions.iter_mut().for_each(|a| *a = rng.random_range(-1.0..1.0));
+        v.step(&actions).unwrap();
+    };
+    for _ in 0..20 {
+        step(&mut v);
+    }
+    let start = std::time::Instant::now();
+    let mut steps = 0;
+    while start.elapsed().as_secs_f64() < seconds {
+        step(&mut v);
+        steps += n;
+    }
+    steps as f64 / start.elapsed().as_secs_f64()
+}
+
+/// End-to-end PPO training throughput on the walk task with the walk example's recipe.
+fn walk_train_steps_per_s(n: usize, threads: usize, seconds: f64) -> (f64, usize) {
+    use legged_rl::algos::{Runner, TrainConfig};
+    use legged_rl::envs::tasks::{WalkConfig, WalkEnv};
+    let mut c = TrainConfig::default();
+    c.runner.task = "walk".into();
+    c.runner.num_envs = n;
+    c.runner.threads = threads;
+    c.runner.progress = false;
+    c.runner.minutes = Some(seconds / 60.0);
+    c.ppo.update_threads = threads;
+    c.ppo.num_steps_per_env = 64;
+    c.ppo.actor_hidden_dims = vec![128, 128, 128];
+    c.ppo.critic_hidden_dims = vec![128, 128, 128];
+    let mut r = Runner::new(c, |_| WalkEnv::new(WalkConfig::default()).unwrap()).unwrap();
+    let s = r.learn().unwrap();
+    (s.steps_per_s, s.iterations)
 }

@@ -78,6 +78,10 @@ impl Default for RunnerConfig {
 pub struct TrainConfig {
     pub runner: RunnerConfig,
     pub ppo: PpoConfig,
+    /// The task's own settings (the `[env]` table), kept verbatim so that `config.toml` and
+    /// checkpoints hold the whole run; a task example deserializes it into its typed config
+    /// (for example `WalkConfig`), which reports any bad field. Default empty.
+    pub env: toml::Table,
 }
 
 impl TrainConfig {

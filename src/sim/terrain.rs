@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 /// The ground the robot stands on.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Terrain {
-    /// An infinite plane at height `z`, m (a 1000 m × 1000 m slab in the simulator).
+    /// An infinite plane at height `z`, m (a half-space collider in the simulator).
     Flat {
         /// Ground height, m.
         z: f32,
@@ -32,16 +32,8 @@ impl Terrain {
     /// surface of every collider is the surface that [`Terrain::height`] describes.
     pub fn colliders(&self) -> Vec<ColliderBuilder> {
         match self {
-            Terrain::Flat { z } => {
-                let half = Vector::new(500.0, 500.0, 0.5);
-                vec![
-                    ColliderBuilder::cuboid(half.x, half.y, half.z).translation(Vector::new(
-                        0.0,
-                        0.0,
-                        z - half.z,
-                    )),
-                ]
-            }
+            // a half-space: contacts against it are analytic (no polygonal feature maps)
+            Terrain::Flat { z } => vec![ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vector::Z)).translation(Vector::new(0.0, 0.0, *z))],
         }
     }
 }

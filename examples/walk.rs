@@ -1,0 +1,149 @@
+//! Train a Go2-class quadruped to follow velocity commands on flat ground, or evaluate a
+//! saved policy on the command sweep.
+//!
+//! ```text
+//! cargo run --release --example walk                          # train with the default config
+//! cargo run --release --example walk -- --minutes 30          # a wall-clock budget
+//! cargo run --release --example walk -- --eval runs/walk/<stamp>/checkpoints/model_<it>.safetensors
+//! ```
+//! Training writes `runs/walk/<stamp>/` (config.toml, metrics.csv, checkpoints/,
+//! summary.json) and, at the end, evaluates the final policy on the sweep into `eval.json`.
+
+use clap::Parser;
+use legged_rl::algos::{InferScratch, Runner, TimeoutBootstrap, TrainConfig};
+use legged_rl::envs::tasks::walk::{self, SweepResult, WalkConfig, WalkEnv};
+use legged_rl::nets::{Activation, Checkpoint};
+use legged_rl::{Error, Result};
+use std::path::{Path, PathBuf};
+
+#[derive(Parser)]
+struct Args {
+    /// The one seed of the run.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Env-step budget (policy steps summed over envs).
+    #[arg(long, default_value_t = 40_000_000)]
+    steps: u64,
+    /// Wall-clock budget, minutes (default 20).
+    #[arg(long, default_value_t = 20.0)]
+    minutes: f64,
+    /// Parallel envs (64 keeps both cores' working sets in cache: 18k policy steps/s on
+    /// 2 threads, against 12k with 256 envs; see the sim bench).
+    #[arg(long, default_value_t = 64)]
+    envs: usize,
+    /// Threads stepping the envs and computing the update (results do not depend on it).
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Root of the run directories.
+    #[arg(long, default_value = "runs")]
+    out: PathBuf,
+    /// A TOML file with `[runner]`, `[ppo]` and `[env]` tables overriding the defaults.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Evaluate this checkpoint on the command sweep instead of training.
+    #[arg(long)]
+    eval: Option<PathBuf>,
+}
+
+/// The Isaac Lab Go2-flat PPO recipe — [128, 128, 128] ELU actor and critic, 5 epochs × 4
+/// minibatches, adaptive lr (desired KL 0.01), entropy 0.01, init std 1 — with 64 envs × 64
+/// steps (4096 transitions) per iteration instead of 4096 envs × 24 steps.
+fn default_config() -> TrainConfig {
+    let mut c = TrainConfig::default();
+    c.runner.task = "walk".into();
+    c.runner.save_interval = 50;
+    let p = &mut c.ppo;
+    p.num_steps_per_env = 64;
+    p.num_learning_epochs = 5;
+    p.num_mini_batches = 4;
+    p.learning_rate = 1e-3;
+    p.entropy_coef = 0.01;
+    p.init_noise_std = 1.0;
+    p.actor_hidden_dims = vec![128, 128, 128];
+    p.critic_hidden_dims = vec![128, 128, 128];
+    p.activation = Activation::Elu;
+    p.empirical_normalization = false;
+    p.timeout_bootstrap = TimeoutBootstrap::FinalObs;
+    c.env = toml::Table::try_from(WalkConfig::default()).expect("WalkConfig serializes to TOML");
+    c
+}
+
+/// The typed task config from the `[env]` table (missing fields keep their defaults).
+fn walk_config(c: &TrainConfig) -> Result<WalkConfig> {
+    c.env.clone().try_into().map_err(|e: toml::de::Error| Error::Config { field: "env".into(), msg: e.to_string() })
+}
+
+/// Runs the sweep with the deterministic (mean) action of the policy in `ck`.
+fn evaluate(ck: &Checkpoint, seed: u64) -> Result<SweepResult> {
+    let mut cfg = TrainConfig::from_checkpoint(ck)?;
+    cfg.runner.num_envs = 1;
+    cfg.runner.threads = 1;
+    let wcfg = walk_config(&cfg)?;
+    let mut runner = Runner::new(cfg, |_| WalkEnv::new(wcfg.clone()).expect("the config was checked when training started"))?;
+    runner.restore(ck)?;
+    let policy = &runner.ppo.policy;
+    let mut scratch = InferScratch::default();
+    walk::evaluate_sweep(&wcfg, seed, |obs, actions| {
+        let rows = obs.len() / walk::OBS_DIM;
+        policy.act_deterministic(obs, rows, &mut [], &mut scratch, actions)
+    })
+}
+
+fn write_eval(dir: &Path, r: &SweepResult) -> Result<()> {
+    let p = dir.join("eval.json");
+    let s = serde_json::to_string_pretty(r).map_err(|e| Error::Invalid { op: "walk", msg: e.to_string() })?;
+    std::fs::write(&p, s).map_err(|e| Error::Io { path: p, source: e })
+}
+
+fn print_eval(r: &SweepResult) {
+    println!(
+        "walk sweep: lin_vel_error {:.3} m/s, yaw_rate_error {:.3} rad/s, fall_rate {:.3}, cot {:.2}, mean_episode_length {:.0}",
+        r.lin_vel_error, r.yaw_rate_error, r.fall_rate, r.cot, r.mean_episode_length
+    );
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+
+    if let Some(path) = &args.eval {
+        let ck = Checkpoint::load(path)?;
+        let r = evaluate(&ck, args.seed + 1_000)?;
+        print_eval(&r);
+        let dir = path.parent().and_then(Path::parent).unwrap_or(Path::new("."));
+        write_eval(dir, &r)?;
+        println!("wrote {}", dir.join("eval.json").display());
+        return Ok(());
+    }
+
+    let mut cfg = match &args.config {
+        Some(p) => {
+            let mut c = TrainConfig::from_toml_file(p)?;
+            if c.env.is_empty() {
+                c.env = default_config().env;
+            }
+            c
+        }
+        None => default_config(),
+    };
+    cfg.runner.seed = args.seed;
+    cfg.runner.max_steps = Some(args.steps);
+    cfg.runner.minutes = Some(args.minutes);
+    cfg.runner.num_envs = args.envs;
+    cfg.runner.threads = args.threads;
+    cfg.ppo.update_threads = args.threads;
+    cfg.runner.out_dir = Some(args.out.clone());
+    let wcfg = walk_config(&cfg)?;
+    WalkEnv::new(wcfg.clone())?; // fail early, with the config error, before spawning envs
+
+    let mut runner = Runner::new(cfg, |_| WalkEnv::new(wcfg.clone()).expect("checked above"))?;
+    let s = runner.learn()?;
+    let dir = s.run_dir.clone().unwrap_or_default();
+    println!(
+        "walk: mean return {:.2}, mean episode length {:.0} after {} steps ({} iterations) in {:.0} s ({:.0} steps/s); run {}",
+        s.mean_return, s.mean_episode_length, s.steps, s.iterations, s.wall_seconds, s.steps_per_s, dir.display()
+    );
+    let r = evaluate(&runner.checkpoint(), args.seed + 1_000)?;
+    print_eval(&r);
+    write_eval(&dir, &r)?;
+    Ok(())
+}
