@@ -1,0 +1,126 @@
+//! Tests of the walk task.
+
+use super::*;
+use crate::envs::{VecEnv, check_env};
+use rand::{Rng, SeedableRng};
+
+fn short() -> WalkConfig {
+    WalkConfig { episode_length_s: 2.0, ..WalkConfig::default() }
+}
+
+#[test]
+fn walk_env_passes_check_env() {
+    // spaces, finiteness, seeding, reward = Σ terms, truncation exactly at the limit
+    let mut env = WalkEnv::new(short()).unwrap();
+    check_env(&mut env).unwrap();
+}
+
+fn random_rollout(threads: usize, steps: usize) -> Vec<f32> {
+    let envs: Vec<WalkEnv> = (0..4).map(|_| WalkEnv::new(short()).unwrap()).collect();
+    let mut v = VecEnv::new(envs, 7, threads).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let mut trace = Vec::new();
+    let mut actions = vec![0.0f32; 4 * NUM_JOINTS];
+    for _ in 0..steps {
+        actions.iter_mut().for_each(|a| *a = rng.random_range(-1.5..1.5));
+        v.step(&actions).unwrap();
+        trace.extend_from_slice(v.obs());
+        trace.extend_from_slice(v.rewards());
+    }
+    trace
+}
+
+#[test]
+fn seeded_rollouts_are_identical_on_one_and_two_threads() {
+    let (a, b) = (random_rollout(1, 150), random_rollout(2, 150));
+    assert_eq!(a.len(), b.len());
+    assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "1- and 2-thread rollouts differ");
+}
+
+#[test]
+fn a_blown_up_env_is_ended_and_reset_while_the_others_continue() {
+    let make = || VecEnv::new((0..3).map(|_| WalkEnv::new(short()).unwrap()).collect(), 11, 1).unwrap();
+    let (mut clean, mut hit) = (make(), make());
+    let actions = vec![0.1f32; 3 * NUM_JOINTS];
+    for t in 0..40 {
+        if t == 10 {
+            // a 5 km/s kick: the sim must report a failure, not panic or poison the others
+            let e = hit.env_mut(1).unwrap();
+            let s = e.sim.base_state();
+            e.sim.set_base_velocity(Vector::new(5000.0, 0.0, 0.0), s.ang_vel);
+        }
+        clean.step(&actions).unwrap();
+        hit.step(&actions).unwrap();
+        if t == 10 {
+            assert!(hit.failed()[1] && hit.terminated()[1], "env 1 must end with the failure flag");
+            assert!(hit.obs()[48..96].iter().all(|v| v.is_finite()), "env 1 must be reset to a finite state");
+        }
+        for i in [0, 2] {
+            let (a, b) = (&clean.obs()[i * 48..(i + 1) * 48], &hit.obs()[i * 48..(i + 1) * 48]);
+            assert_eq!(a, b, "env {i} changed at step {t}");
+        }
+    }
+    assert_eq!(hit.total_failed(), 1);
+}
+
+#[test]
+fn observation_layout_matches_the_sim_and_the_command() {
+    let mut cfg = short();
+    cfg.observation_noise = false;
+    cfg.randomization.enabled = false;
+    let mut env = WalkEnv::new(cfg).unwrap();
+    env.set_fixed_command(Some([0.5, -0.25, 0.8]));
+    let mut obs = vec![0.0; OBS_DIM];
+    let mut terms = vec![0.0; REWARD_TERMS.len()];
+    env.reset_into(Some(1), &mut obs);
+    let a = [0.2f32; NUM_JOINTS];
+    let st = env.step_into(&a, &mut obs, &mut terms);
+    assert!(!st.terminated && !st.failed);
+    let v = env.sim.base_lin_vel();
+    let g = env.sim.projected_gravity();
+    assert!((obs[0] - 2.0 * v.x).abs() < 1e-6 && (obs[6] - g.x).abs() < 1e-6);
+    assert_eq!(&obs[9..12], &[1.0, -0.5, 0.2]);
+    let q = env.sim.joint_pos();
+    for j in 0..NUM_JOINTS {
+        assert!((obs[12 + j] - (q[j] - env.default_pose[j])).abs() < 1e-6);
+        assert_eq!(obs[36 + j], 0.2, "last action");
+    }
+    let sum: f32 = terms.iter().sum();
+    assert!((sum - st.reward).abs() < 1e-6);
+    // the privileged observation starts with the same (noise-free) 48 values
+    let mut p = vec![0.0; PRIVILEGED_DIM];
+    env.privileged_obs_into(&mut p);
+    assert_eq!(&p[..OBS_DIM], &obs[..]);
+}
+
+#[test]
+fn a_flipped_robot_terminates() {
+    let mut env = WalkEnv::new(short()).unwrap();
+    let mut obs = vec![0.0; OBS_DIM];
+    let mut terms = vec![0.0; REWARD_TERMS.len()];
+    env.reset_into(Some(2), &mut obs);
+    let base = BaseState {
+        position: Vector::new(0.0, 0.0, 0.5),
+        orientation: Rotation::from_rotation_x(std::f32::consts::PI),
+        lin_vel: Vector::ZERO,
+        ang_vel: Vector::ZERO,
+    };
+    env.sim.reset(base, &env.default_pose.clone(), &[0.0; NUM_JOINTS]);
+    let mut ended = false;
+    for _ in 0..100 {
+        let st = env.step_into(&[0.0; NUM_JOINTS], &mut obs, &mut terms);
+        if st.terminated {
+            ended = true;
+            break;
+        }
+    }
+    assert!(ended, "an upside-down robot must terminate");
+}
+
+#[test]
+fn bad_config_is_an_error_naming_the_field() {
+    let mut cfg = WalkConfig::default();
+    cfg.commands.lin_vel_x = (1.0, -1.0);
+    let e = WalkEnv::new(cfg).err().expect("an inverted range must be rejected").to_string();
+    assert!(e.contains("commands.lin_vel_x"), "{e}");
+}
