@@ -766,10 +766,9 @@ impl QuadrupedSim {
 
     /// Total robot mass including the mass offset, kg.
     pub fn total_mass(&self) -> f32 {
-        self.bodies
-            .iter()
-            .map(|&h| self.state.bodies[h].mass())
-            .sum()
+        // rapier merges additional mass properties into a body only during a step, so the
+        // bodies' `mass()` is not reliable before the first one: use the URDF inertials.
+        self.robot.total_mass as f32 + self.mass_offset
     }
 
     /// Direct access to a robot body, e.g. to inject a fault in a test.

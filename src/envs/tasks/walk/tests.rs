@@ -124,3 +124,10 @@ fn bad_config_is_an_error_naming_the_field() {
     let e = WalkEnv::new(cfg).err().expect("an inverted range must be rejected").to_string();
     assert!(e.contains("commands.lin_vel_x"), "{e}");
 }
+
+#[test]
+fn robot_mass_is_known_before_the_first_step() {
+    // the cost of transport divides by it
+    let env = WalkEnv::new(short()).unwrap();
+    assert!((env.mass() - 15.0).abs() < 1.5, "mass {}", env.mass());
+}
