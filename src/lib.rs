@@ -2,7 +2,7 @@
 //!
 //! Train legged robots on an ordinary CPU, in pure Rust: a hand-written tape autodiff
 //! ([`nets`]), environments behind one trait ([`envs`]), and the learning algorithms of the
-//! locomotion literature ([`algos`]).
+//! locomotion literature ([`algos`]), and pictures of what the robot does ([`viz`]).
 //!
 //! Guarantees that hold across the crate:
 //! - Library code never panics on user input; it returns [`Error`], whose message names the
@@ -19,6 +19,7 @@ pub mod envs;
 pub mod error;
 pub mod nets;
 pub mod sim;
+pub mod viz;
 
 pub use error::{Error, Result};
 pub use nets::{Tape, Tensor, Var};

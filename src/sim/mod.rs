@@ -14,6 +14,7 @@
 //! the same targets give a bit-identical trajectory.
 
 pub mod actuator;
+pub mod camera;
 pub mod kinematics;
 pub mod robot;
 pub mod sensors;
@@ -26,6 +27,7 @@ mod tests;
 use serde::{Deserialize, Serialize};
 
 pub use actuator::{MotorModel, Pd};
+pub use camera::{Camera, Hit, HitKind, Scene, depth_image};
 pub use robot::{JointInfo, Robot, RobotConfig};
 pub use sensors::{SensorNoise, SensorReadings};
 pub use terrain::Terrain;

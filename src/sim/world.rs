@@ -764,6 +764,35 @@ impl QuadrupedSim {
         &self.ground
     }
 
+    /// Every robot collider at its current pose, with the URDF link (tree index into
+    /// [`Robot::tree`]) of the body it is attached to and the leg (0..4 in leg order: FR, FL,
+    /// RR, RL) that link belongs to, `None` for the trunk. For cameras and renderers.
+    pub fn robot_colliders(&self) -> impl Iterator<Item = (&Collider, usize, Option<usize>)> + '_ {
+        self.link_bodies.iter().enumerate().filter_map(|(link, b)| b.map(|b| (link, b))).flat_map(move |(link, body)| {
+            let leg = self.leg_of_link(link);
+            self.state.bodies[body].colliders().iter().map(move |&h| (&self.state.colliders[h], link, leg))
+        })
+    }
+
+    /// The terrain's colliders themselves (see [`QuadrupedSim::terrain_colliders`]).
+    pub fn ground_colliders(&self) -> impl Iterator<Item = &Collider> + '_ {
+        self.ground.iter().map(|&h| &self.state.colliders[h])
+    }
+
+    /// The leg whose actuated joints lie between `link` and the root (joint `k` of the joint
+    /// table belongs to leg `k / 3`), `None` for links above every actuated joint.
+    fn leg_of_link(&self, mut link: usize) -> Option<usize> {
+        let tree = &self.robot.tree;
+        for _ in 0..tree.links.len() {
+            let j = tree.parent_joint[link]?;
+            if let Some(k) = self.robot.joints.iter().position(|info| info.tree_index == j) {
+                return Some(k / 3);
+            }
+            link = tree.joints[j].parent;
+        }
+        None
+    }
+
     /// Total robot mass including the mass offset, kg.
     pub fn total_mass(&self) -> f32 {
         self.bodies

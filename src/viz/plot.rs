@@ -1,0 +1,292 @@
+//! Training curves: a run's `metrics.csv` → PNG line charts in the run folder.
+//!
+//! [`plot_run`] writes `curves.png` (mean return, mean episode length, learning rate, KL,
+//! policy std, throughput against iteration) and, when the run logs reward terms,
+//! `episode_terms.png` (one small chart per `Episode/<term>` column). Axes carry tick labels,
+//! every chart a title and, with more than one series, a legend; text uses the built-in
+//! [`super::font`]. NaN cells (iterations before the first finished episode) are gaps.
+
+use std::path::{Path, PathBuf};
+
+use super::font::{self, LINE_H};
+use super::image::{Image, Rgb};
+use crate::error::{Error, Result};
+
+/// A parsed `metrics.csv`: named columns of numbers (NaN where a cell is NaN or empty).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Metrics {
+    /// Column names from the header line.
+    pub columns: Vec<String>,
+    /// `rows[i][j]`: line `i + 2`, column `j`.
+    pub rows: Vec<Vec<f64>>,
+}
+
+impl Metrics {
+    /// Parses CSV `text`; `path` only names the file in errors. A missing header, a row whose
+    /// cell count differs from the header's, or a cell that is not a number is
+    /// [`Error::Format`] naming the line.
+    pub fn parse(text: &str, path: &Path) -> Result<Self> {
+        let err = |line: usize, msg: String| Error::Format { path: path.to_path_buf(), location: format!("line {line}"), msg };
+        let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
+        let (n0, header) = lines.by_ref().find(|(_, l)| !l.trim().is_empty()).ok_or_else(|| err(1, "empty file: a header line naming the columns is missing".into()))?;
+        let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
+        if let Some(c) = columns.iter().find(|c| c.is_empty() || c.parse::<f64>().is_ok()) {
+            return Err(err(n0, format!("the first line must name the columns (a header), found `{c}`")));
+        }
+        let mut rows = Vec::new();
+        for (n, line) in lines {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let cells: Vec<&str> = line.split(',').collect();
+            if cells.len() != columns.len() {
+                return Err(err(n, format!("{} cells, the header has {}", cells.len(), columns.len())));
+            }
+            let mut row = Vec::with_capacity(cells.len());
+            for (j, c) in cells.iter().enumerate() {
+                let c = c.trim();
+                let v = if c.is_empty() { f64::NAN } else { c.parse::<f64>().map_err(|_| err(n, format!("column `{}`: `{c}` is not a number", columns[j])))? };
+                row.push(v);
+            }
+            rows.push(row);
+        }
+        Ok(Metrics { columns, rows })
+    }
+
+    /// Reads and parses a CSV file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Metrics::parse(&text, path)
+    }
+
+    /// The values of column `name`, if present.
+    pub fn column(&self, name: &str) -> Option<Vec<f64>> {
+        let j = self.columns.iter().position(|c| c == name)?;
+        Some(self.rows.iter().map(|r| r[j]).collect())
+    }
+
+    /// The `iteration` column, or the row numbers 1, 2, … when there is none.
+    pub fn iterations(&self) -> Vec<f64> {
+        self.column("iteration").unwrap_or_else(|| (1..=self.rows.len()).map(|i| i as f64).collect())
+    }
+}
+
+/// One line of a chart.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Series {
+    /// Legend name.
+    pub name: String,
+    /// `(x, y)` points; a non-finite `y` breaks the line.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// A line chart.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Chart {
+    /// Title above the plot area.
+    pub title: String,
+    /// Label under the x axis.
+    pub x_label: String,
+    /// The lines.
+    pub series: Vec<Series>,
+    /// Logarithmic y axis when every value is positive and they span more than 50×.
+    pub auto_log_y: bool,
+}
+
+/// Colours of successive series.
+pub const SERIES_COLORS: [Rgb; 6] = [[31, 100, 180], [220, 90, 20], [40, 150, 60], [200, 40, 50], [130, 80, 180], [120, 120, 120]];
+const INK: Rgb = [30, 30, 30];
+const GRID: Rgb = [228, 228, 228];
+const AXIS: Rgb = [120, 120, 120];
+
+/// Step between ticks: 1, 2 or 5 × 10^k, giving about `n` intervals over `span`.
+fn nice_step(span: f64, n: f64) -> f64 {
+    let raw = (span / n).max(1e-300);
+    let p = 10f64.powf(raw.log10().floor());
+    let m = raw / p;
+    p * if m < 1.5 { 1.0 } else if m < 3.5 { 2.0 } else if m < 7.5 { 5.0 } else { 10.0 }
+}
+
+/// A tick label: plain decimals with as many places as `step` needs, or `1.5e4` notation for
+/// very large or small magnitudes.
+pub fn format_tick(v: f64, step: f64) -> String {
+    if v == 0.0 || (step > 0.0 && v.abs() < step * 1e-6) {
+        return "0".into();
+    }
+    let a = v.abs();
+    if a >= 1e5 || a < 1e-3 {
+        let s = format!("{:.1e}", v);
+        return s.replace(".0e", "e");
+    }
+    let places = if step > 0.0 { (-step.log10().floor()).clamp(0.0, 4.0) as usize } else { 2 };
+    format!("{:.*}", places, v)
+}
+
+/// Draws `chart` into the `w × h` rectangle of `im` at `(x0, y0)`.
+pub fn draw_chart(im: &mut Image, x0: i64, y0: i64, w: i64, h: i64, chart: &Chart) {
+    im.fill_rect(x0, y0, w, h, [255, 255, 255]);
+    let tw = font::text_width(&chart.title, 1) as i64;
+    im.text(x0 + (w - tw).max(0) / 2, y0 + 4, &chart.title, 1, INK);
+    let (left, right, top, bottom) = (x0 + 50, x0 + w - 10, y0 + 16, y0 + h - 26);
+    if right - left < 10 || bottom - top < 10 {
+        return;
+    }
+    let finite: Vec<(f64, f64)> = chart.series.iter().flat_map(|s| s.points.iter().copied()).filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
+    if finite.is_empty() {
+        im.text(left + 8, (top + bottom) / 2, "no data", 1, AXIS);
+        im.line(left as f32, bottom as f32, right as f32, bottom as f32, 1.0, AXIS);
+        im.line(left as f32, top as f32, left as f32, bottom as f32, 1.0, AXIS);
+        return;
+    }
+    let (mut xlo, mut xhi) = finite.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.0), b.max(p.0)));
+    let (ylo0, yhi0) = finite.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let log = chart.auto_log_y && ylo0 > 0.0 && yhi0 / ylo0 > 50.0;
+    let fy = |y: f64| if log { y.log10() } else { y };
+    let (mut ylo, mut yhi) = (fy(ylo0), fy(yhi0));
+    if xhi <= xlo {
+        xlo -= 0.5;
+        xhi += 0.5;
+    }
+    if yhi <= ylo {
+        let d = if ylo.abs() > 0.0 { ylo.abs() * 0.1 } else { 1.0 };
+        ylo -= d;
+        yhi += d;
+    } else {
+        let pad = 0.05 * (yhi - ylo);
+        ylo -= pad;
+        yhi += pad;
+    }
+    let sx = |x: f64| left as f64 + (x - xlo) / (xhi - xlo) * (right - left) as f64;
+    let sy = |y: f64| bottom as f64 - (y - ylo) / (yhi - ylo) * (bottom - top) as f64;
+    // y grid and ticks
+    let ystep = if log { 1.0 } else { nice_step(yhi - ylo, 4.0) };
+    let mut t = (ylo / ystep).ceil() * ystep;
+    while t <= yhi + 1e-9 * ystep {
+        let py = sy(t).round() as i64;
+        im.line(left as f32, py as f32, right as f32, py as f32, 1.0, GRID);
+        im.line((left - 3) as f32, py as f32, left as f32, py as f32, 1.0, AXIS);
+        let label = if log { format!("1e{}", t.round() as i64) } else { format_tick(t, ystep) };
+        let lw = font::text_width(&label, 1) as i64;
+        im.text(left - 5 - lw, py - 3, &label, 1, INK);
+        t += ystep;
+    }
+    // x grid and ticks
+    let xstep = nice_step(xhi - xlo, 5.0).max(if xhi - xlo >= 5.0 { 1.0 } else { 0.0 });
+    let mut t = (xlo / xstep).ceil() * xstep;
+    while t <= xhi + 1e-9 * xstep {
+        let px = sx(t).round() as i64;
+        im.line(px as f32, top as f32, px as f32, bottom as f32, 1.0, GRID);
+        im.line(px as f32, bottom as f32, px as f32, (bottom + 3) as f32, 1.0, AXIS);
+        let label = format_tick(t, xstep);
+        let lw = font::text_width(&label, 1) as i64;
+        im.text(px - lw / 2, bottom + 5, &label, 1, INK);
+        t += xstep;
+    }
+    im.line(left as f32, bottom as f32, right as f32, bottom as f32, 1.0, AXIS);
+    im.line(left as f32, top as f32, left as f32, bottom as f32, 1.0, AXIS);
+    let xw = font::text_width(&chart.x_label, 1) as i64;
+    im.text((left + right - xw) / 2, bottom + 5 + LINE_H as i64 + 1, &chart.x_label, 1, AXIS);
+    // the lines
+    for (k, s) in chart.series.iter().enumerate() {
+        let c = SERIES_COLORS[k % SERIES_COLORS.len()];
+        let mut prev: Option<(f32, f32)> = None;
+        let mut lone = true;
+        for &(x, y) in &s.points {
+            if !(x.is_finite() && y.is_finite() && (!log || y > 0.0)) {
+                if let (Some(p), true) = (prev, lone) {
+                    im.disc(p.0, p.1, 1.5, c);
+                }
+                prev = None;
+                continue;
+            }
+            let p = (sx(x) as f32, sy(fy(y)) as f32);
+            match prev {
+                Some(q) => {
+                    im.line(q.0, q.1, p.0, p.1, 1.5, c);
+                    lone = false;
+                }
+                None => lone = true,
+            }
+            prev = Some(p);
+        }
+        if let (Some(p), true) = (prev, lone) {
+            im.disc(p.0, p.1, 1.5, c);
+        }
+    }
+    // legend
+    if chart.series.len() > 1 {
+        let lw = chart.series.iter().map(|s| font::text_width(&s.name, 1)).max().unwrap_or(0) as i64 + 18;
+        let lh = chart.series.len() as i64 * LINE_H as i64 + 4;
+        let (lx, ly) = (right - lw - 4, top + 4);
+        im.fill_rect(lx, ly, lw, lh, [255, 255, 255]);
+        for (k, s) in chart.series.iter().enumerate() {
+            let c = SERIES_COLORS[k % SERIES_COLORS.len()];
+            let yy = ly + 3 + k as i64 * LINE_H as i64;
+            im.fill_rect(lx + 3, yy + 2, 10, 3, c);
+            im.text(lx + 16, yy, &s.name, 1, INK);
+        }
+    }
+}
+
+/// Charts in a grid of `cols` columns, each `cell_w × cell_h`, on one image.
+pub fn draw_grid(charts: &[Chart], cols: usize, cell_w: usize, cell_h: usize) -> Image {
+    let cols = cols.max(1).min(charts.len().max(1));
+    let rows = charts.len().div_ceil(cols).max(1);
+    let mut im = Image::new(cols * cell_w, rows * cell_h, [245, 245, 245]);
+    for (i, c) in charts.iter().enumerate() {
+        let (x, y) = ((i % cols * cell_w) as i64, (i / cols * cell_h) as i64);
+        draw_chart(&mut im, x + 2, y + 2, cell_w as i64 - 4, cell_h as i64 - 4, c);
+    }
+    im
+}
+
+fn chart(m: &Metrics, title: &str, columns: &[&str], log: bool) -> Option<Chart> {
+    let x = m.iterations();
+    let series: Vec<Series> = columns
+        .iter()
+        .filter_map(|c| m.column(c).map(|ys| Series { name: c.to_string(), points: x.iter().copied().zip(ys).collect() }))
+        .collect();
+    (!series.is_empty()).then(|| Chart { title: title.into(), x_label: "iteration".into(), series, auto_log_y: log })
+}
+
+/// The charts of `curves.png`: those of the health columns present in `m`.
+pub fn health_charts(m: &Metrics) -> Vec<Chart> {
+    [
+        chart(m, "mean_return", &["mean_return"], false),
+        chart(m, "mean_episode_length", &["mean_episode_length"], false),
+        chart(m, "learning_rate", &["learning_rate"], true),
+        chart(m, "KL divergence", &["approx_kl", "kl"], true),
+        chart(m, "mean_std", &["mean_std"], false),
+        chart(m, "steps_per_s", &["steps_per_s"], false),
+    ]
+    .into_iter()
+    .flatten()
+    .collect()
+}
+
+/// One chart per `Episode/<term>` column of `m`.
+pub fn episode_charts(m: &Metrics) -> Vec<Chart> {
+    m.columns.iter().filter(|c| c.starts_with("Episode/")).filter_map(|c| chart(m, c, &[c.as_str()], false)).collect()
+}
+
+/// Reads `run_dir/metrics.csv` and writes `curves.png` and (when the run logs reward terms)
+/// `episode_terms.png` beside it; returns the paths written.
+pub fn plot_run(run_dir: impl AsRef<Path>) -> Result<Vec<PathBuf>> {
+    let dir = run_dir.as_ref();
+    let m = Metrics::load(dir.join("metrics.csv"))?;
+    let mut out = Vec::new();
+    let health = health_charts(&m);
+    if !health.is_empty() {
+        let p = dir.join("curves.png");
+        draw_grid(&health, 3, 340, 210).save_png(&p)?;
+        out.push(p);
+    }
+    let terms = episode_charts(&m);
+    if !terms.is_empty() {
+        let p = dir.join("episode_terms.png");
+        draw_grid(&terms, 4, 300, 180).save_png(&p)?;
+        out.push(p);
+    }
+    Ok(out)
+}
