@@ -136,7 +136,8 @@ struct Object<'a> {
 }
 
 /// A frozen view of a simulation's geometry (borrowed; build one per frame). Ray queries on
-/// it are read-only and thread-safe.
+/// it are read-only and thread-safe. `Scene::default()` is empty; [`Scene::push`] adds shapes.
+#[derive(Default)]
 pub struct Scene<'a> {
     objects: Vec<Object<'a>>,
 }
@@ -148,8 +149,8 @@ impl<'a> Scene<'a> {
         for c in sim.ground_colliders() {
             scene.push(c.shape(), *c.position(), HitKind::Ground);
         }
-        for (c, link, leg) in sim.robot_colliders() {
-            scene.push(c.shape(), *c.position(), HitKind::Robot { link, leg });
+        for (c, pose, link, leg) in sim.robot_colliders() {
+            scene.push(c.shape(), pose, HitKind::Robot { link, leg });
         }
         scene
     }
@@ -247,4 +248,96 @@ pub fn depth_image(sim: &QuadrupedSim, camera: &Camera, far: f32) -> Vec<f32> {
     let mut out = vec![far; camera.width * camera.height];
     scene.shade_rows(camera, far, &mut out, |_, _, _, h| h.distance.min(far));
     out
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::sim::SimConfig;
+    use rapier3d::parry::shape::{Ball, Cuboid};
+    use rapier3d::prelude::Rotation;
+
+    pub(crate) fn standing() -> QuadrupedSim {
+        let mut sim = QuadrupedSim::new(SimConfig::default(), 0).unwrap();
+        let q0 = sim.default_pose();
+        let h = sim.standing_height(&q0);
+        sim.reset(crate::sim::BaseState::at(Vector::new(0.0, 0.0, h)), &q0, &[0.0; crate::sim::NUM_JOINTS]);
+        sim
+    }
+
+    #[test]
+    fn sphere_covers_its_analytic_projection() {
+        let ball = Ball::new(0.5);
+        let c = Vector::new(5.0, 0.3, 0.2);
+        let mut scene = Scene::default();
+        scene.push(&ball, Pose::from_translation(c), HitKind::Robot { link: 7, leg: Some(2) });
+        let cam = Camera::look_at(Vector::ZERO, Vector::X, 60.0, 64, 48);
+        let hits = scene.hits(&cam, 100.0);
+        let (mut inside, mut checked) = (0, 0);
+        for v in 0..cam.height {
+            for u in 0..cam.width {
+                let ray = cam.ray_through(u as f32 + 0.5, v as f32 + 0.5);
+                // distance of the centre from the ray's line (the centre is in front)
+                let oc = c - ray.origin;
+                let miss = (oc - ray.dir * oc.dot(ray.dir)).length() - 0.5;
+                if miss.abs() < 1e-3 {
+                    continue; // grazing: either answer is right
+                }
+                checked += 1;
+                let h = hits[v * cam.width + u];
+                assert_eq!(h.kind != HitKind::Nothing, miss < 0.0, "pixel ({u}, {v})");
+                if miss < 0.0 {
+                    inside += 1;
+                    assert_eq!(h.kind, HitKind::Robot { link: 7, leg: Some(2) });
+                    let p = ray.origin + ray.dir * h.distance;
+                    assert!(((p - c).length() - 0.5).abs() < 1e-4);
+                    assert!((h.normal - (p - c) / 0.5).length() < 1e-3);
+                }
+            }
+        }
+        assert!(inside > 20 && checked > 3000, "{inside} of {checked}");
+        // the projected centre lands on the sphere's pixels
+        let (x, y) = cam.project(c).unwrap();
+        assert!(hits[y as usize * cam.width + x as usize].kind != HitKind::Nothing);
+    }
+
+    #[test]
+    fn box_depth_at_centre_is_the_analytic_distance() {
+        let cube = Cuboid::new(Vector::new(0.2, 0.5, 0.5));
+        let pose = Pose::from_parts(Vector::new(3.0, 1.0, 0.5), Rotation::from_rotation_z(0.3));
+        let mut scene = Scene::default();
+        scene.push(&cube, pose, HitKind::Ground);
+        let eye = Vector::new(0.0, 1.0, 0.5);
+        let cam = Camera::look_at(eye, pose.translation, 50.0, 65, 49);
+        let h = scene.hits(&cam, 100.0)[24 * 65 + 32];
+        // the ray along +x meets the rotated face x' = −0.2 at t·cos(0.3) = 3·cos(0.3) − 0.2
+        let expected = 3.0 - 0.2 / 0.3f32.cos();
+        assert!((h.distance - expected).abs() < 1e-4, "{} vs {expected}", h.distance);
+        let n = Rotation::from_rotation_z(0.3) * Vector::new(-1.0, 0.0, 0.0);
+        assert!((h.normal - n).length() < 1e-4);
+    }
+
+    #[test]
+    fn depth_image_of_flat_ground_and_robot_links() {
+        let sim = standing();
+        // straight down from 2 m, far from the robot: every pixel near the centre reads 2 m
+        let cam = Camera::from_yaw_pitch(Vector::new(10.0, 10.0, 2.0), 0.0, std::f32::consts::FRAC_PI_2, 30.0, 33, 25);
+        let d = depth_image(&sim, &cam, 8.0);
+        assert!((d[12 * 33 + 16] - 2.0).abs() < 1e-5, "{}", d[12 * 33 + 16]);
+        // looking at the horizon: the upper half is sky → far
+        let cam = Camera::look_at(Vector::new(10.0, 10.0, 1.0), Vector::new(20.0, 10.0, 1.0), 40.0, 16, 12);
+        assert_eq!(depth_image(&sim, &cam, 8.0)[0], 8.0);
+        // the robot from behind-left: trunk and all four legs are visible
+        let base = sim.base_state().position;
+        let cam = Camera::look_at(base + Vector::new(-1.2, 0.8, 0.5), base, 60.0, 160, 120);
+        let hits = Scene::new(&sim).hits(&cam, 50.0);
+        let mut legs = [0usize; 5];
+        for h in &hits {
+            if let HitKind::Robot { leg, .. } = h.kind {
+                legs[leg.unwrap_or(4)] += 1;
+            }
+        }
+        assert!(legs.iter().all(|&n| n > 0), "pixels per leg FR FL RR RL trunk: {legs:?}");
+        assert_eq!(hits[119 * 160 + 80].kind, HitKind::Ground);
+    }
 }

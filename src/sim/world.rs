@@ -764,13 +764,20 @@ impl QuadrupedSim {
         &self.ground
     }
 
-    /// Every robot collider at its current pose, with the URDF link (tree index into
-    /// [`Robot::tree`]) of the body it is attached to and the leg (0..4 in leg order: FR, FL,
-    /// RR, RL) that link belongs to, `None` for the trunk. For cameras and renderers.
-    pub fn robot_colliders(&self) -> impl Iterator<Item = (&Collider, usize, Option<usize>)> + '_ {
+    /// Every robot collider with its current world pose (from its body's pose, so it is right
+    /// straight after a reset, before rapier syncs collider positions in the next step), the
+    /// URDF link (tree index into [`Robot::tree`]) of the body it is attached to, and the leg
+    /// (0..4 in leg order: FR, FL, RR, RL) that link belongs to, `None` for the trunk. For
+    /// cameras and renderers.
+    pub fn robot_colliders(&self) -> impl Iterator<Item = (&Collider, Pose, usize, Option<usize>)> + '_ {
         self.link_bodies.iter().enumerate().filter_map(|(link, b)| b.map(|b| (link, b))).flat_map(move |(link, body)| {
             let leg = self.leg_of_link(link);
-            self.state.bodies[body].colliders().iter().map(move |&h| (&self.state.colliders[h], link, leg))
+            let rb = &self.state.bodies[body];
+            rb.colliders().iter().map(move |&h| {
+                let c = &self.state.colliders[h];
+                let pose = c.position_wrt_parent().map_or(*rb.position(), |local| *rb.position() * *local);
+                (c, pose, link, leg)
+            })
         })
     }
 

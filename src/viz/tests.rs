@@ -1,0 +1,136 @@
+//! Tests of frames, GIFs and plots.
+
+use std::path::PathBuf;
+
+use super::gif::{GifWriter, RolloutVideo, record_rollout};
+use super::image::Image;
+use super::plot::{Metrics, plot_run};
+use super::render::{Overlay, RenderConfig, Renderer};
+use crate::envs::tasks::walk::{WalkConfig, WalkEnv};
+use crate::error::Error;
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("legged_rl_viz_{name}_{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn small() -> RenderConfig {
+    RenderConfig { width: 96, height: 72, ..RenderConfig::default() }
+}
+
+#[test]
+fn frames_are_deterministic_and_show_robot_ground_and_sky() {
+    let sim = crate::sim::camera::tests::standing();
+    let overlay = Overlay { command: Some([0.5, 0.0, 0.0]), caption: Some("t 0.00s".into()) };
+    let a = Renderer::new(small()).render(&sim, &overlay);
+    let b = Renderer::new(small()).render(&sim, &overlay);
+    assert_eq!((a.width, a.height, a.rgb.len()), (96, 72, 96 * 72 * 3));
+    assert!(a == b, "two renders of one scene differ");
+    let mut colours: Vec<[u8; 3]> = a.rgb.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+    colours.sort();
+    colours.dedup();
+    assert!(colours.len() > 50, "only {} colours", colours.len());
+    // the top-right corner is sky (blue dominant)
+    let sky = a.get(90, 2).unwrap();
+    assert!(sky[2] > sky[0], "sky {sky:?}");
+    if let Ok(dir) = std::env::var("LEGGED_RL_SAVE_FRAME") {
+        Renderer::new(RenderConfig::default()).render(&sim, &overlay).save_png(dir).unwrap();
+    }
+}
+
+#[test]
+fn gif_decodes_back_to_its_frames() {
+    let mut w = GifWriter::new(Vec::new(), 40, 30, 4, true).unwrap();
+    for k in 0..5u8 {
+        w.push(&Image::new(40, 30, [k * 50, 100, 200 - k * 40])).unwrap();
+    }
+    assert!(matches!(w.push(&Image::new(10, 10, [0; 3])), Err(Error::Shape { .. })));
+    let bytes = w.finish().unwrap();
+    let mut opts = gif::DecodeOptions::new();
+    opts.set_color_output(gif::ColorOutput::RGBA);
+    let mut dec = opts.read_info(std::io::Cursor::new(bytes)).unwrap();
+    assert_eq!((dec.width(), dec.height()), (40, 30));
+    let mut n = 0;
+    while let Some(f) = dec.read_next_frame().unwrap() {
+        assert_eq!((f.width, f.height, f.delay), (40, 30, 4));
+        n += 1;
+    }
+    assert_eq!(n, 5);
+}
+
+#[test]
+fn rollout_gif_has_one_frame_per_second_step() {
+    let mut cfg = WalkConfig::default();
+    cfg.randomization.enabled = false;
+    let mut env = WalkEnv::new(cfg).unwrap();
+    let dir = temp_dir("rollout");
+    let path = dir.join("rollout.gif");
+    let video = RolloutVideo { seconds: 0.4, render: small(), ..RolloutVideo::default() };
+    let r = record_rollout(&mut env, &video, &path, |_, a| {
+        a.fill(0.0);
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!((r.steps, r.frames), (20, 10));
+    assert!((r.frame_seconds - 0.04).abs() < 1e-6);
+    let dec = gif::DecodeOptions::new().read_info(std::fs::File::open(&path).unwrap()).unwrap();
+    assert_eq!((dec.width(), dec.height()), (96, 72));
+    let mut dec = dec;
+    let mut n = 0;
+    while dec.read_next_frame().unwrap().is_some() {
+        n += 1;
+    }
+    assert_eq!(n, 10);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+const METRICS: &str = "iteration,steps,steps_per_s,mean_return,mean_episode_length,approx_kl,kl,mean_std,learning_rate,Episode/track,Episode/torque
+1,100,900,NaN,NaN,0.01,0.012,1.0,0.001,NaN,NaN
+2,200,950,-3.5,40,0.02,0.018,0.95,0.0005,0.1,-0.01
+3,300,1000,-1.0,80,0.005,0.006,0.9,0.0001,0.3,-0.02
+4,400,990,2.0,120,0.008,0.01,0.85,0.0002,0.6,-0.015
+";
+
+#[test]
+fn plot_run_writes_readable_pngs() {
+    let dir = temp_dir("plot");
+    std::fs::write(dir.join("metrics.csv"), METRICS).unwrap();
+    let paths = plot_run(&dir).unwrap();
+    assert_eq!(paths.iter().map(|p| p.file_name().unwrap().to_str().unwrap()).collect::<Vec<_>>(), ["curves.png", "episode_terms.png"]);
+    for p in &paths {
+        let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(p).unwrap()));
+        let mut reader = dec.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert!(info.width >= 300 && info.height >= 150, "{}: {}×{}", p.display(), info.width, info.height);
+        let px = &buf[..info.buffer_size()];
+        let dark = px.chunks(3).filter(|c| c.iter().all(|&v| v < 100)).count();
+        let coloured = px.chunks(3).filter(|c| c[2] > 150 && c[0] < 80).count();
+        assert!(dark > 500, "{}: {dark} text pixels", p.display());
+        assert!(coloured > 50, "{}: {coloured} line pixels", p.display());
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn malformed_metrics_is_an_error_naming_the_line() {
+    let p = std::path::Path::new("run/metrics.csv");
+    let line_of = |text: &str| match Metrics::parse(text, p) {
+        Err(Error::Format { path, location, msg }) => {
+            assert_eq!(path, p);
+            assert!(!msg.is_empty());
+            location
+        }
+        other => panic!("expected a format error, got {other:?}"),
+    };
+    assert_eq!(line_of("a,b\n1,2\n3\n"), "line 3");
+    assert_eq!(line_of("a,b\n1,2\n3,4\n5,oops\n"), "line 4");
+    assert_eq!(line_of("1,2\n3,4\n"), "line 1");
+    assert_eq!(line_of(""), "line 1");
+    let m = Metrics::parse("a,b\n1,NaN\n\n2,\n", p).unwrap();
+    assert_eq!(m.rows.len(), 2);
+    assert!(m.rows[1][1].is_nan());
+    // plot_run on a missing file is an I/O error naming it, not a panic
+    assert!(matches!(plot_run("/nonexistent/legged_rl_run"), Err(Error::Io { .. })));
+}
