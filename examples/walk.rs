@@ -7,12 +7,15 @@
 //! cargo run --release --example walk -- --eval runs/walk/<stamp>/checkpoints/model_<it>.safetensors
 //! ```
 //! Training writes `runs/walk/<stamp>/` (config.toml, metrics.csv, checkpoints/,
-//! summary.json) and, at the end, evaluates the final policy on the sweep into `eval.json`.
+//! summary.json, curves.png, episode_terms.png) and, at the end, evaluates the final policy on
+//! the sweep into `eval.json` and films it walking into `rollout.gif`. `--eval` writes the same
+//! two files into the checkpoint's run folder.
 
 use clap::Parser;
 use legged_rl::algos::{InferScratch, Runner, TimeoutBootstrap, TrainConfig};
 use legged_rl::envs::tasks::walk::{self, SweepResult, WalkConfig, WalkEnv};
 use legged_rl::nets::{Activation, Checkpoint};
+use legged_rl::viz::{RolloutVideo, record_rollout};
 use legged_rl::{Error, Result};
 use std::path::{Path, PathBuf};
 
@@ -73,20 +76,47 @@ fn walk_config(c: &TrainConfig) -> Result<WalkConfig> {
     c.env.clone().try_into().map_err(|e: toml::de::Error| Error::Config { field: "env".into(), msg: e.to_string() })
 }
 
-/// Runs the sweep with the deterministic (mean) action of the policy in `ck`.
-fn evaluate(ck: &Checkpoint, seed: u64) -> Result<SweepResult> {
+/// A one-env runner holding the policy of `ck`, and the task config it was trained with.
+fn restore(ck: &Checkpoint) -> Result<(Runner<WalkEnv>, WalkConfig)> {
     let mut cfg = TrainConfig::from_checkpoint(ck)?;
     cfg.runner.num_envs = 1;
     cfg.runner.threads = 1;
     let wcfg = walk_config(&cfg)?;
     let mut runner = Runner::new(cfg, |_| WalkEnv::new(wcfg.clone()).expect("the config was checked when training started"))?;
     runner.restore(ck)?;
+    Ok((runner, wcfg))
+}
+
+/// Runs the sweep with the deterministic (mean) action of the policy in `ck`.
+fn evaluate(ck: &Checkpoint, seed: u64) -> Result<SweepResult> {
+    let (runner, wcfg) = restore(ck)?;
     let policy = &runner.ppo.policy;
     let mut scratch = InferScratch::default();
     walk::evaluate_sweep(&wcfg, seed, |obs, actions| {
         let rows = obs.len() / walk::OBS_DIM;
         policy.act_deterministic(obs, rows, &mut [], &mut scratch, actions)
     })
+}
+
+/// The command the rollout GIF holds: walk forward at 0.5 m/s.
+const ROLLOUT_COMMAND: [f32; 3] = [0.5, 0.0, 0.0];
+
+/// Films the deterministic policy of `ck` for 10 s (320 × 240, 25 fps, follow camera, no
+/// randomization or noise) into `dir/rollout.gif`.
+fn write_rollout(ck: &Checkpoint, dir: &Path, seed: u64) -> Result<()> {
+    let (runner, mut wcfg) = restore(ck)?;
+    wcfg.randomization.enabled = false;
+    wcfg.observation_noise = false;
+    let mut env = WalkEnv::new(wcfg)?;
+    let video = RolloutVideo { seed, command: Some(ROLLOUT_COMMAND), ..RolloutVideo::default() };
+    let [vx, vy, wz] = ROLLOUT_COMMAND;
+    println!("rollout: {} s at command vx {vx} m/s, vy {vy} m/s, yaw rate {wz} rad/s", video.seconds);
+    let policy = &runner.ppo.policy;
+    let mut scratch = InferScratch::default();
+    let path = dir.join("rollout.gif");
+    let r = record_rollout(&mut env, &video, &path, |obs, a| policy.act_deterministic(obs, 1, &mut [], &mut scratch, a))?;
+    println!("wrote {} ({} frames, {} falls, {:.1} s)", path.display(), r.frames, r.terminations, r.wall_seconds);
+    Ok(())
 }
 
 fn write_eval(dir: &Path, r: &SweepResult) -> Result<()> {
@@ -112,6 +142,7 @@ fn main() -> Result<()> {
         let dir = path.parent().and_then(Path::parent).unwrap_or(Path::new("."));
         write_eval(dir, &r)?;
         println!("wrote {}", dir.join("eval.json").display());
+        write_rollout(&ck, dir, args.seed + 2_000)?;
         return Ok(());
     }
 
@@ -142,8 +173,10 @@ fn main() -> Result<()> {
         "walk: mean return {:.2}, mean episode length {:.0} after {} steps ({} iterations) in {:.0} s ({:.0} steps/s); run {}",
         s.mean_return, s.mean_episode_length, s.steps, s.iterations, s.wall_seconds, s.steps_per_s, dir.display()
     );
-    let r = evaluate(&runner.checkpoint(), args.seed + 1_000)?;
+    let ck = runner.checkpoint();
+    let r = evaluate(&ck, args.seed + 1_000)?;
     print_eval(&r);
     write_eval(&dir, &r)?;
+    write_rollout(&ck, &dir, args.seed + 2_000)?;
     Ok(())
 }

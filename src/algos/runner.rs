@@ -7,7 +7,8 @@
 //! - `metrics.csv`: one row per iteration (the [`UpdateStats`] health metrics, timing, mean
 //!   return/length and one `Episode/<term>` column per reward term);
 //! - `checkpoints/model_<it>.safetensors` every `save_interval` iterations and at the end;
-//! - `summary.json`: final mean return, steps, wall seconds, steps/s.
+//! - `summary.json`: final mean return, steps, wall seconds, steps/s;
+//! - `curves.png`, `episode_terms.png`: training curves ([`crate::viz::plot::plot_run`]).
 //!
 //! # Exact resume
 //! A checkpoint holds the parameters, the Adam moments, the normalizers (with counts), the
@@ -239,6 +240,7 @@ impl<E: Env> Runner<E> {
             let p = dir.join("summary.json");
             let s = serde_json::to_string_pretty(&summary).map_err(|e| Error::invalid("Runner", e.to_string()))?;
             std::fs::write(&p, s).map_err(|e| Error::io(&p, e))?;
+            crate::viz::plot::plot_run(dir)?; // curves.png, episode_terms.png
         }
         self.steps_this_call = 0;
         Ok(summary)

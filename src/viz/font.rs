@@ -1,17 +1,19 @@
 //! A 5×7 bitmap font for printable ASCII, drawn for this crate: seven rows of five pixels per
-//! glyph (`#` = ink), one pixel of spacing on the right and below, so a character cell is
-//! 6×8 pixels. Characters without a glyph draw as a hollow box.
+//! glyph (`#` = ink) above the baseline plus an eighth row for the descenders of g, j, p, q,
+//! y; one pixel of spacing on the right and below, so a character cell is 6×9 pixels.
+//! Characters without a glyph draw as a hollow box.
 
 /// Glyph width, pixels.
 pub const GLYPH_W: usize = 5;
-/// Glyph height, pixels.
-pub const GLYPH_H: usize = 7;
+/// Glyph height including the descender row, pixels.
+pub const GLYPH_H: usize = 8;
 /// Advance per character (glyph plus spacing), pixels.
 pub const ADVANCE: usize = 6;
 /// Line height, pixels.
-pub const LINE_H: usize = 8;
+pub const LINE_H: usize = 9;
 
-/// `(char, rows)`: seven rows of five cells each, separated by spaces.
+/// `(char, rows)`: seven rows of five cells each, separated by spaces, and an optional eighth
+/// (descender) row.
 const GLYPHS: &[(char, &str)] = &[
     (' ', "..... ..... ..... ..... ..... ..... ....."),
     ('!', "..#.. ..#.. ..#.. ..#.. ..#.. ..... ..#.."),
@@ -79,17 +81,17 @@ const GLYPHS: &[(char, &str)] = &[
     ('d', "....# ....# .##.# #..## #...# #...# .####"),
     ('e', "..... ..... .###. #...# ##### #.... .###."),
     ('f', "..##. .#..# .#... ###.. .#... .#... .#..."),
-    ('g', "..... .#### #...# #...# .#### ....# .###."),
+    ('g', "..... ..... .#### #...# #...# .#### ....# .###."),
     ('h', "#.... #.... #.##. ##..# #...# #...# #...#"),
     ('i', "..#.. ..... .##.. ..#.. ..#.. ..#.. .###."),
-    ('j', "...#. ..... ..##. ...#. ...#. #..#. .##.."),
+    ('j', "...#. ..... ..##. ...#. ...#. ...#. #..#. .##.."),
     ('k', "#.... #.... #..#. #.#.. ##... #.#.. #..#."),
     ('l', ".##.. ..#.. ..#.. ..#.. ..#.. ..#.. .###."),
     ('m', "..... ..... ##.#. #.#.# #.#.# #...# #...#"),
     ('n', "..... ..... #.##. ##..# #...# #...# #...#"),
     ('o', "..... ..... .###. #...# #...# #...# .###."),
-    ('p', "..... ..... ####. #...# ####. #.... #...."),
-    ('q', "..... ..... .##.# #..## .#### ....# ....#"),
+    ('p', "..... ..... ####. #...# #...# ####. #.... #...."),
+    ('q', "..... ..... .#### #...# #...# .#### ....# ....#"),
     ('r', "..... ..... #.##. ##..# #.... #.... #...."),
     ('s', "..... ..... .###. #.... .###. ....# ####."),
     ('t', ".#... .#... ###.. .#... .#... .#..# ..##."),
@@ -97,15 +99,15 @@ const GLYPHS: &[(char, &str)] = &[
     ('v', "..... ..... #...# #...# #...# .#.#. ..#.."),
     ('w', "..... ..... #...# #...# #.#.# #.#.# .#.#."),
     ('x', "..... ..... #...# .#.#. ..#.. .#.#. #...#"),
-    ('y', "..... ..... #...# #...# .#### ....# .###."),
+    ('y', "..... ..... #...# #...# #...# .#### ....# .###."),
     ('z', "..... ..... ##### ...#. ..#.. .#... #####"),
     ('|', "..#.. ..#.. ..#.. ..#.. ..#.. ..#.. ..#.."),
     ('~', "..... ..... .#... #.#.# ...#. ..... ....."),
 ];
 
-/// The seven row bitmaps of `c` (bit 4 = leftmost pixel), a hollow box when it has no glyph.
+/// The eight row bitmaps of `c` (bit 4 = leftmost pixel), a hollow box when it has no glyph.
 pub fn glyph(c: char) -> [u8; GLYPH_H] {
-    const BOX: [u8; GLYPH_H] = [0b11111, 0b10001, 0b10001, 0b10001, 0b10001, 0b10001, 0b11111];
+    const BOX: [u8; GLYPH_H] = [0b11111, 0b10001, 0b10001, 0b10001, 0b10001, 0b10001, 0b11111, 0];
     let Some((_, rows)) = GLYPHS.iter().find(|(g, _)| *g == c) else { return BOX };
     let mut out = [0u8; GLYPH_H];
     for (r, row) in rows.split(' ').enumerate().take(GLYPH_H) {
@@ -128,7 +130,7 @@ mod tests {
     fn every_glyph_is_seven_rows_of_five() {
         for (c, rows) in GLYPHS {
             let r: Vec<&str> = rows.split(' ').collect();
-            assert_eq!(r.len(), GLYPH_H, "glyph {c:?}");
+            assert!(r.len() == GLYPH_H - 1 || r.len() == GLYPH_H, "glyph {c:?}");
             assert!(r.iter().all(|row| row.len() == GLYPH_W && row.bytes().all(|b| b == b'#' || b == b'.')), "glyph {c:?}");
         }
         assert_eq!(glyph('-')[3], 0b11111);

@@ -128,7 +128,7 @@ pub fn draw_chart(im: &mut Image, x0: i64, y0: i64, w: i64, h: i64, chart: &Char
     im.fill_rect(x0, y0, w, h, [255, 255, 255]);
     let tw = font::text_width(&chart.title, 1) as i64;
     im.text(x0 + (w - tw).max(0) / 2, y0 + 4, &chart.title, 1, INK);
-    let (left, right, top, bottom) = (x0 + 50, x0 + w - 10, y0 + 16, y0 + h - 26);
+    let (left, right, top, bottom) = (x0 + 50, x0 + w - 16, y0 + 16, y0 + h - 28);
     if right - left < 10 || bottom - top < 10 {
         return;
     }
@@ -168,7 +168,7 @@ pub fn draw_chart(im: &mut Image, x0: i64, y0: i64, w: i64, h: i64, chart: &Char
         im.line((left - 3) as f32, py as f32, left as f32, py as f32, 1.0, AXIS);
         let label = if log { format!("1e{}", t.round() as i64) } else { format_tick(t, ystep) };
         let lw = font::text_width(&label, 1) as i64;
-        im.text(left - 5 - lw, py - 3, &label, 1, INK);
+        im.text(left - 5 - lw, py - 3, &label, 1, INK); // glyph centre on the grid line
         t += ystep;
     }
     // x grid and ticks
