@@ -8,7 +8,7 @@
 //! ```
 //! Training writes `runs/walk/<stamp>/` (config.toml, metrics.csv, checkpoints/,
 //! summary.json, curves.png, episode_terms.png) and, at the end, evaluates the final policy on
-//! the sweep into `eval.json` and films it walking into `rollout.gif`. `--eval` writes the same
+//! the sweep into `eval.json` and films it walking into `rollout.gif` (and its frame at 5 s into `rollout.png`). `--eval` writes the same
 //! two files into the checkpoint's run folder.
 
 use clap::Parser;
@@ -108,7 +108,8 @@ fn write_rollout(ck: &Checkpoint, dir: &Path, seed: u64) -> Result<()> {
     wcfg.randomization.enabled = false;
     wcfg.observation_noise = false;
     let mut env = WalkEnv::new(wcfg)?;
-    let video = RolloutVideo { seed, command: Some(ROLLOUT_COMMAND), ..RolloutVideo::default() };
+    let still = dir.join("rollout.png"); // the frame at 5 s, for a README
+    let video = RolloutVideo { seed, command: Some(ROLLOUT_COMMAND), still: Some((5.0, still)), ..RolloutVideo::default() };
     let [vx, vy, wz] = ROLLOUT_COMMAND;
     println!("rollout: {} s at command vx {vx} m/s, vy {vy} m/s, yaw rate {wz} rad/s", video.seconds);
     let policy = &runner.ppo.policy;

@@ -162,11 +162,14 @@ pub struct RolloutVideo {
     pub dither: bool,
     /// How frames look (default 320 × 240, follow camera).
     pub render: RenderConfig,
+    /// Also save the first frame at or after this time (s) as a PNG at this path (default
+    /// none).
+    pub still: Option<(f32, PathBuf)>,
 }
 
 impl Default for RolloutVideo {
     fn default() -> Self {
-        RolloutVideo { seconds: 10.0, fps: 25.0, seed: 0, command: Some([0.5, 0.0, 0.0]), dither: false, render: RenderConfig::default() }
+        RolloutVideo { seconds: 10.0, fps: 25.0, seed: 0, command: Some([0.5, 0.0, 0.0]), dither: false, render: RenderConfig::default(), still: None }
     }
 }
 
@@ -225,7 +228,14 @@ pub fn record_rollout(
                     i as f32 * policy_dt, cmd[0], cmd[1], cmd[2], v.x, v.y
                 )),
             };
-            gif.push(&renderer.render(env.sim(), &overlay))?;
+            let frame = renderer.render(env.sim(), &overlay);
+            gif.push(&frame)?;
+            if let Some((t, p)) = &video.still {
+                let k = (t / policy_dt).ceil().max(0.0) as usize;
+                if i >= k && i < k + stride {
+                    frame.save_png(p)?;
+                }
+            }
         }
         policy(&obs, &mut act)?;
         let st = env.step_into(&act, &mut obs, &mut terms);

@@ -26,9 +26,9 @@ pub const VELOCITY_COLOR: Rgb = [250, 220, 40];
 /// A camera that follows the robot from behind and to the left, looking at the base.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FollowCamera {
-    /// Horizontal distance from the base, m (default 1.8).
+    /// Horizontal distance from the base, m (default 1.5).
     pub distance: f32,
-    /// Height above the base, m (default 0.7).
+    /// Height above the base, m (default 0.6).
     pub height: f32,
     /// Angle of the camera from straight behind, towards the robot's left, rad (default 0.6).
     pub azimuth: f32,
@@ -39,7 +39,7 @@ pub struct FollowCamera {
 
 impl Default for FollowCamera {
     fn default() -> Self {
-        FollowCamera { distance: 1.8, height: 0.7, azimuth: 0.6, smoothing: 0.15 }
+        FollowCamera { distance: 1.5, height: 0.6, azimuth: 0.6, smoothing: 0.15 }
     }
 }
 

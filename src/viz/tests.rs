@@ -66,7 +66,8 @@ fn rollout_gif_has_one_frame_per_second_step() {
     let mut env = WalkEnv::new(cfg).unwrap();
     let dir = temp_dir("rollout");
     let path = dir.join("rollout.gif");
-    let video = RolloutVideo { seconds: 0.4, render: small(), ..RolloutVideo::default() };
+    let still = dir.join("still.png");
+    let video = RolloutVideo { seconds: 0.4, render: small(), still: Some((0.1, still.clone())), ..RolloutVideo::default() };
     let r = record_rollout(&mut env, &video, &path, |_, a| {
         a.fill(0.0);
         Ok(())
@@ -82,6 +83,7 @@ fn rollout_gif_has_one_frame_per_second_step() {
         n += 1;
     }
     assert_eq!(n, 10);
+    assert!(still.exists(), "the still frame was not written");
     std::fs::remove_dir_all(&dir).ok();
 }
 
