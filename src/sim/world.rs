@@ -764,6 +764,42 @@ impl QuadrupedSim {
         &self.ground
     }
 
+    /// Every robot collider with its current world pose (from its body's pose, so it is right
+    /// straight after a reset, before rapier syncs collider positions in the next step), the
+    /// URDF link (tree index into [`Robot::tree`]) of the body it is attached to, and the leg
+    /// (0..4 in leg order: FR, FL, RR, RL) that link belongs to, `None` for the trunk. For
+    /// cameras and renderers.
+    pub fn robot_colliders(&self) -> impl Iterator<Item = (&Collider, Pose, usize, Option<usize>)> + '_ {
+        self.link_bodies.iter().enumerate().filter_map(|(link, b)| b.map(|b| (link, b))).flat_map(move |(link, body)| {
+            let leg = self.leg_of_link(link);
+            let rb = &self.state.bodies[body];
+            rb.colliders().iter().map(move |&h| {
+                let c = &self.state.colliders[h];
+                let pose = c.position_wrt_parent().map_or(*rb.position(), |local| *rb.position() * *local);
+                (c, pose, link, leg)
+            })
+        })
+    }
+
+    /// The terrain's colliders themselves (see [`QuadrupedSim::terrain_colliders`]).
+    pub fn ground_colliders(&self) -> impl Iterator<Item = &Collider> + '_ {
+        self.ground.iter().map(|&h| &self.state.colliders[h])
+    }
+
+    /// The leg whose actuated joints lie between `link` and the root (joint `k` of the joint
+    /// table belongs to leg `k / 3`), `None` for links above every actuated joint.
+    fn leg_of_link(&self, mut link: usize) -> Option<usize> {
+        let tree = &self.robot.tree;
+        for _ in 0..tree.links.len() {
+            let j = tree.parent_joint[link]?;
+            if let Some(k) = self.robot.joints.iter().position(|info| info.tree_index == j) {
+                return Some(k / 3);
+            }
+            link = tree.joints[j].parent;
+        }
+        None
+    }
+
     /// Total robot mass including the mass offset, kg.
     pub fn total_mass(&self) -> f32 {
         // rapier merges additional mass properties into a body only during a step, so the
