@@ -207,8 +207,8 @@ fn main() {
         }
     }
     if wanted(&args, "train") {
-        let (v, iters) = walk_train_steps_per_s(64, 2, 40.0);
-        println!("{{\"bench\": \"train_env_steps_per_s\", \"value\": {v:.0}, \"unit\": \"policy steps/s\", \"task\": \"walk\", \"envs\": 64, \"threads\": 2, \"iterations\": {iters}, \"includes\": \"rollout+ppo update\"}}");
+        let (v, iters) = walk_train_steps_per_s(256, 2, 40.0);
+        println!("{{\"bench\": \"train_env_steps_per_s\", \"value\": {v:.0}, \"unit\": \"policy steps/s\", \"task\": \"walk\", \"envs\": 256, \"threads\": 2, \"iterations\": {iters}, \"includes\": \"rollout+ppo update\"}}");
     }
 }
 
@@ -256,7 +256,7 @@ fn walk_train_steps_per_s(n: usize, threads: usize, seconds: f64) -> (f64, usize
     c.runner.progress = false;
     c.runner.minutes = Some(seconds / 60.0);
     c.ppo.update_threads = threads;
-    c.ppo.num_steps_per_env = 64;
+    c.ppo.num_steps_per_env = 24;
     c.ppo.actor_hidden_dims = vec![128, 128, 128];
     c.ppo.critic_hidden_dims = vec![128, 128, 128];
     let mut r = Runner::new(c, |_| WalkEnv::new(WalkConfig::default()).unwrap()).unwrap();

@@ -30,9 +30,8 @@ struct Args {
     /// Wall-clock budget, minutes (default 20).
     #[arg(long, default_value_t = 20.0)]
     minutes: f64,
-    /// Parallel envs (64 keeps both cores' working sets in cache: 18k policy steps/s on
-    /// 2 threads, against 12k with 256 envs; see the sim bench).
-    #[arg(long, default_value_t = 64)]
+    /// Parallel envs.
+    #[arg(long, default_value_t = 256)]
     envs: usize,
     /// Threads stepping the envs and computing the update (results do not depend on it).
     #[arg(long, default_value_t = 2)]
@@ -48,15 +47,17 @@ struct Args {
     eval: Option<PathBuf>,
 }
 
-/// The Isaac Lab Go2-flat PPO recipe — [128, 128, 128] ELU actor and critic, 5 epochs × 4
-/// minibatches, adaptive lr (desired KL 0.01), entropy 0.01, init std 1 — with 64 envs × 64
-/// steps (4096 transitions) per iteration instead of 4096 envs × 24 steps.
+/// The Isaac Lab Go2-flat PPO recipe — [128, 128, 128] ELU actor and critic, 24 steps per
+/// env, 5 epochs × 4 minibatches, adaptive lr (desired KL 0.01), entropy 0.01, init std 1 —
+/// with 256 envs instead of 4096. (64 envs × 64 steps steps the envs faster but learned
+/// less per step: sweep errors 0.42 / 0.59 m/s, rad/s and 64 % falls after 5.1 M steps,
+/// against 0.39 / 0.57 and 53 % with 256 × 24.)
 fn default_config() -> TrainConfig {
     let mut c = TrainConfig::default();
     c.runner.task = "walk".into();
     c.runner.save_interval = 50;
     let p = &mut c.ppo;
-    p.num_steps_per_env = 64;
+    p.num_steps_per_env = 24;
     p.num_learning_epochs = 5;
     p.num_mini_batches = 4;
     p.learning_rate = 1e-3;

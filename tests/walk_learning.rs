@@ -28,12 +28,17 @@ fn tracking_reward_rises_in_a_short_training_run() {
             per_step.push(terms[0] / len);
         }
     }
-    let k = 10;
-    let first = per_step[..k].iter().sum::<f64>() / k as f64;
-    let last = per_step[per_step.len() - k..].iter().sum::<f64>() / k as f64;
-    eprintln!("per-step tracking reward: first {first:.5}, last {last:.5} ({:.1} s)", start.elapsed().as_secs_f64());
+    // the untrained level: the median of the first 40 iterations (robust to the short, noisy
+    // episodes of the start); the trained level: the mean of the last 10
+    let mut early = per_step[..40].to_vec();
+    early.sort_by(f64::total_cmp);
+    let first = early[early.len() / 2];
+    let last = per_step[per_step.len() - 10..].iter().sum::<f64>() / 10.0;
+    eprintln!("per-step tracking reward: untrained {first:.5}, after {ITERATIONS} iterations {last:.5} ({:.1} s)", start.elapsed().as_secs_f64());
     assert!(last > RISE * first, "tracking reward did not rise: {first:.5} → {last:.5}");
 }
 
-const ITERATIONS: usize = 120;
-const RISE: f64 = 1.15;
+/// 300 iterations × 64 envs × 24 steps = 461k policy steps (≈ 40 s on 2 cores). Measured on
+/// seed 0: 0.009 → 0.016 per step (the maximum is 1.5 · 0.02 = 0.03).
+const ITERATIONS: usize = 300;
+const RISE: f64 = 1.4;
