@@ -5,39 +5,13 @@
 //! cargo run --release --example cartpole -- --eval runs/cartpole/<stamp>/checkpoints/model_<it>.safetensors
 //! ```
 
+mod common;
+
 use clap::Parser;
+use common::{Args, Defaults, print_returns, print_summary};
 use legged_rl::algos::{Runner, TimeoutBootstrap, TrainConfig, evaluate};
 use legged_rl::envs::classic::CartPole;
 use legged_rl::nets::{Activation, Checkpoint};
-use std::path::PathBuf;
-
-#[derive(Parser)]
-struct Args {
-    /// The one seed of the run.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Env-step budget.
-    #[arg(long, default_value_t = 150_000)]
-    steps: u64,
-    /// Wall-clock budget, minutes.
-    #[arg(long)]
-    minutes: Option<f64>,
-    /// Parallel envs.
-    #[arg(long, default_value_t = 16)]
-    envs: usize,
-    /// Threads stepping the envs and computing the update (results do not depend on it).
-    #[arg(long, default_value_t = 1)]
-    threads: usize,
-    /// Root of the run directories.
-    #[arg(long, default_value = "runs")]
-    out: PathBuf,
-    /// A TOML file with `[runner]` / `[ppo]` tables overriding the defaults below.
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// Evaluate this checkpoint over 100 episodes instead of training.
-    #[arg(long)]
-    eval: Option<PathBuf>,
-}
 
 /// Hyper-parameters that solve CartPole fast (after rl-zoo's): a Categorical head on small
 /// tanh MLPs, 16 envs × 32 steps, γ 0.98, λ 0.8, many epochs on small minibatches.
@@ -72,30 +46,12 @@ fn main() -> legged_rl::Result<()> {
         let mut runner = Runner::new(cfg, |_| CartPole::new())?;
         runner.restore(&ck)?;
         let returns = evaluate(&runner.ppo.policy, (0..100).map(|_| CartPole::new()).collect(), args.seed + 1_000)?;
-        let mean = returns.iter().sum::<f64>() / returns.len() as f64;
-        let (min, max) = returns.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &r| (a.min(r), b.max(r)));
-        println!("cartpole eval over {} episodes: mean {mean:.1}, min {min:.1}, max {max:.1}", returns.len());
+        print_returns("cartpole", &returns);
         return Ok(());
     }
 
-    let mut cfg = match &args.config {
-        Some(p) => TrainConfig::from_toml_file(p)?,
-        None => default_config(),
-    };
-    cfg.runner.seed = args.seed;
-    cfg.runner.max_steps = Some(args.steps);
-    cfg.runner.minutes = args.minutes;
-    cfg.runner.num_envs = args.envs;
-    cfg.runner.threads = args.threads;
-    cfg.ppo.update_threads = args.threads;
-    cfg.runner.out_dir = Some(args.out.clone());
-
+    let cfg = args.train_config(default_config(), Defaults { steps: 150_000, minutes: None, envs: 16, threads: 1 })?;
     let mut runner = Runner::new(cfg, |_| CartPole::new())?;
-    let s = runner.learn()?;
-    let dir = s.run_dir.as_ref().map_or(String::new(), |d| d.display().to_string());
-    println!(
-        "cartpole: mean return {:.1} after {} steps ({} iterations) in {:.1} s ({:.0} steps/s); run {dir}",
-        s.mean_return, s.steps, s.iterations, s.wall_seconds, s.steps_per_s
-    );
+    print_summary(&runner.learn()?);
     Ok(())
 }

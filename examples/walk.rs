@@ -7,45 +7,20 @@
 //! cargo run --release --example walk -- --eval runs/walk/<stamp>/checkpoints/model_<it>.safetensors
 //! ```
 //! Training writes `runs/walk/<stamp>/` (config.toml, metrics.csv, checkpoints/,
-//! summary.json, curves.png, episode_terms.png) and, at the end, evaluates the final policy on
-//! the sweep into `eval.json` and films it walking into `rollout.gif` (and its frame at 5 s into `rollout.png`). `--eval` writes the same
-//! two files into the checkpoint's run folder.
+//! summary.json, curves.png, episode_terms.png) and, at the end, evaluates the final policy
+//! on the sweep into `eval.json` and films it into `rollout.gif` (its frame at 5 s into
+//! `rollout.png`). `--eval` writes the same files into the checkpoint's run folder.
+
+mod common;
 
 use clap::Parser;
+use common::{Args, Defaults, print_summary};
 use legged_rl::algos::{InferScratch, Runner, TimeoutBootstrap, TrainConfig};
 use legged_rl::envs::tasks::walk::{self, SweepResult, WalkConfig, WalkEnv};
 use legged_rl::nets::{Activation, Checkpoint};
 use legged_rl::viz::{RolloutVideo, record_rollout};
 use legged_rl::{Error, Result};
-use std::path::{Path, PathBuf};
-
-#[derive(Parser)]
-struct Args {
-    /// The one seed of the run.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Env-step budget (policy steps summed over envs).
-    #[arg(long, default_value_t = 40_000_000)]
-    steps: u64,
-    /// Wall-clock budget, minutes (default 20).
-    #[arg(long, default_value_t = 20.0)]
-    minutes: f64,
-    /// Parallel envs.
-    #[arg(long, default_value_t = 256)]
-    envs: usize,
-    /// Threads stepping the envs and computing the update (results do not depend on it).
-    #[arg(long, default_value_t = 2)]
-    threads: usize,
-    /// Root of the run directories.
-    #[arg(long, default_value = "runs")]
-    out: PathBuf,
-    /// A TOML file with `[runner]`, `[ppo]` and `[env]` tables overriding the defaults.
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// Evaluate this checkpoint on the command sweep instead of training.
-    #[arg(long)]
-    eval: Option<PathBuf>,
-}
+use std::path::Path;
 
 /// The Isaac Lab Go2-flat PPO recipe — [128, 128, 128] ELU actor and critic, 24 steps per
 /// env, 5 epochs × 4 minibatches, adaptive lr (desired KL 0.01), entropy 0.01, init std 1 —
@@ -148,33 +123,15 @@ fn main() -> Result<()> {
         return Ok(());
     }
 
-    let mut cfg = match &args.config {
-        Some(p) => {
-            let mut c = TrainConfig::from_toml_file(p)?;
-            if c.env.is_empty() {
-                c.env = default_config().env;
-            }
-            c
-        }
-        None => default_config(),
-    };
-    cfg.runner.seed = args.seed;
-    cfg.runner.max_steps = Some(args.steps);
-    cfg.runner.minutes = Some(args.minutes);
-    cfg.runner.num_envs = args.envs;
-    cfg.runner.threads = args.threads;
-    cfg.ppo.update_threads = args.threads;
-    cfg.runner.out_dir = Some(args.out.clone());
+    let defaults = Defaults { steps: 40_000_000, minutes: Some(20.0), envs: 256, threads: 2 };
+    let cfg = args.train_config(default_config(), defaults)?;
     let wcfg = walk_config(&cfg)?;
     WalkEnv::new(wcfg.clone())?; // fail early, with the config error, before spawning envs
 
     let mut runner = Runner::new(cfg, |_| WalkEnv::new(wcfg.clone()).expect("checked above"))?;
     let s = runner.learn()?;
+    print_summary(&s);
     let dir = s.run_dir.clone().unwrap_or_default();
-    println!(
-        "walk: mean return {:.2}, mean episode length {:.0} after {} steps ({} iterations) in {:.0} s ({:.0} steps/s); run {}",
-        s.mean_return, s.mean_episode_length, s.steps, s.iterations, s.wall_seconds, s.steps_per_s, dir.display()
-    );
     let ck = runner.checkpoint();
     let r = evaluate(&ck, args.seed + 1_000)?;
     print_eval(&r);

@@ -231,9 +231,7 @@ pub trait Env: Send {
     /// Writes the privileged observation of the current state into `out` (`[priv_dim]`).
     /// Called only when [`Env::privileged_space`] is `Some`; the default writes nothing, which
     /// is right for envs without one.
-    fn privileged_obs_into(&self, out: &mut [f32]) {
-        let _ = out;
-    }
+    fn privileged_obs_into(&self, _out: &mut [f32]) {}
 
     /// Allocating form of [`Env::reset_into`].
     fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {

@@ -22,10 +22,8 @@ pub const RTOL: f64 = 1e-3;
 pub fn check(inputs: &[Tensor<f64>], f: impl Fn(&mut Tape<f64>, &[Var]) -> Result<Var>) -> std::result::Result<(), String> {
     let scalar = |tape: &mut Tape<f64>, vars: &[Var]| -> Result<Var> {
         let out = f(tape, vars)?;
-        let n = tape.value(out).len();
         let shape = tape.value(out).shape().to_vec();
         let w = tape.constant(Tensor::from_fn(&shape, |i| 0.5 + ((i * 7919 + 13) % 101) as f64 / 100.0));
-        let _ = n;
         let p = tape.mul(out, w)?;
         Ok(tape.sum(p))
     };

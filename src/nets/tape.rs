@@ -40,7 +40,7 @@ pub(crate) enum Op<T> {
     Binary { kind: BinaryKind, a: Var, b: Var },
     /// Element-wise unary op.
     Unary { kind: UnaryKind<T>, a: Var },
-    /// `clamp(a, lo, hi)`; gradient passes where `lo < a < hi`... inclusive of the interior.
+    /// `clamp(a, lo, hi)`; the gradient passes where `lo ≤ a ≤ hi`.
     Clamp { a: Var, lo: T, hi: T },
     /// `mask ? a : b` with a constant mask of the output's shape.
     Select { mask: Vec<bool>, a: Var, b: Var },
@@ -48,7 +48,7 @@ pub(crate) enum Op<T> {
     SumAll { a: Var },
     /// Sum over one axis; the output drops that axis unless `keepdim`.
     SumAxis { a: Var, axis: usize },
-    /// Sums a broadcast gradient back down to `a`'s shape... (the adjoint of broadcasting).
+    /// Sums `a` down to a smaller broadcast-compatible shape (the adjoint of broadcasting).
     SumTo { a: Var },
     /// Repeats `a` to a larger broadcast-compatible shape.
     BroadcastTo { a: Var },

@@ -1,0 +1,88 @@
+//! What the training examples share: the command-line flags and the step from flags to a
+//! [`TrainConfig`]. Each example keeps its own defaults, task and evaluation.
+
+#![allow(dead_code)] // each example uses its own subset
+
+use clap::Parser;
+use legged_rl::Result;
+use legged_rl::algos::{Summary, TrainConfig};
+use std::path::PathBuf;
+
+/// The flags every training example takes.
+#[derive(Parser)]
+pub struct Args {
+    /// The one seed of the run.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Env-step budget (policy steps summed over envs); the example sets the default.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Wall-clock budget, minutes; the example sets the default.
+    #[arg(long)]
+    pub minutes: Option<f64>,
+    /// Parallel envs; the example sets the default.
+    #[arg(long)]
+    pub envs: Option<usize>,
+    /// Threads stepping the envs and computing the update (results do not depend on it).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Root of the run directories.
+    #[arg(long, default_value = "runs")]
+    pub out: PathBuf,
+    /// A TOML file with `[runner]`, `[ppo]` (and, for tasks, `[env]`) tables; missing fields
+    /// keep the library defaults, a missing `[env]` table keeps the example's.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Evaluate this checkpoint instead of training.
+    #[arg(long)]
+    pub eval: Option<PathBuf>,
+}
+
+/// What an example uses for the flags that were not given.
+pub struct Defaults {
+    pub steps: u64,
+    pub minutes: Option<f64>,
+    pub envs: usize,
+    pub threads: usize,
+}
+
+impl Args {
+    /// The run's config: `--config` if given (else `default`), then the flags on top.
+    pub fn train_config(&self, default: TrainConfig, d: Defaults) -> Result<TrainConfig> {
+        let mut cfg = match &self.config {
+            Some(p) => {
+                let mut c = TrainConfig::from_toml_file(p)?;
+                if c.env.is_empty() {
+                    c.env = default.env;
+                }
+                c
+            }
+            None => default,
+        };
+        let threads = self.threads.unwrap_or(d.threads);
+        cfg.runner.seed = self.seed;
+        cfg.runner.max_steps = Some(self.steps.unwrap_or(d.steps));
+        cfg.runner.minutes = self.minutes.or(d.minutes);
+        cfg.runner.num_envs = self.envs.unwrap_or(d.envs);
+        cfg.runner.threads = threads;
+        cfg.ppo.update_threads = threads;
+        cfg.runner.out_dir = Some(self.out.clone());
+        Ok(cfg)
+    }
+}
+
+/// The one-line summary of a finished run.
+pub fn print_summary(s: &Summary) {
+    let dir = s.run_dir.as_ref().map_or(String::new(), |d| d.display().to_string());
+    println!(
+        "{}: mean return {:.2}, mean episode length {:.0} after {} steps ({} iterations) in {:.1} s ({:.0} steps/s); run {dir}",
+        s.task, s.mean_return, s.mean_episode_length, s.steps, s.iterations, s.wall_seconds, s.steps_per_s
+    );
+}
+
+/// Prints mean / min / max of evaluation returns.
+pub fn print_returns(task: &str, returns: &[f64]) {
+    let mean = returns.iter().sum::<f64>() / returns.len().max(1) as f64;
+    let (min, max) = returns.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &r| (a.min(r), b.max(r)));
+    println!("{task} eval over {} episodes: mean {mean:.1}, min {min:.1}, max {max:.1}", returns.len());
+}
