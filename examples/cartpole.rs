@@ -8,7 +8,7 @@
 mod common;
 
 use clap::Parser;
-use common::{Args, Defaults, print_returns, print_summary};
+use common::{Args, Defaults, maybe_resume, print_returns, print_summary};
 use legged_rl::algos::{Runner, TimeoutBootstrap, TrainConfig, evaluate};
 use legged_rl::envs::classic::CartPole;
 use legged_rl::nets::{Activation, Checkpoint};
@@ -52,6 +52,7 @@ fn main() -> legged_rl::Result<()> {
 
     let cfg = args.train_config(default_config(), Defaults { steps: 150_000, minutes: None, envs: 16, threads: 1 })?;
     let mut runner = Runner::new(cfg, |_| CartPole::new())?;
+    maybe_resume(&args, &mut runner)?;
     print_summary(&runner.learn()?);
     Ok(())
 }

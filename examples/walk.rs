@@ -4,6 +4,7 @@
 //! ```text
 //! cargo run --release --example walk                          # train with the default config
 //! cargo run --release --example walk -- --minutes 30          # a wall-clock budget
+//! cargo run --release --example walk -- --resume runs/walk/<stamp>/checkpoints/model_<it>.safetensors --minutes 10
 //! cargo run --release --example walk -- --eval runs/walk/<stamp>/checkpoints/model_<it>.safetensors
 //! ```
 //! Training writes `runs/walk/<stamp>/` (config.toml, metrics.csv, checkpoints/,
@@ -14,7 +15,7 @@
 mod common;
 
 use clap::Parser;
-use common::{Args, Defaults, print_summary};
+use common::{Args, Defaults, maybe_resume, print_summary};
 use legged_rl::algos::{InferScratch, Runner, TimeoutBootstrap, TrainConfig};
 use legged_rl::envs::tasks::walk::{self, SweepResult, WalkConfig, WalkEnv};
 use legged_rl::nets::{Activation, Checkpoint};
@@ -129,6 +130,7 @@ fn main() -> Result<()> {
     WalkEnv::new(wcfg.clone())?; // fail early, with the config error, before spawning envs
 
     let mut runner = Runner::new(cfg, |_| WalkEnv::new(wcfg.clone()).expect("checked above"))?;
+    maybe_resume(&args, &mut runner)?;
     let s = runner.learn()?;
     print_summary(&s);
     let dir = s.run_dir.clone().unwrap_or_default();

@@ -36,6 +36,11 @@ pub struct Args {
     /// Evaluate this checkpoint instead of training.
     #[arg(long)]
     pub eval: Option<PathBuf>,
+    /// Continue training from this checkpoint (weights, optimizer, normalizers, RNG,
+    /// iteration and lr); the step budget counts from the start of the original run, the
+    /// minute budget from now.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
 }
 
 /// What an example uses for the flags that were not given.
@@ -69,6 +74,15 @@ impl Args {
         cfg.runner.out_dir = Some(self.out.clone());
         Ok(cfg)
     }
+}
+
+/// Loads `--resume` into the runner, if given.
+pub fn maybe_resume<E: legged_rl::envs::Env>(args: &Args, runner: &mut legged_rl::algos::Runner<E>) -> Result<()> {
+    if let Some(p) = &args.resume {
+        runner.load(p)?;
+        println!("resumed from {} at iteration {}", p.display(), runner.iteration);
+    }
+    Ok(())
 }
 
 /// The one-line summary of a finished run.
