@@ -2,7 +2,9 @@
 //! Single-threaded unless the line says otherwise.
 
 use legged_rl::nets::tensor::gemm_into;
-use legged_rl::nets::{ConvEncoder, ConvEncoderConfig, Mlp, MlpConfig, MlpScratch, Module, OptimKind, Optimizer, ParamGroup, Rnn, RnnKind, Tape, Tensor};
+use legged_rl::nets::{
+    ConvEncoder, ConvEncoderConfig, Mlp, MlpConfig, MlpScratch, Module, OptimKind, Optimizer, ParamGroup, Rnn, RnnKind, Tape, Tensor,
+};
 use rand::SeedableRng;
 use std::time::Instant;
 
@@ -41,8 +43,8 @@ fn main() {
     let b: Vec<f32> = (0..512 * 256).map(|i| (i % 5) as f32 * 0.1).collect();
     let mut c = vec![0.0f32; 4096 * 256];
     if wanted("gemm_gflops") {
-    let s = median_secs(2, 9, || gemm_into(4096, 512, 256, 1.0, &a, false, &b, false, 0.0, &mut c));
-    line("gemm_gflops", 2.0 * 4096.0 * 512.0 * 256.0 / s / 1e9, "GFLOP/s", ", \"shape\": \"[4096x512]x[512x256]\"");
+        let s = median_secs(2, 9, || gemm_into(4096, 512, 256, 1.0, &a, false, &b, false, 0.0, &mut c));
+        line("gemm_gflops", 2.0 * 4096.0 * 512.0 * 256.0 / s / 1e9, "GFLOP/s", ", \"shape\": \"[4096x512]x[512x256]\"");
     }
 
     // MLP train step: forward + backward (+ optimizer update)
@@ -50,30 +52,35 @@ fn main() {
     let x: Tensor<f32> = Tensor::from_fn(&[4096, 48], |i| ((i * 31 % 97) as f32 / 97.0) - 0.5);
     let y: Tensor<f32> = Tensor::from_fn(&[4096, 12], |i| ((i * 17 % 89) as f32 / 89.0) - 0.5);
     if wanted("mlp_train_step_ms") {
-    let mut tape = Tape::new();
-    let mut opt = Optimizer::new(OptimKind::adam(), ParamGroup::new("all", 3e-4)).unwrap();
-    let s = median_secs(2, 11, || {
-        tape.clear();
-        let xv = tape.constant(x.clone());
-        let yv = tape.constant(y.clone());
-        let out = mlp.forward(&mut tape, xv).unwrap();
-        let loss = tape.mse(out, yv).unwrap();
-        let g = tape.backward(loss).unwrap();
-        opt.step(&mut mlp, &g).unwrap();
-    });
-    line("mlp_train_step_ms", s * 1e3, "ms", ", \"mlp\": \"48-512-256-128-12 elu\", \"batch\": 4096, \"includes\": \"forward+backward+adam\"");
+        let mut tape = Tape::new();
+        let mut opt = Optimizer::new(OptimKind::adam(), ParamGroup::new("all", 3e-4)).unwrap();
+        let s = median_secs(2, 11, || {
+            tape.clear();
+            let xv = tape.constant(x.clone());
+            let yv = tape.constant(y.clone());
+            let out = mlp.forward(&mut tape, xv).unwrap();
+            let loss = tape.mse(out, yv).unwrap();
+            let g = tape.backward(loss).unwrap();
+            opt.step(&mut mlp, &g).unwrap();
+        });
+        line(
+            "mlp_train_step_ms",
+            s * 1e3,
+            "ms",
+            ", \"mlp\": \"48-512-256-128-12 elu\", \"batch\": 4096, \"includes\": \"forward+backward+adam\"",
+        );
     }
 
     // Batch-1 inference, no tape
     if wanted("mlp_infer_b1_us") {
-    let mut scratch = MlpScratch::default();
-    let xb: Vec<f32> = x.row(0).to_vec();
-    let s = median_secs(200, 21, || {
-        for _ in 0..1000 {
-            std::hint::black_box(mlp.infer(std::hint::black_box(&xb), 1, &mut scratch).unwrap());
-        }
-    });
-    line("mlp_infer_b1_us", s * 1e6 / 1000.0, "us", &format!(", \"params\": {}", mlp.num_params()));
+        let mut scratch = MlpScratch::default();
+        let xb: Vec<f32> = x.row(0).to_vec();
+        let s = median_secs(200, 21, || {
+            for _ in 0..1000 {
+                std::hint::black_box(mlp.infer(std::hint::black_box(&xb), 1, &mut scratch).unwrap());
+            }
+        });
+        line("mlp_infer_b1_us", s * 1e6 / 1000.0, "us", &format!(", \"params\": {}", mlp.num_params()));
     }
 
     if wanted("lstm_step_ms") {

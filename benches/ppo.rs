@@ -44,7 +44,12 @@ fn main() {
             c.runner.max_steps = Some(200_000);
             let mut r = Runner::new(c, |_| Pendulum::new()).unwrap();
             let s = r.learn().unwrap();
-            line("pendulum_steps_per_s", s.steps_per_s, "steps/s", &format!(", \"threads\": {threads}, \"steps\": {}, \"envs\": 64, \"sb3\": 1743", s.steps));
+            line(
+                "pendulum_steps_per_s",
+                s.steps_per_s,
+                "steps/s",
+                &format!(", \"threads\": {threads}, \"steps\": {}, \"envs\": 64, \"sb3\": 1743", s.steps),
+            );
         }
     }
     if wanted("pendulum_seconds_to_minus_250") {
@@ -54,14 +59,24 @@ fn main() {
         let mut r = Runner::new(c, |_| Pendulum::new()).unwrap();
         let s = r.learn().unwrap();
         let secs = s.seconds_to_target.unwrap_or(f64::NAN);
-        line("pendulum_seconds_to_minus_250", secs, "s", &format!(", \"steps\": {}, \"mean_return\": {:.1}, \"threads\": 1", s.steps, s.mean_return));
+        line(
+            "pendulum_seconds_to_minus_250",
+            secs,
+            "s",
+            &format!(", \"steps\": {}, \"mean_return\": {:.1}, \"threads\": 1", s.steps, s.mean_return),
+        );
     }
     if wanted("ppo_update_samples_per_s") {
         // 4096 envs × 24 steps, actor and critic 48 → [512, 256, 128] → 12 / 1, ELU,
         // 5 epochs × 4 minibatches of 24 576.
         let (n, t, od, ad) = (4096, 24, 48, 12);
         for threads in [1, 2] {
-            let cfg = PpoConfig { actor_hidden_dims: vec![512, 256, 128], critic_hidden_dims: vec![512, 256, 128], update_threads: threads, ..PpoConfig::default() };
+            let cfg = PpoConfig {
+                actor_hidden_dims: vec![512, 256, 128],
+                critic_hidden_dims: vec![512, 256, 128],
+                update_threads: threads,
+                ..PpoConfig::default()
+            };
             let mut ppo = Ppo::new(cfg, od, None, ActionKind::Continuous(ad), n, 0).unwrap();
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
             let mut times = Vec::new();
@@ -81,7 +96,15 @@ fn main() {
             }
             times.sort_by(|a, b| a.partial_cmp(b).unwrap());
             let samples = (n * t * 5) as f64;
-            line("ppo_update_samples_per_s", samples / times[1], "samples/s", &format!(", \"threads\": {threads}, \"update_s\": {:.3}, \"batch\": \"4096x24\", \"net\": \"48-512-256-128-12\", \"epochs\": 5, \"minibatches\": 4", times[1]));
+            line(
+                "ppo_update_samples_per_s",
+                samples / times[1],
+                "samples/s",
+                &format!(
+                    ", \"threads\": {threads}, \"update_s\": {:.3}, \"batch\": \"4096x24\", \"net\": \"48-512-256-128-12\", \"epochs\": 5, \"minibatches\": 4",
+                    times[1]
+                ),
+            );
         }
     }
 }

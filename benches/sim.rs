@@ -28,13 +28,7 @@ fn stand(cfg: &SimConfig, seconds: f32) -> Stand {
     let steps = (seconds / (cfg.dt * cfg.decimation as f32)).round() as usize;
     let two = (2.0 / (cfg.dt * cfg.decimation as f32)).round() as usize;
     let five = (5.0 / (cfg.dt * cfg.decimation as f32)).round() as usize;
-    let mut r = Stand {
-        z2: 0.0,
-        dz: 0.0,
-        min_up: 1.0,
-        drift: 0.0,
-        failed: false,
-    };
+    let mut r = Stand { z2: 0.0, dz: 0.0, min_up: 1.0, drift: 0.0, failed: false };
     let mut q2 = q0;
     for k in 0..steps {
         if sim.step(&q0) != &legged_rl::sim::SimStatus::Ok {
@@ -87,11 +81,7 @@ fn throughput(cfg: &SimConfig, standing: bool, seconds: f32) -> (f64, usize, f32
         }
         if failed || (k % 500 == 499 && !standing) {
             let z = sim.standing_height(&q0);
-            sim.reset(
-                legged_rl::sim::BaseState::at(legged_rl::sim::Vec3::new(0.0, 0.0, z)),
-                &q0,
-                &[0.0; 12],
-            );
+            sim.reset(legged_rl::sim::BaseState::at(legged_rl::sim::Vec3::new(0.0, 0.0, z)), &q0, &[0.0; 12]);
         }
         n += cfg.decimation;
     }
@@ -101,10 +91,7 @@ fn throughput(cfg: &SimConfig, standing: bool, seconds: f32) -> (f64, usize, f32
 fn configs() -> Vec<(String, SimConfig)> {
     let mut out = Vec::new();
     let base = SimConfig::default();
-    for (jm, name) in [
-        (JointModel::Impulse, "impulse"),
-        (JointModel::Multibody, "multibody"),
-    ] {
+    for (jm, name) in [(JointModel::Impulse, "impulse"), (JointModel::Multibody, "multibody")] {
         for mm in [MotorModel::Explicit, MotorModel::ImplicitMotor] {
             for it in [1usize, 2, 4, 8] {
                 if jm == JointModel::Multibody && it == 8 {
@@ -114,11 +101,7 @@ fn configs() -> Vec<(String, SimConfig)> {
                 c.joint_model = jm;
                 c.motor_model = mm;
                 c.solver_iterations = it;
-                let m = if mm == MotorModel::Explicit {
-                    "explicit PD"
-                } else {
-                    "implicit motor"
-                };
+                let m = if mm == MotorModel::Explicit { "explicit PD" } else { "implicit motor" };
                 out.push((format!("{name}, {m}, {it} it, dt 5 ms"), c));
             }
         }
@@ -140,10 +123,7 @@ fn configs() -> Vec<(String, SimConfig)> {
     let mut c = imp(1);
     c.pgs_iterations = 2;
     c.warmstart_joints = true;
-    out.push((
-        "impulse, explicit PD, 1 it × 2 PGS + warmstart_joints".into(),
-        c,
-    ));
+    out.push(("impulse, explicit PD, 1 it × 2 PGS + warmstart_joints".into(), c));
     let mut c = imp(1);
     c.dt = 0.0025;
     c.decimation = 8;
@@ -164,10 +144,7 @@ fn main() {
             "| configuration | physics steps/s (stand) | steps/s (random targets) | realtime × | stand 30 s | height drift | min up_z | joint drift | random targets: blow-ups, max joint error |"
         );
         println!("|---|---|---|---|---|---|---|---|---|");
-        let filter = args
-            .iter()
-            .position(|a| a == "--only")
-            .map(|i| args[i + 1].clone());
+        let filter = args.iter().position(|a| a == "--only").map(|i| args[i + 1].clone());
         for (name, cfg) in configs() {
             if let Some(f) = &filter {
                 if !f.split('|').any(|p| name.contains(p)) {
@@ -196,19 +173,28 @@ fn main() {
         let (sps, _, _) = throughput(&cfg, true, 10.0);
         let (spr, _, _) = throughput(&cfg, false, 10.0);
         for (scenario, v) in [("stand", sps), ("random_targets", spr)] {
-            println!("{{\"bench\": \"physics_steps_per_s\", \"value\": {v:.0}, \"unit\": \"steps/s\", \"scenario\": \"{scenario}\", \"threads\": 1, \"config\": \"{desc}\"}}");
-            println!("{{\"bench\": \"realtime_factor\", \"value\": {:.1}, \"unit\": \"x\", \"scenario\": \"{scenario}\", \"threads\": 1, \"config\": \"{desc}\"}}", v * cfg.dt as f64);
+            println!(
+                "{{\"bench\": \"physics_steps_per_s\", \"value\": {v:.0}, \"unit\": \"steps/s\", \"scenario\": \"{scenario}\", \"threads\": 1, \"config\": \"{desc}\"}}"
+            );
+            println!(
+                "{{\"bench\": \"realtime_factor\", \"value\": {:.1}, \"unit\": \"x\", \"scenario\": \"{scenario}\", \"threads\": 1, \"config\": \"{desc}\"}}",
+                v * cfg.dt as f64
+            );
         }
     }
     if wanted(&args, "env_steps") {
         for threads in [1, 2] {
             let v = walk_env_steps_per_s(ENVS, threads, 6.0);
-            println!("{{\"bench\": \"env_steps_per_s\", \"value\": {v:.0}, \"unit\": \"policy steps/s\", \"task\": \"walk\", \"envs\": {ENVS}, \"threads\": {threads}, \"actions\": \"uniform(-1, 1)\"}}");
+            println!(
+                "{{\"bench\": \"env_steps_per_s\", \"value\": {v:.0}, \"unit\": \"policy steps/s\", \"task\": \"walk\", \"envs\": {ENVS}, \"threads\": {threads}, \"actions\": \"uniform(-1, 1)\"}}"
+            );
         }
     }
     if wanted(&args, "train") {
         let (v, iters) = walk_train_steps_per_s(256, 2, 40.0);
-        println!("{{\"bench\": \"train_env_steps_per_s\", \"value\": {v:.0}, \"unit\": \"policy steps/s\", \"task\": \"walk\", \"envs\": 256, \"threads\": 2, \"iterations\": {iters}, \"includes\": \"rollout+ppo update\"}}");
+        println!(
+            "{{\"bench\": \"train_env_steps_per_s\", \"value\": {v:.0}, \"unit\": \"policy steps/s\", \"task\": \"walk\", \"envs\": 256, \"threads\": 2, \"iterations\": {iters}, \"includes\": \"rollout+ppo update\"}}"
+        );
     }
 }
 

@@ -34,7 +34,10 @@ fn tracking_reward_rises_in_a_short_training_run() {
     early.sort_by(f64::total_cmp);
     let first = early[early.len() / 2];
     let last = per_step[per_step.len() - 10..].iter().sum::<f64>() / 10.0;
-    eprintln!("per-step tracking reward: untrained {first:.5}, after {ITERATIONS} iterations {last:.5} ({:.1} s)", start.elapsed().as_secs_f64());
+    eprintln!(
+        "per-step tracking reward: untrained {first:.5}, after {ITERATIONS} iterations {last:.5} ({:.1} s)",
+        start.elapsed().as_secs_f64()
+    );
     assert!(last > RISE * first, "tracking reward did not rise: {first:.5} → {last:.5}");
 }
 

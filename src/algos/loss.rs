@@ -63,7 +63,17 @@ fn col(v: &[f32], rows: &[usize]) -> Vec<f32> {
 /// Forward, loss, non-finite check and backward of one chunk. `weight` = chunk rows /
 /// minibatch rows; `k` names the minibatch in errors.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn chunk_pass(policy: &ActorCritic, st: &RolloutStorage, cfg: &PpoConfig, nobs: &[f32], ncobs: &[f32], c: &Chunk, weight: f32, tape: &mut Tape<f32>, k: usize) -> Result<ChunkOut> {
+pub(crate) fn chunk_pass(
+    policy: &ActorCritic,
+    st: &RolloutStorage,
+    cfg: &PpoConfig,
+    nobs: &[f32],
+    ncobs: &[f32],
+    c: &Chunk,
+    weight: f32,
+    tape: &mut Tape<f32>,
+    k: usize,
+) -> Result<ChunkOut> {
     let (rows, r, eps) = (&c.rows[..], c.rows.len(), cfg.clip_param as f32);
     let n = st.num_envs;
     let mut buf = Vec::new();
@@ -154,7 +164,10 @@ pub(crate) fn chunk_pass(policy: &ActorCritic, st: &RolloutStorage, cfg: &PpoCon
     let loss = tape.mul_scalar(loss, weight);
     let scalar = |tape: &Tape<f32>, v: Var| tape.value(v).data()[0];
     if !scalar(tape, loss).is_finite() {
-        let part = [("surrogate", surrogate), ("value", vl), ("entropy", entropy)].into_iter().find(|(_, v)| !scalar(tape, *v).is_finite()).map_or("total", |p| p.0);
+        let part = [("surrogate", surrogate), ("value", vl), ("entropy", entropy)]
+            .into_iter()
+            .find(|(_, v)| !scalar(tape, *v).is_finite())
+            .map_or("total", |p| p.0);
         return Err(Error::NonFinite { origin: format!("loss ({part} term) at minibatch {k}") });
     }
     let w = weight as f64;

@@ -126,7 +126,19 @@ impl ActorCritic {
         let ncfg = NormalizerConfig { clip: None, ..NormalizerConfig::default() };
         let obs_normalizer = cfg.empirical_normalization.then(|| Normalizer::new(obs_dim, ncfg.clone())).transpose()?;
         let critic_normalizer = (cfg.empirical_normalization && asymmetric).then(|| Normalizer::new(critic_dim, ncfg)).transpose()?;
-        Ok(ActorCritic { action, obs_dim, critic_dim, asymmetric, actor_rnn, actor, dist, critic_rnn, critic, obs_normalizer, critic_normalizer })
+        Ok(ActorCritic {
+            action,
+            obs_dim,
+            critic_dim,
+            asymmetric,
+            actor_rnn,
+            actor,
+            dist,
+            critic_rnn,
+            critic,
+            obs_normalizer,
+            critic_normalizer,
+        })
     }
 
     pub fn is_recurrent(&self) -> bool {
@@ -222,7 +234,15 @@ fn normalize(n: Option<&Normalizer>, raw: &[f32], out: &mut Vec<f32>) -> Result<
     }
 }
 
-fn core_infer<'s>(norm: Option<&Normalizer>, rnn: Option<&Rnn<f32>>, mlp: &Mlp<f32>, raw: &[f32], rows: usize, state: &mut [f32], s: &'s mut InferScratch) -> Result<&'s [f32]> {
+fn core_infer<'s>(
+    norm: Option<&Normalizer>,
+    rnn: Option<&Rnn<f32>>,
+    mlp: &Mlp<f32>,
+    raw: &[f32],
+    rows: usize,
+    state: &mut [f32],
+    s: &'s mut InferScratch,
+) -> Result<&'s [f32]> {
     let InferScratch { mlp: ms, rnn: rs, x } = s;
     x.resize(raw.len(), 0.0);
     match norm {

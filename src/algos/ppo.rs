@@ -20,8 +20,8 @@
 //!   trajectory starts from its recorded first state, which is zero after a done), without
 //!   the padding.
 
-use super::policy::{ActionKind, ActorCritic, InferScratch};
 use super::loss;
+use super::policy::{ActionKind, ActorCritic, InferScratch};
 use super::rollout::{self, RolloutStorage};
 
 /// Every minibatch is computed as this many fixed chunks whose gradients are summed in
@@ -160,14 +160,24 @@ impl PpoConfig {
         }
         let (rows, mb) = (if self.rnn_type.is_some() { num_envs } else { num_envs * self.num_steps_per_env }, self.num_mini_batches);
         if rows < mb {
-            return bad("num_mini_batches", format!("{mb} minibatches need at least as many {} ({rows})", if self.rnn_type.is_some() { "envs" } else { "transitions" }));
+            return bad(
+                "num_mini_batches",
+                format!("{mb} minibatches need at least as many {} ({rows})", if self.rnn_type.is_some() { "envs" } else { "transitions" }),
+            );
         }
         for (f, v) in [("gamma", self.gamma), ("lam", self.lam)] {
             if !(0.0..=1.0).contains(&v) {
                 return bad(f, format!("must be in [0, 1], got {v}"));
             }
         }
-        for (f, v) in [("clip_param", self.clip_param), ("learning_rate", self.learning_rate), ("desired_kl", self.desired_kl), ("max_grad_norm", self.max_grad_norm), ("init_noise_std", self.init_noise_std), ("min_std", self.min_std)] {
+        for (f, v) in [
+            ("clip_param", self.clip_param),
+            ("learning_rate", self.learning_rate),
+            ("desired_kl", self.desired_kl),
+            ("max_grad_norm", self.max_grad_norm),
+            ("init_noise_std", self.init_noise_std),
+            ("min_std", self.min_std),
+        ] {
             if !(v > 0.0 && v.is_finite()) {
                 return bad(f, format!("must be positive and finite, got {v}"));
             }
@@ -226,16 +236,30 @@ impl Ppo {
     /// A learner for `num_envs` envs. `critic_dim` is the privileged critic observation width
     /// (`None`: the critic reads the policy observation). Network init and sampling derive
     /// from `seed`.
-    pub fn new(config: PpoConfig, obs_dim: usize, critic_dim: Option<usize>, action: ActionKind, num_envs: usize, seed: u64) -> Result<Self> {
+    pub fn new(
+        config: PpoConfig,
+        obs_dim: usize,
+        critic_dim: Option<usize>,
+        action: ActionKind,
+        num_envs: usize,
+        seed: u64,
+    ) -> Result<Self> {
         config.validate(num_envs)?;
         let mut init_rng = ChaCha8Rng::seed_from_u64(seed);
         let policy = ActorCritic::new(obs_dim, critic_dim, action, &config, &mut init_rng)?;
         let g = |name: &str, lr| ParamGroup::new(name, lr).max_grad_norm(config.max_grad_norm);
-        let optimizer = Optimizer::new(OptimKind::adam(), g("actor", config.learning_rate).prefix("actor").prefix("actor_rnn").prefix("dist"))?
-            .with_group(g("critic", config.learning_rate).prefix("critic").prefix("critic_rnn"))?;
+        let optimizer =
+            Optimizer::new(OptimKind::adam(), g("actor", config.learning_rate).prefix("actor").prefix("actor_rnn").prefix("dist"))?
+                .with_group(g("critic", config.learning_rate).prefix("critic").prefix("critic_rnn"))?;
         let pool = match config.update_threads {
             0 | 1 => None,
-            t => Some(rayon::ThreadPoolBuilder::new().num_threads(t).thread_name(|i| format!("ppo-update-{i}")).build().map_err(|e| Error::invalid("Ppo::new", format!("cannot build the update pool: {e}")))?),
+            t => Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(t)
+                    .thread_name(|i| format!("ppo-update-{i}"))
+                    .build()
+                    .map_err(|e| Error::invalid("Ppo::new", format!("cannot build the update pool: {e}")))?,
+            ),
         };
         let (sa, sc) = policy.state_dims();
         let cd = if critic_dim.is_some() { policy.critic_dim } else { 0 };
@@ -296,7 +320,8 @@ impl Ppo {
                 let std = self.policy.action_std();
                 let log_norm: f64 = std.iter().map(|s| (*s as f64).ln() + 0.5 * (2.0 * std::f64::consts::PI).ln()).sum();
                 for i in 0..n {
-                    let (mu, act, par) = (&out[i * a..(i + 1) * a], &mut actions[i * a..(i + 1) * a], &mut params[i * 2 * a..(i + 1) * 2 * a]);
+                    let (mu, act, par) =
+                        (&out[i * a..(i + 1) * a], &mut actions[i * a..(i + 1) * a], &mut params[i * 2 * a..(i + 1) * 2 * a]);
                     // a = μ + σ·ε, log π(a) = −Σ (ε²/2 + log σ + ½ log 2π)
                     let mut q = 0.0;
                     for j in 0..a {
@@ -385,13 +410,26 @@ impl Ppo {
     pub fn compute_returns(&mut self, last_critic_obs: &[f32]) -> Result<()> {
         let n = self.storage.num_envs;
         if !self.storage.is_full() {
-            return Err(Error::invalid("Ppo::compute_returns", format!("rollout has {} of {} steps", self.storage.step, self.storage.num_steps)));
+            return Err(Error::invalid(
+                "Ppo::compute_returns",
+                format!("rollout has {} of {} steps", self.storage.step, self.storage.num_steps),
+            ));
         }
         self.tmp_state.clear();
         self.tmp_state.extend_from_slice(&self.critic_state);
         let last = self.policy.critic_infer(last_critic_obs, n, &mut self.tmp_state, &mut self.scratch)?.to_vec();
         let st = &mut self.storage;
-        rollout::compute_gae(&st.rewards, &st.values, &st.dones, &last, n, self.config.gamma as f32, self.config.lam as f32, &mut st.advantages, &mut st.returns);
+        rollout::compute_gae(
+            &st.rewards,
+            &st.values,
+            &st.dones,
+            &last,
+            n,
+            self.config.gamma as f32,
+            self.config.lam as f32,
+            &mut st.advantages,
+            &mut st.returns,
+        );
         if let Some(k) = st.returns.iter().position(|r| !r.is_finite()) {
             return Err(Error::NonFinite { origin: format!("return of env {} at step {} (reward scale or value overflow)", k % n, k / n) });
         }
@@ -416,9 +454,14 @@ impl Ppo {
         }
         let recurrent = self.policy.is_recurrent();
         let batches: Vec<(Vec<usize>, Vec<usize>)> = if recurrent {
-            (0..cfg.num_learning_epochs).flat_map(|_| (0..cfg.num_mini_batches).map(|k| rollout::env_minibatch(tsteps, n, cfg.num_mini_batches, k))).collect()
+            (0..cfg.num_learning_epochs)
+                .flat_map(|_| (0..cfg.num_mini_batches).map(|k| rollout::env_minibatch(tsteps, n, cfg.num_mini_batches, k)))
+                .collect()
         } else {
-            rollout::shuffled_minibatches(st.len(), cfg.num_learning_epochs, cfg.num_mini_batches, &mut self.rng).into_iter().map(|r| (r, Vec::new())).collect()
+            rollout::shuffled_minibatches(st.len(), cfg.num_learning_epochs, cfg.num_mini_batches, &mut self.rng)
+                .into_iter()
+                .map(|r| (r, Vec::new()))
+                .collect()
         };
         let mut stats = UpdateStats::default();
         for (k, (rows, envs)) in batches.iter().enumerate() {
@@ -435,7 +478,15 @@ impl Ppo {
             stats.grad_norm += mb.grad_norm;
         }
         let m = batches.len() as f64;
-        for v in [&mut stats.value_loss, &mut stats.surrogate_loss, &mut stats.entropy, &mut stats.kl, &mut stats.approx_kl, &mut stats.clip_fraction, &mut stats.grad_norm] {
+        for v in [
+            &mut stats.value_loss,
+            &mut stats.surrogate_loss,
+            &mut stats.entropy,
+            &mut stats.kl,
+            &mut stats.approx_kl,
+            &mut stats.clip_fraction,
+            &mut stats.grad_norm,
+        ] {
             *v /= m;
         }
         if let Some(p) = self.policy.first_non_finite_param() {
@@ -455,7 +506,15 @@ impl Ppo {
     /// update pool when there is one; the sum is taken in chunk order, so the result does
     /// not depend on the thread count), then KL → adaptive lr → clipped Adam step.
     #[allow(clippy::too_many_arguments)]
-    fn minibatch_step(&mut self, cfg: &PpoConfig, rows: &[usize], envs: &[usize], nobs: &[f32], ncobs: &[f32], k: usize) -> Result<UpdateStats> {
+    fn minibatch_step(
+        &mut self,
+        cfg: &PpoConfig,
+        rows: &[usize],
+        envs: &[usize],
+        nobs: &[f32],
+        ncobs: &[f32],
+        k: usize,
+    ) -> Result<UpdateStats> {
         let st = &self.storage;
         let mut adv: Vec<f32> = rows.iter().map(|&i| st.advantages[i]).collect();
         if cfg.normalize_advantage_per_mini_batch {
@@ -464,7 +523,9 @@ impl Ppo {
         let chunks = loss::split(st, rows, envs, &adv, GRAD_CHUNKS);
         let total = rows.len() as f32;
         let policy = &self.policy;
-        let run = |(c, tape): (&loss::Chunk, &mut Tape<f32>)| loss::chunk_pass(policy, st, cfg, nobs, ncobs, c, c.rows.len() as f32 / total, tape, k);
+        let run = |(c, tape): (&loss::Chunk, &mut Tape<f32>)| {
+            loss::chunk_pass(policy, st, cfg, nobs, ncobs, c, c.rows.len() as f32 / total, tape, k)
+        };
         let mut tapes = std::mem::take(&mut self.tapes);
         tapes.resize_with(chunks.len(), Tape::new);
         let outs: Vec<Result<loss::ChunkOut>> = match &self.pool {

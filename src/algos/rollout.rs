@@ -59,7 +59,16 @@ pub struct RolloutStorage {
 
 impl RolloutStorage {
     #[allow(clippy::too_many_arguments)]
-    pub fn new(num_steps: usize, num_envs: usize, obs_dim: usize, critic_dim: usize, act_dim: usize, dist_dim: usize, actor_state_dim: usize, critic_state_dim: usize) -> Self {
+    pub fn new(
+        num_steps: usize,
+        num_envs: usize,
+        obs_dim: usize,
+        critic_dim: usize,
+        act_dim: usize,
+        dist_dim: usize,
+        actor_state_dim: usize,
+        critic_state_dim: usize,
+    ) -> Self {
         let r = num_steps * num_envs;
         RolloutStorage {
             num_steps,
@@ -111,7 +120,17 @@ impl RolloutStorage {
 /// last step, which for a done env is already the first observation of its next episode and
 /// is masked out by `done`).
 #[allow(clippy::too_many_arguments)]
-pub fn compute_gae(rewards: &[f32], values: &[f32], dones: &[bool], last_values: &[f32], n: usize, gamma: f32, lam: f32, adv: &mut [f32], ret: &mut [f32]) {
+pub fn compute_gae(
+    rewards: &[f32],
+    values: &[f32],
+    dones: &[bool],
+    last_values: &[f32],
+    n: usize,
+    gamma: f32,
+    lam: f32,
+    adv: &mut [f32],
+    ret: &mut [f32],
+) {
     let t_len = rewards.len() / n.max(1);
     for i in 0..n {
         let mut next_adv = 0.0f32;

@@ -69,7 +69,19 @@ pub struct RunnerConfig {
 
 impl Default for RunnerConfig {
     fn default() -> Self {
-        RunnerConfig { task: "task".into(), seed: 0, num_envs: 64, threads: 1, max_iterations: None, max_steps: None, minutes: None, stop_at_return: None, save_interval: 50, out_dir: None, progress: true }
+        RunnerConfig {
+            task: "task".into(),
+            seed: 0,
+            num_envs: 64,
+            threads: 1,
+            max_iterations: None,
+            max_steps: None,
+            minutes: None,
+            stop_at_return: None,
+            save_interval: 50,
+            out_dir: None,
+            progress: true,
+        }
     }
 }
 
@@ -90,7 +102,11 @@ impl TrainConfig {
     pub fn from_toml_file(path: impl AsRef<Path>) -> Result<Self> {
         let p = path.as_ref();
         let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
-        toml::from_str(&text).map_err(|e| Error::Format { path: p.into(), location: e.span().map_or("file".into(), |s| format!("byte {}", s.start)), msg: e.message().to_string() })
+        toml::from_str(&text).map_err(|e| Error::Format {
+            path: p.into(),
+            location: e.span().map_or("file".into(), |s| format!("byte {}", s.start)),
+            msg: e.message().to_string(),
+        })
     }
 }
 
@@ -138,7 +154,18 @@ impl<E: Env> Runner<E> {
         let action = ActionKind::from_space(env.action_space())?;
         let critic_dim = env.privileged_space().map(|s| s.dim());
         let ppo = Ppo::new(config.ppo.clone(), env.obs_dim(), critic_dim, action, rc.num_envs, rc.seed)?;
-        Ok(Runner { config, env, ppo, iteration: 0, total_steps: 0, last_stats: None, run_dir: None, metrics: None, last_checkpoint: None, steps_this_call: 0 })
+        Ok(Runner {
+            config,
+            env,
+            ppo,
+            iteration: 0,
+            total_steps: 0,
+            last_stats: None,
+            run_dir: None,
+            metrics: None,
+            last_checkpoint: None,
+            steps_this_call: 0,
+        })
     }
 
     /// The run directory, once [`Runner::learn`] has created it.
@@ -274,7 +301,9 @@ impl<E: Env> Runner<E> {
         let asym = self.env.privileged_space().is_some();
         for _ in 0..self.config.ppo.num_steps_per_env {
             if let Some(k) = self.env.obs().iter().position(|v| !v.is_finite()) {
-                return Err(Error::NonFinite { origin: format!("observation of env {}, element {}", k / self.env.obs_dim(), k % self.env.obs_dim()) });
+                return Err(Error::NonFinite {
+                    origin: format!("observation of env {}, element {}", k / self.env.obs_dim(), k % self.env.obs_dim()),
+                });
             }
             let actions = self.ppo.act(self.env.obs(), self.env.privileged())?;
             self.env.step(actions)?;
@@ -389,8 +418,13 @@ impl<E: Env> Runner<E> {
             n.load_state(ck, "critic_normalizer")?;
         }
         let m = &ck.metadata;
-        let field = |k: &str| Error::Format { path: ck.source().map_or_else(|| "<in-memory checkpoint>".into(), Path::to_path_buf), location: format!("metadata.{k}"), msg: "missing or malformed".into() };
-        let num = |v: &serde_json::Value, k: &str| v.get(k).and_then(|x| x.as_str()).and_then(|s| s.parse::<u128>().ok()).ok_or_else(|| field(k));
+        let field = |k: &str| Error::Format {
+            path: ck.source().map_or_else(|| "<in-memory checkpoint>".into(), Path::to_path_buf),
+            location: format!("metadata.{k}"),
+            msg: "missing or malformed".into(),
+        };
+        let num =
+            |v: &serde_json::Value, k: &str| v.get(k).and_then(|x| x.as_str()).and_then(|s| s.parse::<u128>().ok()).ok_or_else(|| field(k));
         self.iteration = m.get("iteration").and_then(|v| v.as_u64()).ok_or_else(|| field("iteration"))? as usize;
         self.total_steps = m.get("total_steps").and_then(|v| v.as_u64()).ok_or_else(|| field("total_steps"))?;
         p.learning_rate = m.get("learning_rate").and_then(|v| v.as_f64()).ok_or_else(|| field("learning_rate"))?;
@@ -437,7 +471,8 @@ fn progress_bar(show: bool, target: usize, at: usize) -> indicatif::ProgressBar 
     }
     let len = if target == usize::MAX { 0 } else { target as u64 };
     let bar = indicatif::ProgressBar::new(len);
-    let style = indicatif::ProgressStyle::with_template("{spinner} it {pos}/{len} [{bar:30}] {msg} ETA {eta}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+    let style = indicatif::ProgressStyle::with_template("{spinner} it {pos}/{len} [{bar:30}] {msg} ETA {eta}")
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
     bar.set_style(style.progress_chars("=> "));
     bar.set_position(at as u64);
     bar
@@ -514,6 +549,10 @@ impl TrainConfig {
     /// The config stored in a checkpoint's metadata by [`Runner::save`].
     pub fn from_checkpoint(ck: &Checkpoint) -> Result<Self> {
         let v = ck.metadata.get("config").cloned().unwrap_or(serde_json::Value::Null);
-        serde_json::from_value(v).map_err(|e| Error::Format { path: ck.source().map_or_else(|| "<in-memory checkpoint>".into(), Path::to_path_buf), location: "metadata.config".into(), msg: e.to_string() })
+        serde_json::from_value(v).map_err(|e| Error::Format {
+            path: ck.source().map_or_else(|| "<in-memory checkpoint>".into(), Path::to_path_buf),
+            location: "metadata.config".into(),
+            msg: e.to_string(),
+        })
     }
 }

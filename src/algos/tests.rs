@@ -4,8 +4,8 @@ use super::ppo::adapt_lr;
 use super::*;
 use crate::envs::classic::{CartPole, Pendulum};
 use crate::envs::{Env, Space, Step};
-use crate::nets::{Activation, Module};
 use crate::nets::rnn::RnnKind;
+use crate::nets::{Activation, Module};
 
 fn small(num_envs: usize, steps: usize) -> TrainConfig {
     let mut c = TrainConfig::default();

@@ -33,12 +33,7 @@ pub struct CheckOptions {
 
 impl Default for CheckOptions {
     fn default() -> Self {
-        CheckOptions {
-            seed: 12345,
-            max_steps: 2000,
-            extra_steps: 64,
-            rel_tol: 1e-5,
-        }
+        CheckOptions { seed: 12345, max_steps: 2000, extra_steps: 64, rel_tol: 1e-5 }
     }
 }
 
@@ -93,11 +88,7 @@ impl fmt::Display for CheckReport {
 /// per failed check.
 pub fn check_env(env: &mut dyn Env) -> Result<()> {
     let report = check_env_with(env, &CheckOptions::default());
-    if report.is_ok() {
-        Ok(())
-    } else {
-        Err(Error::invalid("check_env", report.to_string()))
-    }
+    if report.is_ok() { Ok(()) } else { Err(Error::invalid("check_env", report.to_string())) }
 }
 
 /// Checks `env` against the [`Env`] contract and returns every failure found:
@@ -111,12 +102,9 @@ pub fn check_env_with(env: &mut dyn Env, opts: &CheckOptions) -> CheckReport {
     let obs_space = env.observation_space();
     let act_space = env.action_space();
     let priv_space = env.privileged_space();
-    for (name, space) in [
-        ("observation space", Some(&obs_space)),
-        ("action space", Some(&act_space)),
-    ]
-    .into_iter()
-    .chain([("privileged space", priv_space.as_ref())])
+    for (name, space) in [("observation space", Some(&obs_space)), ("action space", Some(&act_space))]
+        .into_iter()
+        .chain([("privileged space", priv_space.as_ref())])
     {
         for p in space.map(Space::problems).unwrap_or_default() {
             rep.fail(name, p);
@@ -131,10 +119,7 @@ pub fn check_env_with(env: &mut dyn Env, opts: &CheckOptions) -> CheckReport {
         }
     }
     if env.max_episode_steps() == Some(0) {
-        rep.fail(
-            "limit",
-            "max_episode_steps is Some(0); use None for no limit".into(),
-        );
+        rep.fail("limit", "max_episode_steps is Some(0); use None for no limit".into());
     }
     if !rep.is_ok() {
         return rep.finish();
@@ -143,15 +128,8 @@ pub fn check_env_with(env: &mut dyn Env, opts: &CheckOptions) -> CheckReport {
     let limit = env.max_episode_steps();
     let n1 = limit.map_or(opts.max_steps, |l| l + 1).min(opts.max_steps);
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed ^ 0xC0FF_EE00_D15E_A5E5);
-    let actions: Vec<Vec<f32>> = (0..n1 + opts.extra_steps)
-        .map(|_| act_space.sample(&mut rng))
-        .collect();
-    let ctx = Ctx {
-        obs_space: &obs_space,
-        priv_space: priv_space.as_ref(),
-        names: &names,
-        limit,
-    };
+    let actions: Vec<Vec<f32>> = (0..n1 + opts.extra_steps).map(|_| act_space.sample(&mut rng)).collect();
+    let ctx = Ctx { obs_space: &obs_space, priv_space: priv_space.as_ref(), names: &names, limit };
 
     let a = session(env, &ctx, opts, &actions, n1, false, &mut rep);
     let b = session(env, &ctx, opts, &actions, n1, true, &mut rep);
@@ -186,11 +164,7 @@ fn panic_text(p: Box<dyn std::any::Any + Send>) -> String {
 
 fn first_bad(space: &Space, x: &[f32]) -> Option<String> {
     if x.len() != space.dim() {
-        return Some(format!(
-            "has length {} but the space has dim {}",
-            x.len(),
-            space.dim()
-        ));
+        return Some(format!("has length {} but the space has dim {}", x.len(), space.dim()));
     }
     if let Some(i) = x.iter().position(|v| !v.is_finite()) {
         return Some(format!("[{i}] = {} (not written, or not finite)", x[i]));
@@ -201,10 +175,7 @@ fn first_bad(space: &Space, x: &[f32]) -> Option<String> {
     match space {
         Space::Box { low, high } => {
             let i = (0..x.len()).find(|&i| !(x[i] >= low[i] && x[i] <= high[i]))?;
-            Some(format!(
-                "[{i}] = {} outside [{}, {}]",
-                x[i], low[i], high[i]
-            ))
+            Some(format!("[{i}] = {} outside [{}, {}]", x[i], low[i], high[i]))
         }
         Space::Discrete(n) => Some(format!("= {} is not an index in 0..{n}", x[0])),
     }
@@ -221,11 +192,7 @@ fn session(
     alloc: bool,
     rep: &mut CheckReport,
 ) -> Vec<Record> {
-    let via = if alloc {
-        "reset/step"
-    } else {
-        "reset_into/step_into"
-    };
+    let via = if alloc { "reset/step" } else { "reset_into/step_into" };
     let mut out = Vec::new();
     let (mut episode, mut ep_t) = (0usize, 0usize);
 
@@ -242,14 +209,7 @@ fn session(
         }));
         match res {
             Ok((obs, privileged)) => {
-                let rec = Record {
-                    at,
-                    obs,
-                    privileged,
-                    reward: 0.0,
-                    terms: vec![],
-                    flags: [false; 3],
-                };
+                let rec = Record { at, obs, privileged, reward: 0.0, terms: vec![], flags: [false; 3] };
                 check_obs(ctx, &rec, via, rep);
                 Some(rec)
             }
@@ -279,13 +239,7 @@ fn session(
             if alloc {
                 let r = env.step(action);
                 let p = r.info.privileged.unwrap_or_default();
-                (
-                    r.obs,
-                    r.reward,
-                    r.info.terms,
-                    [r.terminated, r.truncated, r.info.failed],
-                    p,
-                )
+                (r.obs, r.reward, r.info.terms, [r.terminated, r.truncated, r.info.failed], p)
             } else {
                 let mut o = vec![f32::NAN; ctx.obs_space.dim()];
                 let mut terms = vec![f32::NAN; ctx.names.len()];
@@ -301,14 +255,7 @@ fn session(
                 return out;
             }
         };
-        let rec = Record {
-            at,
-            obs,
-            privileged,
-            reward,
-            terms,
-            flags,
-        };
+        let rec = Record { at, obs, privileged, reward, terms, flags };
         check_obs(ctx, &rec, via, rep);
         check_step(ctx, &rec, ep_t, opts.rel_tol, rep);
         let ended = flags[0] || flags[1];
@@ -339,18 +286,12 @@ fn privileged(env: &dyn Env, ctx: &Ctx<'_>, alloc: bool) -> Vec<f32> {
 
 fn check_obs(ctx: &Ctx<'_>, rec: &Record, via: &str, rep: &mut CheckReport) {
     if let Some(why) = first_bad(ctx.obs_space, &rec.obs) {
-        rep.fail(
-            "observation",
-            format!("{}: observation from {via} {why}", rec.at),
-        );
+        rep.fail("observation", format!("{}: observation from {via} {why}", rec.at));
     }
     if let Some(space) = ctx.priv_space
         && let Some(why) = first_bad(space, &rec.privileged)
     {
-        rep.fail(
-            "privileged",
-            format!("{}: privileged observation {why}", rec.at),
-        );
+        rep.fail("privileged", format!("{}: privileged observation {why}", rec.at));
     }
 }
 
@@ -360,70 +301,32 @@ fn check_step(ctx: &Ctx<'_>, rec: &Record, ep_t: usize, tol: f64, rep: &mut Chec
         rep.fail("reward", format!("{at}: reward is {}", rec.reward));
     }
     if rec.flags[2] {
-        rep.fail(
-            "failed",
-            format!("{at}: the env reported `failed` under random actions"),
-        );
+        rep.fail("failed", format!("{at}: the env reported `failed` under random actions"));
     }
     if rec.terms.len() != ctx.names.len() {
-        rep.fail(
-            "terms",
-            format!(
-                "{at}: {} reward terms returned, {} declared",
-                rec.terms.len(),
-                ctx.names.len()
-            ),
-        );
+        rep.fail("terms", format!("{at}: {} reward terms returned, {} declared", rec.terms.len(), ctx.names.len()));
     } else if !ctx.names.is_empty() {
         if let Some(i) = rec.terms.iter().position(|v| !v.is_finite()) {
-            rep.fail(
-                "terms",
-                format!(
-                    "{at}: term `{}` = {} (not written, or not finite)",
-                    ctx.names[i], rec.terms[i]
-                ),
-            );
+            rep.fail("terms", format!("{at}: term `{}` = {} (not written, or not finite)", ctx.names[i], rec.terms[i]));
         } else {
             let sum: f64 = rec.terms.iter().map(|&v| v as f64).sum();
-            let scale = rec
-                .terms
-                .iter()
-                .map(|v| v.abs() as f64)
-                .sum::<f64>()
-                .max(1.0);
+            let scale = rec.terms.iter().map(|v| v.abs() as f64).sum::<f64>().max(1.0);
             let scale = scale.max(rec.reward.abs() as f64);
             if (rec.reward as f64 - sum).abs() > tol * scale {
-                let list: Vec<String> = ctx
-                    .names
-                    .iter()
-                    .zip(&rec.terms)
-                    .map(|(n, v)| format!("{n}={v}"))
-                    .collect();
-                rep.fail(
-                    "reward-sum",
-                    format!(
-                        "{at}: reward {} != sum of terms {sum} ({})",
-                        rec.reward,
-                        list.join(", ")
-                    ),
-                );
+                let list: Vec<String> = ctx.names.iter().zip(&rec.terms).map(|(n, v)| format!("{n}={v}")).collect();
+                rep.fail("reward-sum", format!("{at}: reward {} != sum of terms {sum} ({})", rec.reward, list.join(", ")));
             }
         }
     }
     let truncated = rec.flags[1];
     match ctx.limit {
-        None if truncated => rep.fail(
-            "truncation",
-            format!("{at}: truncated, but the env has no time limit (max_episode_steps None)"),
-        ),
-        Some(l) if truncated && ep_t != l => rep.fail(
-            "truncation",
-            format!("{at}: truncated after {ep_t} steps, but the time limit is {l}"),
-        ),
-        Some(l) if !truncated && ep_t == l => rep.fail(
-            "truncation",
-            format!("{at}: the episode reached the time limit {l} without `truncated`"),
-        ),
+        None if truncated => rep.fail("truncation", format!("{at}: truncated, but the env has no time limit (max_episode_steps None)")),
+        Some(l) if truncated && ep_t != l => {
+            rep.fail("truncation", format!("{at}: truncated after {ep_t} steps, but the time limit is {l}"))
+        }
+        Some(l) if !truncated && ep_t == l => {
+            rep.fail("truncation", format!("{at}: the episode reached the time limit {l} without `truncated`"))
+        }
         _ => {}
     }
 }
@@ -443,10 +346,7 @@ fn compare(a: &[Record], b: &[Record], rep: &mut CheckReport) {
         } else if !same(&x.terms, &y.terms) {
             Some(format!("terms {:?} vs {:?}", x.terms, y.terms))
         } else if x.flags != y.flags {
-            Some(format!(
-                "[terminated, truncated, failed] {:?} vs {:?}",
-                x.flags, y.flags
-            ))
+            Some(format!("[terminated, truncated, failed] {:?} vs {:?}", x.flags, y.flags))
         } else if !same(&x.privileged, &y.privileged) {
             Some("privileged observation".to_string())
         } else {
@@ -458,10 +358,7 @@ fn compare(a: &[Record], b: &[Record], rep: &mut CheckReport) {
         }
     }
     if a.len() != b.len() {
-        rep.fail(
-            "determinism",
-            format!("{what}: {} vs {} records", a.len(), b.len()),
-        );
+        rep.fail("determinism", format!("{what}: {} vs {} records", a.len(), b.len()));
     }
 }
 

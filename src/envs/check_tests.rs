@@ -40,11 +40,7 @@ struct Broken {
 
 impl Broken {
     fn new(bug: Bug) -> Self {
-        Broken {
-            inner: Pendulum::new(),
-            bug,
-            t: 0,
-        }
+        Broken { inner: Pendulum::new(), bug, t: 0 }
     }
 }
 
@@ -52,10 +48,7 @@ impl Env for Broken {
     fn observation_space(&self) -> Space {
         match self.bug {
             Bug::LongObs => Space::uniform(2, -8.0, 8.0),
-            Bug::TightBounds => Space::Box {
-                low: vec![-1.0, -1.0, -0.5],
-                high: vec![1.0, 1.0, 0.5],
-            },
+            Bug::TightBounds => Space::Box { low: vec![-1.0, -1.0, -0.5], high: vec![1.0, 1.0, 0.5] },
             _ => self.inner.observation_space(),
         }
     }
@@ -112,9 +105,7 @@ fn report(bug: Bug) -> CheckReport {
 fn assert_fails(rep: &CheckReport, kind: &str, needles: &[&str]) {
     let tag = format!("[{kind}]");
     let hit = rep.failures.iter().find(|m| m.starts_with(&tag));
-    let Some(msg) = hit else {
-        panic!("no {tag} failure in: {rep}")
-    };
+    let Some(msg) = hit else { panic!("no {tag} failure in: {rep}") };
     for n in needles {
         assert!(msg.contains(n), "`{n}` missing from: {msg}");
     }
@@ -132,11 +123,7 @@ fn references_pass() {
 #[test]
 fn short_observation_is_reported() {
     let rep = report(Bug::ShortObs);
-    assert_fails(
-        &rep,
-        "observation",
-        &["reset(Some(12345))", "[2] = NaN", "not written"],
-    );
+    assert_fails(&rep, "observation", &["reset(Some(12345))", "[2] = NaN", "not written"]);
     // The allocating session sees the zero-initialised entry, so the two sessions differ.
     assert_fails(&rep, "determinism", &["observation"]);
 }
@@ -150,54 +137,33 @@ fn long_observation_panic_is_caught() {
 #[test]
 fn unseeded_reset_is_reported() {
     let rep = report(Bug::GlobalRng);
-    assert_fails(
-        &rep,
-        "determinism",
-        &["reset(Some(12345))", "non-deterministic"],
-    );
+    assert_fails(&rep, "determinism", &["reset(Some(12345))", "non-deterministic"]);
 }
 
 #[test]
 fn reward_not_sum_of_terms_is_reported() {
     let rep = report(Bug::RewardNotSum);
-    assert_fails(
-        &rep,
-        "reward-sum",
-        &["step 1 ", "!= sum of terms", "angle="],
-    );
+    assert_fails(&rep, "reward-sum", &["step 1 ", "!= sum of terms", "angle="]);
 }
 
 #[test]
 fn early_truncation_is_reported() {
     let rep = report(Bug::EarlyTruncation);
-    assert_fails(
-        &rep,
-        "truncation",
-        &["step 10 ", "truncated after 10 steps", "limit is 200"],
-    );
+    assert_fails(&rep, "truncation", &["step 10 ", "truncated after 10 steps", "limit is 200"]);
 }
 
 #[test]
 fn missing_truncation_is_reported() {
     let rep = report(Bug::NoTruncation);
-    assert_fails(
-        &rep,
-        "truncation",
-        &["step 200 ", "reached the time limit 200"],
-    );
+    assert_fails(&rep, "truncation", &["step 200 ", "reached the time limit 200"]);
 }
 
 #[test]
 fn nan_observation_is_reported() {
     let rep = report(Bug::NanAt5);
     assert_fails(&rep, "observation", &["step 5 ", "[0] = NaN"]);
-    let err = check_env(&mut Broken::new(Bug::NanAt5))
-        .unwrap_err()
-        .to_string();
-    assert!(
-        err.contains("check_env") && err.contains("[0] = NaN"),
-        "{err}"
-    );
+    let err = check_env(&mut Broken::new(Bug::NanAt5)).unwrap_err().to_string();
+    assert!(err.contains("check_env") && err.contains("[0] = NaN"), "{err}");
 }
 
 #[test]
@@ -217,10 +183,7 @@ fn malformed_spaces_are_reported() {
     struct BadSpace;
     impl Env for BadSpace {
         fn observation_space(&self) -> Space {
-            Space::Box {
-                low: vec![1.0],
-                high: vec![0.0],
-            }
+            Space::Box { low: vec![1.0], high: vec![0.0] }
         }
         fn action_space(&self) -> Space {
             Space::Discrete(0)

@@ -27,10 +27,7 @@ pub enum Space {
 impl Space {
     /// A box whose elements all share the bounds `[low, high]`.
     pub fn uniform(dim: usize, low: f32, high: f32) -> Space {
-        Space::Box {
-            low: vec![low; dim],
-            high: vec![high; dim],
-        }
+        Space::Box { low: vec![low; dim], high: vec![high; dim] }
     }
 
     /// Length of the flat vector that holds one element of the space (1 for `Discrete`).
@@ -61,15 +58,8 @@ impl Space {
     /// and for `Discrete` a whole number in `0..n`.
     pub fn contains(&self, x: &[f32]) -> bool {
         match self {
-            Space::Box { low, high } => {
-                x.len() == low.len()
-                    && x.iter()
-                        .zip(low.iter().zip(high))
-                        .all(|(&v, (&l, &h))| v >= l && v <= h)
-            }
-            Space::Discrete(n) => {
-                x.len() == 1 && x[0] >= 0.0 && x[0].fract() == 0.0 && (x[0] as f64) < *n as f64
-            }
+            Space::Box { low, high } => x.len() == low.len() && x.iter().zip(low.iter().zip(high)).all(|(&v, (&l, &h))| v >= l && v <= h),
+            Space::Discrete(n) => x.len() == 1 && x[0] >= 0.0 && x[0].fract() == 0.0 && (x[0] as f64) < *n as f64,
         }
     }
 
@@ -80,11 +70,7 @@ impl Space {
         match self {
             Space::Box { low, high } => {
                 if low.len() != high.len() {
-                    out.push(format!(
-                        "low has {} entries but high has {}",
-                        low.len(),
-                        high.len()
-                    ));
+                    out.push(format!("low has {} entries but high has {}", low.len(), high.len()));
                 }
                 for (i, (&l, &h)) in low.iter().zip(high).enumerate() {
                     if l.is_nan() || h.is_nan() {
@@ -250,11 +236,7 @@ pub trait Env: Send {
             reward: s.reward,
             terminated: s.terminated,
             truncated: s.truncated,
-            info: Info {
-                terms,
-                privileged: self.privileged_obs(),
-                failed: s.failed,
-            },
+            info: Info { terms, privileged: self.privileged_obs(), failed: s.failed },
         }
     }
 
@@ -307,9 +289,7 @@ impl<E: Env + ?Sized> Env for Box<E> {
 /// Mixes `seed` and an index into a new, well-spread 64-bit seed (SplitMix64 finaliser).
 /// [`VecEnv`](super::VecEnv) seeds env `i` with `derive_seed(seed, i)`.
 pub fn derive_seed(seed: u64, index: u64) -> u64 {
-    let mut z = seed
-        .wrapping_add(index.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15))
-        .wrapping_add(0x6A09_E667_F3BC_C909);
+    let mut z = seed.wrapping_add(index.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15)).wrapping_add(0x6A09_E667_F3BC_C909);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -322,10 +302,7 @@ mod tests {
 
     #[test]
     fn box_contains_and_clip() {
-        let s = Space::Box {
-            low: vec![-1.0, 0.0],
-            high: vec![1.0, f32::INFINITY],
-        };
+        let s = Space::Box { low: vec![-1.0, 0.0], high: vec![1.0, f32::INFINITY] };
         assert_eq!(s.dim(), 2);
         assert_eq!(s.shape(), vec![2]);
         assert!(s.contains(&[0.5, 1e30]));
@@ -336,10 +313,7 @@ mod tests {
         s.clip(&mut a);
         assert_eq!(a, [1.0, 0.0]);
         assert!(s.problems().is_empty());
-        let bad = Space::Box {
-            low: vec![1.0, 0.0],
-            high: vec![0.0],
-        };
+        let bad = Space::Box { low: vec![1.0, 0.0], high: vec![0.0] };
         assert_eq!(bad.problems().len(), 2);
     }
 
@@ -353,10 +327,7 @@ mod tests {
         for _ in 0..100 {
             assert!(s.contains(&s.sample(&mut rng)));
         }
-        let b = Space::Box {
-            low: vec![-2.0, f32::NEG_INFINITY],
-            high: vec![2.0, 5.0],
-        };
+        let b = Space::Box { low: vec![-2.0, f32::NEG_INFINITY], high: vec![2.0, 5.0] };
         for _ in 0..100 {
             assert!(b.contains(&b.sample(&mut rng)));
         }

@@ -73,8 +73,7 @@ impl EpisodeLog {
     /// Fraction of the window's episodes that ended by failure (non-finite values or
     /// `Step::failed`).
     pub fn failed_fraction(&self) -> Option<f64> {
-        (!self.is_empty())
-            .then(|| self.failed.iter().filter(|&&f| f).count() as f64 / self.len() as f64)
+        (!self.is_empty()).then(|| self.failed.iter().filter(|&&f| f).count() as f64 / self.len() as f64)
     }
 
     /// Per-term episode sums averaged over the window, `[n_terms]`, in the order of
@@ -84,11 +83,7 @@ impl EpisodeLog {
             return None;
         }
         let mut m = vec![0.0; self.n_terms];
-        for row in self
-            .term_sums
-            .chunks_exact(self.n_terms.max(1))
-            .take(self.len())
-        {
+        for row in self.term_sums.chunks_exact(self.n_terms.max(1)).take(self.len()) {
             for (a, v) in m.iter_mut().zip(row) {
                 *a += v;
             }

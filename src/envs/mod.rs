@@ -37,8 +37,8 @@
 pub mod check;
 pub mod classic;
 pub mod env;
-pub mod tasks;
 mod episode_log;
+pub mod tasks;
 pub mod vec_env;
 mod vec_step;
 

@@ -91,20 +91,14 @@ impl<E: Env> VecEnv<E> {
     /// disagree on spaces, reward terms or time limit, or if a space is malformed.
     pub fn new(envs: Vec<E>, seed: u64, threads: usize) -> Result<Self> {
         let op = "VecEnv::new";
-        let first = envs
-            .first()
-            .ok_or_else(|| Error::invalid(op, "no envs given"))?;
+        let first = envs.first().ok_or_else(|| Error::invalid(op, "no envs given"))?;
         let obs_space = first.observation_space();
         let act_space = first.action_space();
         let priv_space = first.privileged_space();
         let term_names = first.reward_terms().to_vec();
         let limit = first.max_episode_steps();
-        for (name, sp) in [
-            ("observation", Some(&obs_space)),
-            ("action", Some(&act_space)),
-        ]
-        .into_iter()
-        .chain([("privileged", priv_space.as_ref())])
+        for (name, sp) in
+            [("observation", Some(&obs_space)), ("action", Some(&act_space))].into_iter().chain([("privileged", priv_space.as_ref())])
         {
             if let Some(p) = sp.map(Space::problems).and_then(|p| p.into_iter().next()) {
                 return Err(Error::invalid(op, format!("{name} space: {p}")));
@@ -117,10 +111,7 @@ impl<E: Env> VecEnv<E> {
                 || e.reward_terms() != term_names.as_slice()
                 || e.max_episode_steps() != limit
             {
-                return Err(Error::invalid(
-                    op,
-                    format!("env {i} differs from env 0 in spaces, reward terms or time limit"),
-                ));
+                return Err(Error::invalid(op, format!("env {i} differs from env 0 in spaces, reward terms or time limit")));
             }
         }
         let threads = match threads {
@@ -258,44 +249,22 @@ impl<E: Env> VecEnv<E> {
     pub fn step(&mut self, actions: &[f32]) -> Result<()> {
         let (n, ad) = (self.slots.len(), self.act_space.dim());
         if actions.len() != n * ad {
-            return Err(Error::shape(
-                "VecEnv::step (actions)",
-                &[actions.len()],
-                &[n, ad],
-            ));
+            return Err(Error::shape("VecEnv::step (actions)", &[actions.len()], &[n, ad]));
         }
         if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
-            return Err(Error::NonFinite {
-                origin: format!(
-                    "action of env {}, element {} ({})",
-                    k / ad,
-                    k % ad,
-                    actions[k]
-                ),
-            });
+            return Err(Error::NonFinite { origin: format!("action of env {}, element {} ({})", k / ad, k % ad, actions[k]) });
         }
         if let Space::Discrete(m) = self.act_space
             && let Some(k) = actions.iter().position(|&a| !self.act_space.contains(&[a]))
         {
-            return Err(Error::invalid(
-                "VecEnv::step",
-                format!(
-                    "action of env {k} is {}, not an index in 0..{m}",
-                    actions[k]
-                ),
-            ));
+            return Err(Error::invalid("VecEnv::step", format!("action of env {k} is {}, not an index in 0..{m}", actions[k])));
         }
         self.run(actions, self.clip_actions, step_part);
 
         self.num_failed = 0;
         for (i, slot) in self.slots.iter().enumerate() {
             if self.has_final[i] {
-                self.log.push(
-                    slot.done_return,
-                    slot.done_len,
-                    self.failed[i],
-                    &slot.done_terms,
-                );
+                self.log.push(slot.done_return, slot.done_len, self.failed[i], &slot.done_terms);
             }
             self.num_failed += self.failed[i] as usize;
         }
@@ -365,9 +334,7 @@ impl<E: Env> VecEnv<E> {
     }
     /// Last privileged observations, like [`VecEnv::final_obs`].
     pub fn final_privileged(&self) -> Option<&[f32]> {
-        self.priv_space
-            .as_ref()
-            .map(|_| self.final_privileged.as_slice())
+        self.priv_space.as_ref().map(|_| self.final_privileged.as_slice())
     }
     /// `[N]`: the env's episode ended in the last step and was reset (`terminated ||
     /// truncated`).

@@ -25,11 +25,7 @@ fn random_actions<E: Env>(v: &VecEnv<E>, rng: &mut ChaCha8Rng) -> Vec<f32> {
     (0..v.num_envs())
         .flat_map(|_| match v.action_space() {
             Space::Discrete(n) => vec![rng.random_range(0..*n) as f32],
-            Space::Box { low, high } => low
-                .iter()
-                .zip(high)
-                .map(|(&l, &h)| rng.random_range(1.5 * l..=1.5 * h))
-                .collect(),
+            Space::Box { low, high } => low.iter().zip(high).map(|(&l, &h)| rng.random_range(1.5 * l..=1.5 * h)).collect(),
         })
         .collect()
 }
@@ -69,18 +65,9 @@ fn auto_reset_keeps_final_obs() {
         assert_eq!(v.terminated()[0], r.terminated);
         assert_eq!(v.has_final()[0], r.terminated || r.truncated);
         if r.terminated {
-            assert_eq!(
-                v.final_obs(),
-                r.obs.as_slice(),
-                "final obs of episode {episodes}"
-            );
+            assert_eq!(v.final_obs(), r.obs.as_slice(), "final obs of episode {episodes}");
             let next = manual.reset(None);
-            assert_eq!(
-                v.obs(),
-                next.as_slice(),
-                "first obs of episode {}",
-                episodes + 1
-            );
+            assert_eq!(v.obs(), next.as_slice(), "first obs of episode {}", episodes + 1);
             let (ret, l, failed) = v.episodes().episodes().last().unwrap();
             assert_eq!((ret, l, failed), (len as f64, len, false));
             episodes += 1;
@@ -112,13 +99,7 @@ fn run_and_record<E: Env>(mut v: VecEnv<E>, steps: usize) -> Vec<Vec<u32>> {
     let log = v.episodes();
     let mut stats = vec![log.total() as u32];
     stats.extend(log.mean_return().map(|m| m.to_bits() as u32));
-    stats.extend(
-        log.mean_terms()
-            .unwrap_or_default()
-            .iter()
-            .map(|m| *m as f32)
-            .map(f32::to_bits),
-    );
+    stats.extend(log.mean_terms().unwrap_or_default().iter().map(|m| *m as f32).map(f32::to_bits));
     out.push(stats);
     out
 }
@@ -150,11 +131,7 @@ struct Faulty {
 
 impl Faulty {
     fn new(fault: Option<(Fault, usize)>) -> Self {
-        Faulty {
-            inner: Pendulum::new(),
-            fault,
-            t: 0,
-        }
+        Faulty { inner: Pendulum::new(), fault, t: 0 }
     }
 }
 
@@ -202,21 +179,11 @@ fn failing_env_is_ended_and_others_untouched() {
                 b.step(&act).unwrap();
                 for i in [0, 1, 3] {
                     let rows = i * 3..(i + 1) * 3;
-                    assert_eq!(
-                        bits(&a.obs()[rows.clone()]),
-                        bits(&b.obs()[rows]),
-                        "env {i} step {t}"
-                    );
+                    assert_eq!(bits(&a.obs()[rows.clone()]), bits(&b.obs()[rows]), "env {i} step {t}");
                     assert_eq!(a.rewards()[i].to_bits(), b.rewards()[i].to_bits());
                     assert_eq!(a.truncated()[i], b.truncated()[i]);
                 }
-                assert!(
-                    a.obs()
-                        .iter()
-                        .chain(a.rewards())
-                        .chain(a.terms())
-                        .all(|x| x.is_finite())
-                );
+                assert!(a.obs().iter().chain(a.rewards()).chain(a.terms()).all(|x| x.is_finite()));
                 let hit = t % 50 == 0;
                 assert_eq!(a.num_failed(), hit as usize, "{fault:?} step {t}");
                 assert_eq!(a.failed()[2], hit);
@@ -227,10 +194,7 @@ fn failing_env_is_ended_and_others_untouched() {
                     assert_eq!(&a.final_obs()[6..9], &[0.0; 3]);
                     assert_eq!(a.episode_len(2), Some(0));
                     let want = match fault {
-                        Fault::NanObs => Failure::Observation {
-                            index: 1,
-                            value: f32::NAN,
-                        },
+                        Fault::NanObs => Failure::Observation { index: 1, value: f32::NAN },
                         Fault::InfReward => Failure::Reward(f32::INFINITY),
                         Fault::Flag => Failure::Flagged,
                     };
@@ -252,9 +216,7 @@ fn failing_env_is_ended_and_others_untouched() {
 #[test]
 fn episode_statistics_are_right() {
     let n = 8;
-    let mut v = VecEnv::new(cartpoles(n), 21, 2)
-        .unwrap()
-        .with_stats_window(100);
+    let mut v = VecEnv::new(cartpoles(n), 21, 2).unwrap().with_stats_window(100);
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     let (mut ret, mut len) = (vec![0.0f64; n], vec![0usize; n]);
     let mut done: Vec<(f64, usize)> = Vec::new();
@@ -343,10 +305,7 @@ impl Env for Echo {
         self.t += 1;
         self.last = action[0];
         obs[0] = action[0];
-        Step {
-            reward: 1.0,
-            ..Step::default()
-        }
+        Step { reward: 1.0, ..Step::default() }
     }
     fn privileged_obs_into(&self, out: &mut [f32]) {
         out[0] = self.t as f32;
@@ -355,12 +314,7 @@ impl Env for Echo {
 
 #[test]
 fn clipping_privileged_obs_and_time_limit() {
-    let mut v = VecEnv::new(
-        vec![Echo { t: 0, last: 0.0 }, Echo { t: 0, last: 0.0 }],
-        0,
-        1,
-    )
-    .unwrap();
+    let mut v = VecEnv::new(vec![Echo { t: 0, last: 0.0 }, Echo { t: 0, last: 0.0 }], 0, 1).unwrap();
     assert!(v.clip_actions());
     assert_eq!(v.privileged(), Some(&[0.0, 0.0][..]));
     v.step(&[5.0, -0.5]).unwrap();
@@ -373,10 +327,7 @@ fn clipping_privileged_obs_and_time_limit() {
     assert!(!v.has_final()[0]);
     v.step(&[0.25, 0.75]).unwrap();
     // The vector env truncates at the declared limit even though Echo never does.
-    assert_eq!(
-        (v.truncated(), v.terminated()),
-        (&[true, true][..], &[false, false][..])
-    );
+    assert_eq!((v.truncated(), v.terminated()), (&[true, true][..], &[false, false][..]));
     assert_eq!(v.final_obs(), &[0.25, 0.75]);
     assert_eq!(v.final_privileged(), Some(&[3.0, 3.0][..]));
     assert_eq!(v.obs(), &[0.0, 0.0]);
@@ -387,10 +338,7 @@ fn clipping_privileged_obs_and_time_limit() {
 #[test]
 fn new_rejects_bad_input() {
     assert!(VecEnv::<Pendulum>::new(Vec::new(), 0, 1).is_err());
-    let envs = vec![
-        Pendulum::new(),
-        Pendulum::new().with_max_episode_steps(Some(5)),
-    ];
+    let envs = vec![Pendulum::new(), Pendulum::new().with_max_episode_steps(Some(5))];
     let err = VecEnv::new(envs, 0, 1).err().unwrap().to_string();
     assert!(err.contains("env 1 differs"), "{err}");
     let v = VecEnv::new(vec![Box::new(CartPole::new()) as Box<dyn Env>], 0, 0).unwrap();
@@ -412,9 +360,7 @@ fn throughput() {
         }
         let dt = t0.elapsed().as_secs_f64();
         let sps = (steps * n) as f64 / dt;
-        println!(
-            "{{\"bench\": \"vec_env_{name}_n{n}_t{threads}\", \"value\": {sps:.0}, \"unit\": \"steps/s\"}}"
-        );
+        println!("{{\"bench\": \"vec_env_{name}_n{n}_t{threads}\", \"value\": {sps:.0}, \"unit\": \"steps/s\"}}");
     }
     for (n, t) in [(16, 1), (64, 1), (256, 1), (256, 2), (4096, 2)] {
         let steps = 4_000_000 / n;

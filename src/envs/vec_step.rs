@@ -53,11 +53,7 @@ impl<'a, E> Part<'a, E> {
     fn split(self, k: usize, c: &Ctx<'_>) -> (Self, Self) {
         let p = c.privileged.unwrap_or(0);
         let (s0, s1) = self.slots.split_at_mut(k);
-        let (a0, a1) = self.actions.split_at(if self.actions.is_empty() {
-            0
-        } else {
-            k * c.act
-        });
+        let (a0, a1) = self.actions.split_at(if self.actions.is_empty() { 0 } else { k * c.act });
         let (o0, o1) = self.obs.split_at_mut(k * c.obs);
         let (p0, p1) = self.privileged.split_at_mut(k * p);
         let (fo0, fo1) = self.final_obs.split_at_mut(k * c.obs);
@@ -131,8 +127,7 @@ fn sanitize(x: &mut [f32]) -> bool {
 pub(crate) fn reset_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
     for (i, slot) in p.slots.iter_mut().enumerate() {
         let obs = &mut p.obs[i * c.obs..(i + 1) * c.obs];
-        slot.env
-            .reset_into(Some(derive_seed(c.seed, (p.offset + i) as u64)), obs);
+        slot.env.reset_into(Some(derive_seed(c.seed, (p.offset + i) as u64)), obs);
         sanitize(obs);
         if let Some(d) = c.privileged {
             let row = &mut p.privileged[i * d..(i + 1) * d];
@@ -183,20 +178,11 @@ pub(crate) fn step_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
         } else if !s.reward.is_finite() {
             Some(Failure::Reward(s.reward))
         } else if let Some(k) = bad(obs) {
-            Some(Failure::Observation {
-                index: k,
-                value: obs[k],
-            })
+            Some(Failure::Observation { index: k, value: obs[k] })
         } else if let Some(k) = bad(privileged) {
-            Some(Failure::Privileged {
-                index: k,
-                value: privileged[k],
-            })
+            Some(Failure::Privileged { index: k, value: privileged[k] })
         } else {
-            bad(terms).map(|k| Failure::Term {
-                index: k,
-                value: terms[k],
-            })
+            bad(terms).map(|k| Failure::Term { index: k, value: terms[k] })
         };
         let failed = slot.failure.is_some();
         let (reward, terminated, truncated) = if failed {

@@ -36,7 +36,10 @@ pub enum AnyTensor {
     F32(Tensor<f32>),
     F64(Tensor<f64>),
     /// Exact integers (step counts, sample counts). `data.len()` is the product of `shape`.
-    I64 { shape: Vec<usize>, data: Vec<i64> },
+    I64 {
+        shape: Vec<usize>,
+        data: Vec<i64>,
+    },
 }
 
 impl AnyTensor {
@@ -228,18 +231,18 @@ impl Checkpoint {
     pub fn real<T: Real>(&self, name: &str) -> Result<&Tensor<T>> {
         match self.tensors.get(name) {
             None => Err(self.mismatch(vec![format!("missing tensor `{name}`")])),
-            Some(t) => t.as_real::<T>().ok_or_else(|| {
-                self.mismatch(vec![format!("tensor `{name}`: dtype {} in checkpoint, expected {}", t.dtype(), T::DTYPE)])
-            }),
+            Some(t) => t
+                .as_real::<T>()
+                .ok_or_else(|| self.mismatch(vec![format!("tensor `{name}`: dtype {} in checkpoint, expected {}", t.dtype(), T::DTYPE)])),
         }
     }
     /// The integer data of tensor `name`; an [`Error::Mismatch`] if it is missing or not `I64`.
     pub fn i64s(&self, name: &str) -> Result<&[i64]> {
         match self.tensors.get(name) {
             None => Err(self.mismatch(vec![format!("missing tensor `{name}`")])),
-            Some(t) => t
-                .as_i64()
-                .ok_or_else(|| self.mismatch(vec![format!("tensor `{name}`: dtype {} in checkpoint, expected I64", t.dtype())])),
+            Some(t) => {
+                t.as_i64().ok_or_else(|| self.mismatch(vec![format!("tensor `{name}`: dtype {} in checkpoint, expected I64", t.dtype())]))
+            }
         }
     }
 
@@ -312,11 +315,8 @@ impl Checkpoint {
         }
         let json = serde_json::to_string(&self.metadata).map_err(|e| fail(format!("metadata: {e}")))?;
         let meta = HashMap::from([(METADATA_KEY.to_string(), json), ("format".to_string(), "pt".to_string())]);
-        let views: Vec<(&str, Raw)> = self
-            .tensors
-            .iter()
-            .map(|(n, t)| (n.as_str(), Raw { dtype: t.st_dtype(), shape: t.shape(), bytes: t.le_bytes() }))
-            .collect();
+        let views: Vec<(&str, Raw)> =
+            self.tensors.iter().map(|(n, t)| (n.as_str(), Raw { dtype: t.st_dtype(), shape: t.shape(), bytes: t.le_bytes() })).collect();
         safetensors::serialize(views, Some(meta)).map_err(|e| fail(e.to_string()))
     }
 

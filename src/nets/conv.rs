@@ -36,7 +36,14 @@ pub struct Conv2d<T> {
 }
 
 impl<T: Real> Conv2d<T> {
-    pub fn new(in_ch: usize, out_ch: usize, kernel: (usize, usize), stride: (usize, usize), padding: (usize, usize), rng: &mut impl rand::Rng) -> Self {
+    pub fn new(
+        in_ch: usize,
+        out_ch: usize,
+        kernel: (usize, usize),
+        stride: (usize, usize),
+        padding: (usize, usize),
+        rng: &mut impl rand::Rng,
+    ) -> Self {
         let fan_in = in_ch * kernel.0 * kernel.1;
         let weight = Param::new(init::torch_default(&[out_ch, in_ch, kernel.0, kernel.1], fan_in, rng));
         let bias = Some(Param::new(init::torch_default(&[out_ch], fan_in, rng)));
@@ -212,7 +219,14 @@ fn check_lists(prefix: &str, n: usize, lists: &[(&str, usize, bool)]) -> Result<
     Ok(())
 }
 
-fn head<T: Real>(flat: usize, hidden: &[usize], latent: usize, act: Activation, out_act: Activation, rng: &mut impl rand::Rng) -> Result<Mlp<T>> {
+fn head<T: Real>(
+    flat: usize,
+    hidden: &[usize],
+    latent: usize,
+    act: Activation,
+    out_act: Activation,
+    rng: &mut impl rand::Rng,
+) -> Result<Mlp<T>> {
     let sizes: Vec<usize> = std::iter::once(flat).chain(hidden.iter().copied()).chain(std::iter::once(latent)).collect();
     Mlp::new(MlpConfig { sizes, activation: act, layer_norm: false, output_activation: out_act }, rng)
 }
@@ -246,7 +260,16 @@ impl<T: Real> ConvEncoder<T> {
     /// the config alone.
     pub fn feature_shape(cfg: &ConvEncoderConfig) -> Result<[usize; 3]> {
         let n = cfg.channels.len();
-        check_lists("conv_encoder", n, &[("kernels", cfg.kernels.len(), false), ("strides", cfg.strides.len(), false), ("paddings", cfg.paddings.len(), true), ("pools", cfg.pools.len(), true)])?;
+        check_lists(
+            "conv_encoder",
+            n,
+            &[
+                ("kernels", cfg.kernels.len(), false),
+                ("strides", cfg.strides.len(), false),
+                ("paddings", cfg.paddings.len(), true),
+                ("pools", cfg.pools.len(), true),
+            ],
+        )?;
         if cfg.in_channels == 0 || cfg.channels.contains(&0) {
             return Err(config_err("conv_encoder.channels", "channel counts must be non-zero".into()));
         }
@@ -254,10 +277,14 @@ impl<T: Real> ConvEncoder<T> {
         for i in 0..n {
             let (k, s, p) = (cfg.kernels[i], cfg.strides[i], cfg.paddings.get(i).copied().unwrap_or(0));
             let fit = |len| out_len(len, k, s, p);
-            (h, w) = fit(h).zip(fit(w)).ok_or_else(|| config_err(&format!("conv_encoder.kernels[{i}]"), format!("kernel {k} stride {s} padding {p} does not fit a {h}×{w} input")))?;
+            (h, w) = fit(h).zip(fit(w)).ok_or_else(|| {
+                config_err(&format!("conv_encoder.kernels[{i}]"), format!("kernel {k} stride {s} padding {p} does not fit a {h}×{w} input"))
+            })?;
             let pool = cfg.pools.get(i).copied().unwrap_or(0);
             if pool > 1 {
-                (h, w) = out_len(h, pool, pool, 0).zip(out_len(w, pool, pool, 0)).ok_or_else(|| config_err(&format!("conv_encoder.pools[{i}]"), format!("window {pool} does not fit a {h}×{w} map")))?;
+                (h, w) = out_len(h, pool, pool, 0)
+                    .zip(out_len(w, pool, pool, 0))
+                    .ok_or_else(|| config_err(&format!("conv_encoder.pools[{i}]"), format!("window {pool} does not fit a {h}×{w} map")))?;
             }
         }
         Ok([cfg.channels[n - 1], h, w])
@@ -315,7 +342,15 @@ pub struct Conv1dEncoder<T> {
 impl<T: Real> Conv1dEncoder<T> {
     pub fn new(config: Conv1dEncoderConfig, rng: &mut impl rand::Rng) -> Result<Self> {
         let n = config.channels.len();
-        check_lists("conv1d_encoder", n, &[("kernels", config.kernels.len(), false), ("strides", config.strides.len(), false), ("paddings", config.paddings.len(), true)])?;
+        check_lists(
+            "conv1d_encoder",
+            n,
+            &[
+                ("kernels", config.kernels.len(), false),
+                ("strides", config.strides.len(), false),
+                ("paddings", config.paddings.len(), true),
+            ],
+        )?;
         if config.in_channels == 0 || config.channels.contains(&0) {
             return Err(config_err("conv1d_encoder.channels", "channel counts must be non-zero".into()));
         }
@@ -323,7 +358,12 @@ impl<T: Real> Conv1dEncoder<T> {
         let mut convs = Vec::with_capacity(n);
         for (i, &o) in config.channels.iter().enumerate() {
             let conv = Conv1d::new(prev, o, config.kernels[i], config.strides[i], config.paddings.get(i).copied().unwrap_or(0), rng);
-            len = conv.out_len(len).ok_or_else(|| config_err(&format!("conv1d_encoder.kernels[{i}]"), format!("kernel {} stride {} does not fit length {len}", config.kernels[i], config.strides[i])))?;
+            len = conv.out_len(len).ok_or_else(|| {
+                config_err(
+                    &format!("conv1d_encoder.kernels[{i}]"),
+                    format!("kernel {} stride {} does not fit length {len}", config.kernels[i], config.strides[i]),
+                )
+            })?;
             convs.push(conv);
             prev = o;
         }
@@ -432,7 +472,15 @@ mod tests {
         let c: Conv1d<f64> = Conv1d::new(3, 4, 3, 2, 1, &mut rng(5));
         assert_eq!(c.out_len(9), Some(5));
         check_module(&c, &[sample(&[2, 3, 9], 6)], |t, m, v| m.forward(t, v[0])).unwrap();
-        let cfg = Conv1dEncoderConfig { in_channels: 3, length: 6, channels: vec![2, 2], hidden: vec![3], latent: 2, activation: Activation::Tanh, ..Default::default() };
+        let cfg = Conv1dEncoderConfig {
+            in_channels: 3,
+            length: 6,
+            channels: vec![2, 2],
+            hidden: vec![3],
+            latent: 2,
+            activation: Activation::Tanh,
+            ..Default::default()
+        };
         let e: Conv1dEncoder<f64> = Conv1dEncoder::new(cfg, &mut rng(7)).unwrap();
         check_module(&e, &[sample(&[2, 3, 6], 8)], |t, m, v| m.forward(t, v[0])).unwrap();
     }
@@ -467,7 +515,15 @@ mod tests {
     #[test]
     fn config_geometry_errors_name_the_field_and_partial_configs_parse() {
         // extreme-parkour's backbone: 58×87 → conv 32@5 → pool 2 → conv 64@3
-        let ep = ConvEncoderConfig { height: 58, width: 87, channels: vec![32, 64], kernels: vec![5, 3], strides: vec![1, 1], pools: vec![2, 0], ..Default::default() };
+        let ep = ConvEncoderConfig {
+            height: 58,
+            width: 87,
+            channels: vec![32, 64],
+            kernels: vec![5, 3],
+            strides: vec![1, 1],
+            pools: vec![2, 0],
+            ..Default::default()
+        };
         assert_eq!(ConvEncoder::<f32>::feature_shape(&ep).unwrap(), [64, 25, 39]);
         let too_big = ConvEncoderConfig { kernels: vec![5, 30], ..Default::default() };
         let e = ConvEncoder::<f32>::new(too_big, &mut rng(0)).unwrap_err().to_string();
@@ -482,7 +538,10 @@ mod tests {
     fn parameter_names_are_stable() {
         let m: ConvEncoder<f32> = ConvEncoder::new(small(Activation::Elu, vec![]), &mut rng(12)).unwrap();
         let names: Vec<String> = m.named_tensors().into_iter().map(|(n, _)| n).collect();
-        assert_eq!(names, ["convs.0.weight", "convs.0.bias", "convs.1.weight", "convs.1.bias", "head.layers.0.weight", "head.layers.0.bias"]);
+        assert_eq!(
+            names,
+            ["convs.0.weight", "convs.0.bias", "convs.1.weight", "convs.1.bias", "head.layers.0.weight", "head.layers.0.bias"]
+        );
         // PyTorch's bound 1/√(C·kh·kw) for the second conv: 1/√18
         let w = &m.convs[1].weight.value;
         assert_eq!(w.shape(), &[3, 2, 3, 3]);
@@ -494,7 +553,17 @@ mod tests {
     fn learns_the_position_of_a_bright_pixel() {
         // padding 1 keeps the border pixels in view of both convs (without it the stride-2
         // conv never sees the last column of the first map and the loss stalls near 0.1)
-        let cfg = ConvEncoderConfig { height: 12, width: 12, channels: vec![8, 8], kernels: vec![3, 3], strides: vec![1, 2], paddings: vec![1, 1], hidden: vec![32], latent: 2, ..Default::default() };
+        let cfg = ConvEncoderConfig {
+            height: 12,
+            width: 12,
+            channels: vec![8, 8],
+            kernels: vec![3, 3],
+            strides: vec![1, 2],
+            paddings: vec![1, 1],
+            hidden: vec![32],
+            latent: 2,
+            ..Default::default()
+        };
         let mut r = rng(13);
         let mut m: ConvEncoder<f32> = ConvEncoder::new(cfg, &mut r).unwrap();
         let mut adam = Optimizer::<f32>::new(OptimKind::adam(), ParamGroup::new("all", 1e-2)).unwrap();

@@ -259,7 +259,9 @@ mod tests {
         ok(check(&[sample(&[3, 2], 1), sample(&[2], 2), sample(&[3, 2], 3)], |t, v| gaussian_log_prob(t, v[0], v[1], v[2])));
         ok(check(&[sample(&[3, 2], 4), sample(&[3, 2], 5), sample(&[3, 2], 6)], |t, v| gaussian_log_prob(t, v[0], v[1], v[2])));
         ok(check(&[sample(&[2], 7)], |t, v| gaussian_entropy(t, v[0])));
-        ok(check(&[sample(&[3, 2], 8), sample(&[2], 9), sample(&[3, 2], 10), sample(&[2], 11)], |t, v| gaussian_kl(t, v[0], v[1], v[2], v[3])));
+        ok(check(&[sample(&[3, 2], 8), sample(&[2], 9), sample(&[3, 2], 10), sample(&[2], 11)], |t, v| {
+            gaussian_kl(t, v[0], v[1], v[2], v[3])
+        }));
         ok(check(&[sample(&[3, 2], 12), sample(&[3, 2], 13), sample(&[3, 2], 14)], |t, v| tanh_gaussian_log_prob(t, v[0], v[1], v[2])));
         ok(check(&[sample(&[3, 4], 15)], |t, v| categorical_log_prob(t, v[0], &[0, 3, 2])));
         ok(check(&[sample(&[3, 4], 16)], |t, v| categorical_entropy(t, v[0])));

@@ -92,7 +92,11 @@ pub fn check_module<M: Module<f64> + Clone>(
     let w = weights(tape.shape(out));
     let grads = tape.backward_with(out, w).map_err(|e| e.to_string())?;
     let cmp = |what: &str, i: usize, ana: f64, num: f64| {
-        if (ana - num).abs() <= ATOL + RTOL * num.abs() { Ok(()) } else { Err(format!("{what} element {i}: analytic {ana:.8e} vs numeric {num:.8e}")) }
+        if (ana - num).abs() <= ATOL + RTOL * num.abs() {
+            Ok(())
+        } else {
+            Err(format!("{what} element {i}: analytic {ana:.8e} vs numeric {num:.8e}"))
+        }
     };
     // parameters, in visiting order
     let mut names = Vec::new();

@@ -24,10 +24,12 @@ pub fn torch_default<T: Real>(shape: &[usize], fan_in: usize, rng: &mut impl Rng
 
 /// Normal(0, std²) truncated to `[−2·std, 2·std]` by redrawing (TD-MPC2 and timm use this).
 pub fn trunc_normal<T: Real>(shape: &[usize], std: f64, rng: &mut impl Rng) -> Tensor<T> {
-    Tensor::from_fn(shape, |_| loop {
-        let z = normal(rng);
-        if z.abs() <= 2.0 {
-            break T::from_f64(z * std);
+    Tensor::from_fn(shape, |_| {
+        loop {
+            let z = normal(rng);
+            if z.abs() <= 2.0 {
+                break T::from_f64(z * std);
+            }
         }
     })
 }

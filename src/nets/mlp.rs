@@ -48,10 +48,17 @@ impl<T: Real> Mlp<T> {
     /// PyTorch default initialisation of every layer.
     pub fn new(config: MlpConfig, rng: &mut impl rand::Rng) -> Result<Self> {
         if config.sizes.len() < 2 || config.sizes.contains(&0) {
-            return Err(Error::Config { field: "sizes".into(), msg: format!("needs at least an input and an output width, all non-zero; got {:?}", config.sizes) });
+            return Err(Error::Config {
+                field: "sizes".into(),
+                msg: format!("needs at least an input and an output width, all non-zero; got {:?}", config.sizes),
+            });
         }
         let layers: Vec<Linear<T>> = config.sizes.windows(2).map(|w| Linear::new(w[0], w[1], true, rng)).collect();
-        let norms = if config.layer_norm { config.sizes[1..config.sizes.len() - 1].iter().map(|&d| LayerNorm::new(d)).collect() } else { Vec::new() };
+        let norms = if config.layer_norm {
+            config.sizes[1..config.sizes.len() - 1].iter().map(|&d| LayerNorm::new(d)).collect()
+        } else {
+            Vec::new()
+        };
         Ok(Mlp { config, layers, norms })
     }
     pub fn in_dim(&self) -> usize {
@@ -152,7 +159,15 @@ mod tests {
 
     #[test]
     fn mlp_gradcheck_every_activation_and_layernorm() {
-        for act in [Activation::Elu, Activation::Relu, Activation::LeakyRelu, Activation::Tanh, Activation::Sigmoid, Activation::Softplus, Activation::Mish] {
+        for act in [
+            Activation::Elu,
+            Activation::Relu,
+            Activation::LeakyRelu,
+            Activation::Tanh,
+            Activation::Sigmoid,
+            Activation::Softplus,
+            Activation::Mish,
+        ] {
             check_module(&mlp(&[4, 6, 5, 3], act, false, 1), sample(&[3, 4], 2));
         }
         check_module(&mlp(&[4, 6, 5, 3], Activation::Mish, true, 3), sample(&[3, 4], 4));

@@ -130,7 +130,11 @@ impl ParamGroup {
 }
 
 fn check_lr(lr: &f64, field: impl FnOnce() -> String) -> Result<()> {
-    if lr.is_finite() && *lr >= 0.0 { Ok(()) } else { Err(Error::Config { field: field(), msg: format!("must be finite and ≥ 0, got {lr}") }) }
+    if lr.is_finite() && *lr >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::Config { field: field(), msg: format!("must be finite and ≥ 0, got {lr}") })
+    }
 }
 
 /// What one step did in one group.
@@ -413,7 +417,9 @@ impl<T: Real> Optimizer<T> {
                     return Vec::new();
                 };
                 match &shape {
-                    Some(s) if s.as_slice() != t.shape() => bad.push(format!("tensor `{}`: shape {:?} differs from {s:?}", key(field), t.shape())),
+                    Some(s) if s.as_slice() != t.shape() => {
+                        bad.push(format!("tensor `{}`: shape {:?} differs from {s:?}", key(field), t.shape()))
+                    }
                     _ => shape = Some(t.shape().to_vec()),
                 }
                 t.data().to_vec()
@@ -511,7 +517,6 @@ fn apply<T: Real>(kind: OptimKind, group: &ParamGroup, scale: f64, st: &mut Para
         }
     }
 }
-
 
 #[cfg(test)]
 mod tests;

@@ -239,7 +239,11 @@ unsafe fn gemv_rows_f32_avx512(x: &[f32], w: &[f32], n: usize, k: usize, out: &m
                 i += 16;
             }
             if tail_mask != 0 {
-                a = _mm512_fmadd_ps(_mm512_maskz_loadu_ps(tail_mask, px.add(full)), _mm512_maskz_loadu_ps(tail_mask, pw.add(j * k + full)), a);
+                a = _mm512_fmadd_ps(
+                    _mm512_maskz_loadu_ps(tail_mask, px.add(full)),
+                    _mm512_maskz_loadu_ps(tail_mask, pw.add(j * k + full)),
+                    a,
+                );
             }
             out[j] = _mm512_reduce_add_ps(a);
             j += 1;

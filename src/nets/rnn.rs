@@ -96,7 +96,10 @@ impl<T: Real> Rnn<T> {
     /// `num_layers` stacked layers; layer k > 0 reads the `h` of layer k − 1.
     pub fn with_layers(kind: RnnKind, input: usize, hidden: usize, num_layers: usize, rng: &mut impl rand::Rng) -> Result<Self> {
         if input == 0 || hidden == 0 || num_layers == 0 {
-            return Err(Error::Config { field: "rnn".into(), msg: format!("input ({input}), hidden ({hidden}) and num_layers ({num_layers}) must be non-zero") });
+            return Err(Error::Config {
+                field: "rnn".into(),
+                msg: format!("input ({input}), hidden ({hidden}) and num_layers ({num_layers}) must be non-zero"),
+            });
         }
         let gh = kind.gates() * hidden;
         let layers = (0..num_layers)
@@ -149,7 +152,12 @@ impl<T: Real> Rnn<T> {
         match c {
             Some(c) => {
                 let g = tape.add(gi, gh)?;
-                let (ig, fg, gg, og) = (tape.slice(g, 1, 0, n)?, tape.slice(g, 1, n, 2 * n)?, tape.slice(g, 1, 2 * n, 3 * n)?, tape.slice(g, 1, 3 * n, 4 * n)?);
+                let (ig, fg, gg, og) = (
+                    tape.slice(g, 1, 0, n)?,
+                    tape.slice(g, 1, n, 2 * n)?,
+                    tape.slice(g, 1, 2 * n, 3 * n)?,
+                    tape.slice(g, 1, 3 * n, 4 * n)?,
+                );
                 let (i, f, g, o) = (tape.sigmoid(ig), tape.sigmoid(fg), tape.tanh(gg), tape.sigmoid(og));
                 // c' = f ⊙ c + i ⊙ g
                 let fc = tape.mul(f, c)?;
@@ -161,7 +169,14 @@ impl<T: Real> Rnn<T> {
             }
             None => {
                 let part = |tape: &mut Tape<T>, v: Var, j: usize| tape.slice(v, 1, j * n, (j + 1) * n);
-                let (ir, hr, iz, hz, inn, hn) = (part(tape, gi, 0)?, part(tape, gh, 0)?, part(tape, gi, 1)?, part(tape, gh, 1)?, part(tape, gi, 2)?, part(tape, gh, 2)?);
+                let (ir, hr, iz, hz, inn, hn) = (
+                    part(tape, gi, 0)?,
+                    part(tape, gh, 0)?,
+                    part(tape, gi, 1)?,
+                    part(tape, gh, 1)?,
+                    part(tape, gi, 2)?,
+                    part(tape, gh, 2)?,
+                );
                 let pr = tape.add(ir, hr)?;
                 let r = tape.sigmoid(pr);
                 let pz = tape.add(iz, hz)?;
@@ -226,7 +241,14 @@ impl<T: Real> Rnn<T> {
     ///
     /// The layers are evaluated one after another over the whole sequence, so the input
     /// projection of each layer is a single GEMM over all `T·B` rows.
-    pub fn forward_seq(&self, tape: &mut Tape<T>, x: Var, state: Var, resets: Option<&[bool]>, valid: Option<&[bool]>) -> Result<(Var, Var)> {
+    pub fn forward_seq(
+        &self,
+        tape: &mut Tape<T>,
+        x: Var,
+        state: Var,
+        resets: Option<&[bool]>,
+        valid: Option<&[bool]>,
+    ) -> Result<(Var, Var)> {
         let xs = tape.shape(x).to_vec();
         if xs.len() != 3 || xs[2] != self.input {
             return Err(Error::shape("Rnn::forward_seq (input vs [T, B, in])", &xs, &[0, 0, self.input]));
@@ -293,7 +315,9 @@ impl<T: Real> Rnn<T> {
         }
         let (n, s) = (self.hidden, self.state_size());
         let g = self.kind.gates() * n;
-        for (buf, len) in [(&mut scratch.gi, rows * g), (&mut scratch.gh, rows * g), (&mut scratch.h, rows * n), (&mut scratch.out, rows * n)] {
+        for (buf, len) in
+            [(&mut scratch.gi, rows * g), (&mut scratch.gh, rows * g), (&mut scratch.h, rows * n), (&mut scratch.out, rows * n)]
+        {
             if buf.len() < len {
                 buf.resize(len, T::ZERO);
             }
@@ -365,7 +389,9 @@ impl<T: Real> Module<T> for Rnn<T> {
     }
     fn visit_mut(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param<T>)) {
         for (k, l) in self.layers.iter_mut().enumerate() {
-            for (name, p) in [("weight_ih", &mut l.weight_ih), ("weight_hh", &mut l.weight_hh), ("bias_ih", &mut l.bias_ih), ("bias_hh", &mut l.bias_hh)] {
+            for (name, p) in
+                [("weight_ih", &mut l.weight_ih), ("weight_hh", &mut l.weight_hh), ("bias_ih", &mut l.bias_ih), ("bias_hh", &mut l.bias_hh)]
+            {
                 f(&super::join(prefix, &format!("{name}_l{k}")), p);
             }
         }

@@ -218,16 +218,14 @@ fn gemv<T: Real>(k: usize, n: usize, alpha: T, x: &[T], b: &[T], tb: bool, beta:
     super::real::simd(
         #[inline(always)]
         || {
-            {
-                for v in y[..n].iter_mut() {
-                    *v = if beta == T::ZERO { T::ZERO } else { *v * beta };
-                }
-                for i in 0..k {
-                    let s = alpha * x[i];
-                    let row = &b[i * n..(i + 1) * n];
-                    for (yv, &bv) in y[..n].iter_mut().zip(row) {
-                        *yv += s * bv;
-                    }
+            for v in y[..n].iter_mut() {
+                *v = if beta == T::ZERO { T::ZERO } else { *v * beta };
+            }
+            for i in 0..k {
+                let s = alpha * x[i];
+                let row = &b[i * n..(i + 1) * n];
+                for (yv, &bv) in y[..n].iter_mut().zip(row) {
+                    *yv += s * bv;
                 }
             }
         },

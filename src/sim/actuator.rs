@@ -59,18 +59,10 @@ mod tests {
 
     #[test]
     fn pd_saturates_and_signs() {
-        let pd = Pd {
-            kp: vec![25.0; 2],
-            kd: vec![0.5; 2],
-            tau_max: vec![23.7, 45.4],
-        };
+        let pd = Pd { kp: vec![25.0; 2], kd: vec![0.5; 2], tau_max: vec![23.7, 45.4] };
         let mut tau = [0.0; 2];
         pd.torques(&[1.0, -5.0], &[0.0, 0.0], &[2.0, 0.0], &mut tau);
-        assert!(
-            (tau[0] - 23.7).abs() < 1e-6,
-            "25·1 − 0.5·2 = 24 saturates at 23.7, got {}",
-            tau[0]
-        );
+        assert!((tau[0] - 23.7).abs() < 1e-6, "25·1 − 0.5·2 = 24 saturates at 23.7, got {}", tau[0]);
         assert!((tau[1] + 45.4).abs() < 1e-6);
         pd.torques(&[0.1, 0.0], &[0.0, 0.0], &[0.0, 1.0], &mut tau);
         assert!((tau[0] - 2.5).abs() < 1e-6 && (tau[1] + 0.5).abs() < 1e-6);

@@ -126,8 +126,16 @@ impl Hit {
 
 enum Geometry<'a> {
     /// Points `x` with `normal·x ≤ offset` are inside.
-    HalfSpace { normal: Vector, offset: f32 },
-    Shape { shape: &'a dyn Shape, pose: Pose, center: Vector, radius: f32 },
+    HalfSpace {
+        normal: Vector,
+        offset: f32,
+    },
+    Shape {
+        shape: &'a dyn Shape,
+        pose: Pose,
+        center: Vector,
+        radius: f32,
+    },
 }
 
 struct Object<'a> {

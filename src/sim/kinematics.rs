@@ -22,17 +22,11 @@ pub struct Frame {
 
 impl Frame {
     /// The identity transform.
-    pub const IDENTITY: Frame = Frame {
-        rot: DQuat::IDENTITY,
-        pos: DVec3::ZERO,
-    };
+    pub const IDENTITY: Frame = Frame { rot: DQuat::IDENTITY, pos: DVec3::ZERO };
 
     /// `self ∘ other` (apply `other` first).
     pub fn mul(&self, other: &Frame) -> Frame {
-        Frame {
-            rot: self.rot * other.rot,
-            pos: self.pos + self.rot * other.pos,
-        }
+        Frame { rot: self.rot * other.rot, pos: self.pos + self.rot * other.pos }
     }
 
     /// Maps a point of the child frame into the parent frame.
@@ -44,10 +38,7 @@ impl Frame {
     pub fn from_urdf(o: &urdf_rs::Pose) -> Frame {
         let [r, p, y] = o.rpy.0;
         let rot = DQuat::from_rotation_z(y) * DQuat::from_rotation_y(p) * DQuat::from_rotation_x(r);
-        Frame {
-            rot,
-            pos: DVec3::from_array(o.xyz.0),
-        }
+        Frame { rot, pos: DVec3::from_array(o.xyz.0) }
     }
 }
 
@@ -105,11 +96,7 @@ impl KinematicTree {
     /// duplicate names, a joint whose parent or child link does not exist, a link with two
     /// parents, several roots, cycles, floating/planar/spherical joints, zero axes.
     pub fn from_urdf(robot: &urdf_rs::Robot, path: &Path) -> Result<Self> {
-        let err = |location: String, msg: String| Error::Format {
-            path: path.to_path_buf(),
-            location,
-            msg,
-        };
+        let err = |location: String, msg: String| Error::Format { path: path.to_path_buf(), location, msg };
         let links: Vec<String> = robot.links.iter().map(|l| l.name.clone()).collect();
         if links.is_empty() {
             return Err(err("robot".into(), "the URDF has no <link>".into()));
@@ -127,23 +114,11 @@ impl KinematicTree {
             if robot.joints[..ji].iter().any(|o| o.name == j.name) {
                 return Err(err(loc, "duplicate joint name".into()));
             }
-            let parent = index(&j.parent.link).ok_or_else(|| {
-                err(
-                    loc.clone(),
-                    format!("parent link `{}` does not exist", j.parent.link),
-                )
-            })?;
-            let child = index(&j.child.link).ok_or_else(|| {
-                err(
-                    loc.clone(),
-                    format!("child link `{}` does not exist", j.child.link),
-                )
-            })?;
+            let parent =
+                index(&j.parent.link).ok_or_else(|| err(loc.clone(), format!("parent link `{}` does not exist", j.parent.link)))?;
+            let child = index(&j.child.link).ok_or_else(|| err(loc.clone(), format!("child link `{}` does not exist", j.child.link)))?;
             if parent_joint[child].is_some() {
-                return Err(err(
-                    loc,
-                    format!("link `{}` has two parent joints", j.child.link),
-                ));
+                return Err(err(loc, format!("link `{}` has two parent joints", j.child.link)));
             }
             parent_joint[child] = Some(ji);
             let kind = match &j.joint_type {
@@ -164,10 +139,7 @@ impl KinematicTree {
             let limits = match kind {
                 JointKind::Revolute | JointKind::Prismatic => {
                     if !(j.limit.lower <= j.limit.upper) {
-                        return Err(err(
-                            loc,
-                            format!("limit lower {} > upper {}", j.limit.lower, j.limit.upper),
-                        ));
+                        return Err(err(loc, format!("limit lower {} > upper {}", j.limit.lower, j.limit.upper)));
                     }
                     [j.limit.lower, j.limit.upper]
                 }
@@ -189,15 +161,10 @@ impl KinematicTree {
                 velocity: j.limit.velocity,
             });
         }
-        let roots: Vec<usize> = (0..links.len())
-            .filter(|&l| parent_joint[l].is_none())
-            .collect();
+        let roots: Vec<usize> = (0..links.len()).filter(|&l| parent_joint[l].is_none()).collect();
         if roots.len() != 1 {
             let names: Vec<&str> = roots.iter().map(|&r| links[r].as_str()).collect();
-            return Err(err(
-                "robot".into(),
-                format!("expected one root link, found {names:?}"),
-            ));
+            return Err(err("robot".into(), format!("expected one root link, found {names:?}")));
         }
         // Breadth-first from the root; links never reached sit on a cycle.
         let mut order = vec![roots[0]];
@@ -214,12 +181,7 @@ impl KinematicTree {
         if order.len() != links.len() {
             return Err(err("robot".into(), "the joint graph has a cycle".into()));
         }
-        Ok(KinematicTree {
-            links,
-            joints,
-            parent_joint,
-            order,
-        })
+        Ok(KinematicTree { links, joints, parent_joint, order })
     }
 
     /// Index of the link called `name`.
@@ -237,14 +199,8 @@ impl KinematicTree {
     pub fn joint_transform(&self, j: usize, q: f64) -> Frame {
         let jt = &self.joints[j];
         let motion = match jt.kind {
-            JointKind::Revolute | JointKind::Continuous => Frame {
-                rot: DQuat::from_axis_angle(jt.axis, q),
-                pos: DVec3::ZERO,
-            },
-            JointKind::Prismatic => Frame {
-                rot: DQuat::IDENTITY,
-                pos: jt.axis * q,
-            },
+            JointKind::Revolute | JointKind::Continuous => Frame { rot: DQuat::from_axis_angle(jt.axis, q), pos: DVec3::ZERO },
+            JointKind::Prismatic => Frame { rot: DQuat::IDENTITY, pos: jt.axis * q },
             JointKind::Fixed => Frame::IDENTITY,
         };
         jt.origin.mul(&motion)
@@ -297,35 +253,21 @@ pub struct LegGeometry {
 impl LegGeometry {
     /// Reads the leg whose joints are `joints = [hip, thigh, calf]` (tree indices) and whose foot
     /// frame is link `foot`. Errors if the chain does not have the assumed structure.
-    pub fn from_tree(
-        tree: &KinematicTree,
-        joints: [usize; 3],
-        foot: usize,
-        path: &Path,
-    ) -> Result<Self> {
+    pub fn from_tree(tree: &KinematicTree, joints: [usize; 3], foot: usize, path: &Path) -> Result<Self> {
         let unsupported = |msg: String| Error::Format {
             path: path.to_path_buf(),
             location: format!("joint `{}`", tree.joints[joints[0]].name),
             msg: format!("analytic leg IK needs a hip(x)–thigh(y)–calf(y) chain: {msg}"),
         };
         let chain = tree.chain(foot);
-        let moving: Vec<usize> = chain
-            .iter()
-            .copied()
-            .filter(|&j| tree.joints[j].kind != JointKind::Fixed)
-            .collect();
+        let moving: Vec<usize> = chain.iter().copied().filter(|&j| tree.joints[j].kind != JointKind::Fixed).collect();
         if moving.len() < 3 || moving[moving.len() - 3..] != joints {
-            return Err(unsupported(
-                "the foot is not carried by these three joints".into(),
-            ));
+            return Err(unsupported("the foot is not carried by these three joints".into()));
         }
         let axes = [DVec3::X, DVec3::Y, DVec3::Y];
         for (k, &j) in joints.iter().enumerate() {
             if (tree.joints[j].axis - axes[k]).length() > 1e-9 {
-                return Err(unsupported(format!(
-                    "`{}` axis is {:?}",
-                    tree.joints[j].name, tree.joints[j].axis
-                )));
+                return Err(unsupported(format!("`{}` axis is {:?}", tree.joints[j].name, tree.joints[j].axis)));
             }
         }
         // Fixed frames after the calf joint fold into the foot point; before the hip into `hip`.
@@ -340,11 +282,7 @@ impl LegGeometry {
             hip_frame = hip_frame.mul(&tree.joint_transform(j, 0.0));
         }
         hip_frame = hip_frame.mul(&tree.joints[joints[0]].origin);
-        for (f, what) in [
-            (&hip_frame, "hip"),
-            (&tree.joints[joints[1]].origin, "thigh"),
-            (&tree.joints[joints[2]].origin, "calf"),
-        ] {
+        for (f, what) in [(&hip_frame, "hip"), (&tree.joints[joints[1]].origin, "thigh"), (&tree.joints[joints[2]].origin, "calf")] {
             if f.rot.angle_between(DQuat::IDENTITY) > 1e-9 {
                 return Err(unsupported(format!("the {what} joint origin is rotated")));
             }
@@ -371,13 +309,7 @@ impl LegGeometry {
     /// `leg`) when the target is out of reach or no solution fits the limits.
     pub fn ik(&self, target: DVec3, leg: &str) -> Result<[f64; 3]> {
         let fail = |msg: String| {
-            Error::invalid(
-                "leg IK",
-                format!(
-                    "leg {leg}: foot target ({:.4}, {:.4}, {:.4}) m: {msg}",
-                    target.x, target.y, target.z
-                ),
-            )
+            Error::invalid("leg IK", format!("leg {leg}: foot target ({:.4}, {:.4}, {:.4}) m: {msg}", target.x, target.y, target.z))
         };
         if !target.is_finite() {
             return Err(fail("target is not finite".into()));
@@ -387,10 +319,7 @@ impl LegGeometry {
         let d = self.thigh.y + self.knee.y + self.foot.y;
         let r2 = p.y * p.y + p.z * p.z - d * d;
         if r2 < 0.0 {
-            return Err(fail(format!(
-                "closer than {:.4} m to the abduction axis",
-                d.abs()
-            )));
+            return Err(fail(format!("closer than {:.4} m to the abduction axis", d.abs())));
         }
         let (k, f) = ((self.knee.z, self.knee.x), (self.foot.z, self.foot.x));
         let (lk, lf) = (k.0.hypot(k.1), f.0.hypot(f.1));
@@ -418,14 +347,8 @@ impl LegGeometry {
                 let rf = rot2(f, q2);
                 let w = (k.0 + rf.0, k.1 + rf.1);
                 let q1 = v.1.atan2(v.0) - w.1.atan2(w.0);
-                let q = [
-                    fit(wrap(q0), self.limits[0]),
-                    fit(wrap(q1), self.limits[1]),
-                    fit(q2, self.limits[2]),
-                ];
-                if (0..3)
-                    .all(|i| q[i] >= self.limits[i][0] - 1e-9 && q[i] <= self.limits[i][1] + 1e-9)
-                {
+                let q = [fit(wrap(q0), self.limits[0]), fit(wrap(q1), self.limits[1]), fit(q2, self.limits[2])];
+                if (0..3).all(|i| q[i] >= self.limits[i][0] - 1e-9 && q[i] <= self.limits[i][1] + 1e-9) {
                     best = Some(q);
                     break 'search;
                 }

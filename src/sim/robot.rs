@@ -47,11 +47,7 @@ impl Default for RobotConfig {
             }
             let left = leg.ends_with('L');
             let front = leg.starts_with('F');
-            pose.extend([
-                if left { 0.1 } else { -0.1 },
-                if front { 0.8 } else { 1.0 },
-                -1.5,
-            ]);
+            pose.extend([if left { 0.1 } else { -0.1 }, if front { 0.8 } else { 1.0 }, -1.5]);
         }
         RobotConfig {
             urdf: PathBuf::from("assets/robots/go2/go2.urdf"),
@@ -112,11 +108,7 @@ pub fn resolve_path(path: &Path) -> PathBuf {
         return path.to_path_buf();
     }
     let alt = Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
-    if alt.exists() {
-        alt
-    } else {
-        path.to_path_buf()
-    }
+    if alt.exists() { alt } else { path.to_path_buf() }
 }
 
 impl Robot {
@@ -132,31 +124,21 @@ impl Robot {
     /// duplicate links and joints, unsupported geometry (meshes) or joint types, a configured
     /// joint or foot that the URDF lacks, gain vectors of the wrong length.
     pub fn from_urdf_str(text: &str, path: &Path, cfg: &RobotConfig) -> Result<Robot> {
-        let fmt = |location: String, msg: String| Error::Format {
-            path: path.to_path_buf(),
-            location,
-            msg,
-        };
-        let urdf = urdf_rs::read_from_string(text)
-            .map_err(|e| fmt("XML".into(), format!("not a valid URDF: {e}")))?;
+        let fmt = |location: String, msg: String| Error::Format { path: path.to_path_buf(), location, msg };
+        let urdf = urdf_rs::read_from_string(text).map_err(|e| fmt("XML".into(), format!("not a valid URDF: {e}")))?;
         for link in &urdf.links {
             for (k, c) in link.collision.iter().enumerate() {
                 if let urdf_rs::Geometry::Mesh { filename, .. } = &c.geometry {
                     return Err(fmt(
                         format!("link `{}`, collision {k}", link.name),
-                        format!(
-                            "mesh geometry `{filename}` is not supported; use box, cylinder, capsule or sphere"
-                        ),
+                        format!("mesh geometry `{filename}` is not supported; use box, cylinder, capsule or sphere"),
                     ));
                 }
             }
             let i = &link.inertial;
             let m = i.mass.value;
             if !(m.is_finite() && m >= 0.0) {
-                return Err(fmt(
-                    format!("link `{}`, inertial", link.name),
-                    format!("invalid mass {m}"),
-                ));
+                return Err(fmt(format!("link `{}`, inertial", link.name), format!("invalid mass {m}")));
             }
         }
         let tree = KinematicTree::from_urdf(&urdf, path)?;
@@ -166,10 +148,7 @@ impl Robot {
                 1 => Ok(vec![v[0]; n]),
                 l if l == n => Ok(v.to_vec()),
                 0 if field == "torque_limits" => Ok(Vec::new()),
-                l => Err(Error::Config {
-                    field: format!("robot.{field}"),
-                    msg: format!("{l} values for {n} joints"),
-                }),
+                l => Err(Error::Config { field: format!("robot.{field}"), msg: format!("{l} values for {n} joints") }),
             }
         };
         let kp = per_joint(&cfg.kp, "kp")?;
@@ -183,29 +162,14 @@ impl Robot {
         }
         let mut joints = Vec::with_capacity(n);
         for (k, name) in cfg.joints.iter().enumerate() {
-            let ti = tree.joint(name).ok_or_else(|| {
-                fmt(
-                    format!("joint `{name}`"),
-                    "no such joint in the URDF".into(),
-                )
-            })?;
+            let ti = tree.joint(name).ok_or_else(|| fmt(format!("joint `{name}`"), "no such joint in the URDF".into()))?;
             let tj = &tree.joints[ti];
             if !matches!(tj.kind, JointKind::Revolute | JointKind::Continuous) {
-                return Err(fmt(
-                    format!("joint `{name}`"),
-                    format!("actuated joints must be revolute, found {:?}", tj.kind),
-                ));
+                return Err(fmt(format!("joint `{name}`"), format!("actuated joints must be revolute, found {:?}", tj.kind)));
             }
-            let torque_limit = if tl.is_empty() {
-                tj.effort as f32
-            } else {
-                tl[k]
-            };
+            let torque_limit = if tl.is_empty() { tj.effort as f32 } else { tl[k] };
             if !(torque_limit > 0.0) {
-                return Err(fmt(
-                    format!("joint `{name}`"),
-                    format!("torque limit {torque_limit} must be > 0 (set limit effort)"),
-                ));
+                return Err(fmt(format!("joint `{name}`"), format!("torque limit {torque_limit} must be > 0 (set limit effort)")));
             }
             joints.push(JointInfo {
                 name: name.clone(),
@@ -220,21 +184,12 @@ impl Robot {
         }
         let mut feet = Vec::new();
         for f in &cfg.feet {
-            feet.push(tree.link(f).ok_or_else(|| {
-                fmt(
-                    format!("link `{f}`"),
-                    "foot link not found in the URDF".into(),
-                )
-            })?);
+            feet.push(tree.link(f).ok_or_else(|| fmt(format!("link `{f}`"), "foot link not found in the URDF".into()))?);
         }
         let legs = if n == 3 * feet.len() && !feet.is_empty() {
             let mut legs = Vec::new();
             for (l, &foot) in feet.iter().enumerate() {
-                let js = [
-                    joints[3 * l].tree_index,
-                    joints[3 * l + 1].tree_index,
-                    joints[3 * l + 2].tree_index,
-                ];
+                let js = [joints[3 * l].tree_index, joints[3 * l + 1].tree_index, joints[3 * l + 2].tree_index];
                 match LegGeometry::from_tree(&tree, js, foot, path) {
                     Ok(g) => legs.push(g),
                     Err(_) => return Ok(Robot::finish(path, urdf, tree, joints, feet, None)),
@@ -256,15 +211,7 @@ impl Robot {
         legs: Option<Vec<LegGeometry>>,
     ) -> Robot {
         let total_mass = urdf.links.iter().map(|l| l.inertial.mass.value).sum();
-        Robot {
-            path: path.to_path_buf(),
-            urdf,
-            tree,
-            joints,
-            feet,
-            legs,
-            total_mass,
-        }
+        Robot { path: path.to_path_buf(), urdf, tree, joints, feet, legs, total_mass }
     }
 
     /// Number of actuated joints.
@@ -295,10 +242,7 @@ impl Robot {
     /// from the URDF joint tree. Shape: one `[x, y, z]` per foot.
     pub fn feet_positions(&self, q: &[f32]) -> Vec<[f32; 3]> {
         let frames = self.link_frames(q);
-        self.feet
-            .iter()
-            .map(|&f| frames[f].pos.as_vec3().to_array())
-            .collect()
+        self.feet.iter().map(|&f| frames[f].pos.as_vec3().to_array()).collect()
     }
 
     /// Joint angles `[hip, thigh, calf]` (rad) that put foot `leg` at `target` (base frame, m).
@@ -306,19 +250,11 @@ impl Robot {
     /// is out of reach, or when no solution fits the joint limits.
     pub fn leg_ik(&self, leg: usize, target: [f32; 3]) -> Result<[f32; 3]> {
         let legs = self.legs.as_ref().ok_or_else(|| {
-            Error::Unsupported(format!(
-                "{}: leg IK needs three joints per foot (hip x, thigh y, calf y)",
-                self.path.display()
-            ))
+            Error::Unsupported(format!("{}: leg IK needs three joints per foot (hip x, thigh y, calf y)", self.path.display()))
         })?;
-        let g = legs
-            .get(leg)
-            .ok_or_else(|| Error::invalid("leg IK", format!("leg {leg} of {}", legs.len())))?;
+        let g = legs.get(leg).ok_or_else(|| Error::invalid("leg IK", format!("leg {leg} of {}", legs.len())))?;
         let name = self.tree.links[self.feet[leg]].clone();
-        let q = g.ik(
-            DVec3::new(target[0] as f64, target[1] as f64, target[2] as f64),
-            &name,
-        )?;
+        let q = g.ik(DVec3::new(target[0] as f64, target[1] as f64, target[2] as f64), &name)?;
         Ok([q[0] as f32, q[1] as f32, q[2] as f32])
     }
 

@@ -52,12 +52,7 @@ impl QuadrupedSim {
     pub fn base_state(&self) -> BaseState {
         let b = &self.state.bodies[self.base];
         let pos = b.translation();
-        BaseState {
-            position: pos,
-            orientation: *b.rotation(),
-            lin_vel: b.velocity_at_point(pos),
-            ang_vel: b.angvel(),
-        }
+        BaseState { position: pos, orientation: *b.rotation(), lin_vel: b.velocity_at_point(pos), ang_vel: b.angvel() }
     }
 
     /// Base linear velocity in the base frame, m/s.
@@ -114,9 +109,7 @@ impl QuadrupedSim {
 
     /// Whether any base (trunk) collider touches anything: a termination contact.
     pub fn base_contact(&self) -> bool {
-        self.base_colliders
-            .iter()
-            .any(|&c| self.collider_force(c) > self.cfg.contact_threshold)
+        self.base_colliders.iter().any(|&c| self.collider_force(c) > self.cfg.contact_threshold)
     }
 
     /// Whether any non-foot collider of a link other than the base touches the ground (thighs,
@@ -134,8 +127,7 @@ impl QuadrupedSim {
     /// Foot positions in the world frame, m: centres of the foot spheres as simulated (the Go2
     /// sphere sits 2 mm behind the URDF foot frame).
     pub fn feet_pos_world(&self) -> [Vector; NUM_FEET] {
-        self.foot_colliders
-            .map(|c| self.state.colliders[c].position().translation)
+        self.foot_colliders.map(|c| self.state.colliders[c].position().translation)
     }
 
     /// Foot positions in the base frame, m (forward kinematics of the measured joint angles).

@@ -33,7 +33,9 @@ impl Terrain {
     pub fn colliders(&self) -> Vec<ColliderBuilder> {
         match self {
             // a half-space: contacts against it are analytic (no polygonal feature maps)
-            Terrain::Flat { z } => vec![ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vector::Z)).translation(Vector::new(0.0, 0.0, *z))],
+            Terrain::Flat { z } => {
+                vec![ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vector::Z)).translation(Vector::new(0.0, 0.0, *z))]
+            }
         }
     }
 }

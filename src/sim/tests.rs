@@ -45,20 +45,14 @@ fn stand_test_holds_default_pose_30s() {
             }
         }
     }
-    println!(
-        "stand: z(2 s) {z2:.4} m, max |Δz| {:.2} mm, min up_z {min_up:.5}, joint creep {creep:.4} rad",
-        dz * 1e3
-    );
+    println!("stand: z(2 s) {z2:.4} m, max |Δz| {:.2} mm, min up_z {min_up:.5}, joint creep {creep:.4} rad", dz * 1e3);
     assert!(dz < 0.02, "height drift {dz} m");
     assert!(min_up > 0.95, "tilted/flipped: up_z {min_up}");
     assert!(creep < 0.05, "joint creep {creep} rad");
     assert!(z2 > 0.2, "collapsed: z {z2}");
     let weight = sim.total_mass() * 9.81;
     let f: f32 = sim.foot_forces().iter().sum();
-    assert!(
-        (f - weight).abs() < 0.05 * weight,
-        "foot forces {f} N vs weight {weight} N"
-    );
+    assert!((f - weight).abs() < 0.05 * weight, "foot forces {f} N vs weight {weight} N");
     assert_eq!(sim.foot_contacts(), [true; 4]);
     assert!(!sim.base_contact() && !sim.leg_contact());
 }
@@ -68,12 +62,7 @@ fn fk_matches_hand_computation() {
     let robot = go2();
     // All-zero pose: legs straight down; foot = hip + thigh offset + 2 × 0.213 down.
     let feet = robot.feet_positions(&[0.0; 12]);
-    let expect = [
-        [0.1934, -0.142, -0.426],
-        [0.1934, 0.142, -0.426],
-        [-0.1934, -0.142, -0.426],
-        [-0.1934, 0.142, -0.426],
-    ];
+    let expect = [[0.1934, -0.142, -0.426], [0.1934, 0.142, -0.426], [-0.1934, -0.142, -0.426], [-0.1934, 0.142, -0.426]];
     for (f, e) in feet.iter().zip(expect) {
         for k in 0..3 {
             assert!((f[k] - e[k]).abs() < 1e-5, "zero pose: {f:?} vs {e:?}");
@@ -88,18 +77,10 @@ fn fk_matches_hand_computation() {
     let feet = robot.feet_positions(&q);
     let fr = [0.177821, -0.172602, -0.300222];
     for k in 0..3 {
-        assert!(
-            (feet[0][k] - fr[k]).abs() < 1e-5,
-            "FR default: {:?} vs {fr:?}",
-            feet[0]
-        );
+        assert!((feet[0][k] - fr[k]).abs() < 1e-5, "FR default: {:?} vs {fr:?}", feet[0]);
     }
     // FL mirrors FR in y.
-    assert!(
-        (feet[1][0] - fr[0]).abs() < 1e-5
-            && (feet[1][1] + fr[1]).abs() < 1e-5
-            && (feet[1][2] - fr[2]).abs() < 1e-5
-    );
+    assert!((feet[1][0] - fr[0]).abs() < 1e-5 && (feet[1][1] + fr[1]).abs() < 1e-5 && (feet[1][2] - fr[2]).abs() < 1e-5);
     // Rear legs (thigh 1.0): x mirrored around the rear hip.
     assert!(feet[2][0] < -0.19 && feet[2][2] > -0.32);
 }
@@ -115,20 +96,12 @@ fn ik_round_trip_over_workspace_grid() {
             for dy in [-0.05f32, 0.0, 0.05] {
                 for dz in [-0.03f32, -0.015, 0.0, 0.04, 0.08] {
                     let target = [p0[0] + dx, p0[1] + dy, p0[2] + dz];
-                    let q = robot
-                        .leg_ik(leg, target)
-                        .unwrap_or_else(|e| panic!("leg {leg} {target:?}: {e}"));
+                    let q = robot.leg_ik(leg, target).unwrap_or_else(|e| panic!("leg {leg} {target:?}: {e}"));
                     let mut full = robot.default_pose();
                     full[3 * leg..3 * leg + 3].copy_from_slice(&q);
                     let p = robot.feet_positions(&full)[leg];
-                    let err = ((p[0] - target[0]).powi(2)
-                        + (p[1] - target[1]).powi(2)
-                        + (p[2] - target[2]).powi(2))
-                    .sqrt();
-                    assert!(
-                        err < 1e-3,
-                        "leg {leg}: FK(IK({target:?})) = {p:?}, error {err}"
-                    );
+                    let err = ((p[0] - target[0]).powi(2) + (p[1] - target[1]).powi(2) + (p[2] - target[2]).powi(2)).sqrt();
+                    assert!(err < 1e-3, "leg {leg}: FK(IK({target:?})) = {p:?}, error {err}");
                     n += 1;
                 }
             }
@@ -152,36 +125,21 @@ fn ik_round_trip_over_workspace_grid() {
                     let q = robot.leg_ik(leg, target).unwrap_or_else(|e| panic!("{e}"));
                     full[3 * leg..3 * leg + 3].copy_from_slice(&q);
                     let p = robot.feet_positions(&full)[leg];
-                    let err = ((p[0] - target[0]).powi(2)
-                        + (p[1] - target[1]).powi(2)
-                        + (p[2] - target[2]).powi(2))
-                    .sqrt();
-                    assert!(
-                        err < 1e-3,
-                        "leg {leg} q ({hip}, {thigh}, {calf}): error {err} m"
-                    );
+                    let err = ((p[0] - target[0]).powi(2) + (p[1] - target[1]).powi(2) + (p[2] - target[2]).powi(2)).sqrt();
+                    assert!(err < 1e-3, "leg {leg} q ({hip}, {thigh}, {calf}): error {err} m");
                     for k in 0..3 {
                         let lim = robot.joints[3 * leg + k].limits;
-                        assert!(
-                            q[k] >= lim[0] - 1e-5 && q[k] <= lim[1] + 1e-5,
-                            "IK left the limits: {q:?}"
-                        );
+                        assert!(q[k] >= lim[0] - 1e-5 && q[k] <= lim[1] + 1e-5, "IK left the limits: {q:?}");
                     }
                 }
             }
         }
     }
     // Reachable by length but past the knee limit (calf ≤ −0.838 rad): refused, not bent backwards.
-    let e = robot
-        .leg_ik(0, [0.0778, -0.2226, -0.3502])
-        .unwrap_err()
-        .to_string();
+    let e = robot.leg_ik(0, [0.0778, -0.2226, -0.3502]).unwrap_err().to_string();
     assert!(e.contains("joint limits"), "{e}");
     // Out of reach: a clear error naming the leg.
-    let e = robot
-        .leg_ik(0, [0.19, -0.14, -0.6])
-        .unwrap_err()
-        .to_string();
+    let e = robot.leg_ik(0, [0.19, -0.14, -0.6]).unwrap_err().to_string();
     assert!(e.contains("FR_foot") && e.contains("outside"), "{e}");
 }
 
@@ -202,28 +160,17 @@ fn applied_torques_respect_limits_under_random_targets() {
         assert_eq!(sim.substep_torques().len(), 4);
         for tau in sim.substep_torques() {
             for i in 0..NUM_JOINTS {
-                assert!(
-                    tau[i].abs() <= limits[i] + 1e-4,
-                    "joint {i}: {} > {}",
-                    tau[i],
-                    limits[i]
-                );
+                assert!(tau[i].abs() <= limits[i] + 1e-4, "joint {i}: {} > {}", tau[i], limits[i]);
                 saturated += (tau[i].abs() > limits[i] - 1e-3) as usize;
             }
         }
     }
-    assert!(
-        saturated > 0,
-        "random ±1.5 rad targets should saturate some motor"
-    );
+    assert!(saturated > 0, "random ±1.5 rad targets should saturate some motor");
 }
 
 #[test]
 fn base_velocity_equals_finite_difference_of_position() {
-    let cfg = SimConfig {
-        decimation: 1,
-        ..SimConfig::default()
-    };
+    let cfg = SimConfig { decimation: 1, ..SimConfig::default() };
     let mut sim = standing_sim(cfg);
     let q0 = sim.default_pose();
     for _ in 0..50 {
@@ -242,10 +189,7 @@ fn base_velocity_equals_finite_difference_of_position() {
         let fd = inv * ((s.position - s0.position) / 0.005);
         let mid = inv * ((s.lin_vel + s0.lin_vel) * 0.5);
         let tol = 0.5 * (s.lin_vel - s0.lin_vel).length() + 0.01;
-        assert!(
-            (fd - mid).length() < tol,
-            "step {k}: finite difference {fd:?} vs sensor {mid:?}"
-        );
+        assert!((fd - mid).length() < tol, "step {k}: finite difference {fd:?} vs sensor {mid:?}");
         assert!((sim.base_lin_vel() - inv * s.lin_vel).length() < 1e-6);
         checked += (s.lin_vel.length() > 0.05) as usize;
     }
@@ -257,10 +201,7 @@ fn blow_up_is_reported_and_reset_recovers() {
     let mut sim = standing_sim(SimConfig::default());
     let q0 = sim.default_pose();
     let z = sim.standing_height(&q0);
-    for (lin, what) in [
-        (Vec3::new(f32::NAN, 0.0, 0.0), "NaN"),
-        (Vec3::new(5000.0, 0.0, 0.0), "huge"),
-    ] {
+    for (lin, what) in [(Vec3::new(f32::NAN, 0.0, 0.0), "NaN"), (Vec3::new(5000.0, 0.0, 0.0), "huge")] {
         sim.step(&q0);
         sim.base_body_mut().set_linvel(lin, true);
         let st = sim.step(&q0).clone();
@@ -282,13 +223,8 @@ fn reset_restores_exactly() {
     let q0 = sim.default_pose();
     let z = sim.standing_height(&q0);
     let mut rng = ChaCha8Rng::seed_from_u64(9);
-    let targets: Vec<[f32; 12]> = (0..60)
-        .map(|_| q0.map(|q| q + rng.random_range(-0.3f32..0.3)))
-        .collect();
-    let start = BaseState {
-        lin_vel: Vec3::new(0.3, 0.0, 0.0),
-        ..BaseState::at(Vec3::new(0.1, 0.0, z + 0.02))
-    };
+    let targets: Vec<[f32; 12]> = (0..60).map(|_| q0.map(|q| q + rng.random_range(-0.3f32..0.3))).collect();
+    let start = BaseState { lin_vel: Vec3::new(0.3, 0.0, 0.0), ..BaseState::at(Vec3::new(0.1, 0.0, z + 0.02)) };
     let mut qd = [0.0; 12];
     qd[1] = 1.0;
     let run = |sim: &mut QuadrupedSim| {
@@ -313,10 +249,7 @@ fn reset_restores_exactly() {
     // The reset state is the requested one.
     sim.reset(start, &q0, &qd);
     let s = sim.base_state();
-    assert!(
-        (s.position - start.position).length() < 1e-6
-            && (s.lin_vel - start.lin_vel).length() < 1e-5
-    );
+    assert!((s.position - start.position).length() < 1e-6 && (s.lin_vel - start.lin_vel).length() < 1e-5);
 }
 
 #[test]
@@ -331,16 +264,9 @@ fn domain_randomisation_hooks() {
         assert_eq!(sim.step(&q0), &SimStatus::Ok);
     }
     let m = sim.total_mass();
-    assert!(
-        (m - (sim.robot().total_mass as f32 + 1.0)).abs() < 1e-3,
-        "mass {m}"
-    );
+    assert!((m - (sim.robot().total_mass as f32 + 1.0)).abs() < 1e-3, "mass {m}");
     let f: f32 = sim.foot_forces().iter().sum();
-    assert!(
-        (f - m * 9.81).abs() < 0.08 * m * 9.81,
-        "forces {f} vs weight {}",
-        m * 9.81
-    );
+    assert!((f - m * 9.81).abs() < 0.08 * m * 9.81, "forces {f} vs weight {}", m * 9.81);
     let g = sim.projected_gravity();
     assert!((g.z + 1.0).abs() < 0.01);
     let scan = sim.height_scan(3, 2, 0.1);
@@ -349,36 +275,23 @@ fn domain_randomisation_hooks() {
 
 #[test]
 fn noise_is_seeded_and_bounded() {
-    let cfg = SimConfig {
-        noise: SensorNoise {
-            joint_pos: 0.01,
-            ang_vel: 0.2,
-            ..SensorNoise::default()
-        },
-        ..SimConfig::default()
-    };
+    let cfg = SimConfig { noise: SensorNoise { joint_pos: 0.01, ang_vel: 0.2, ..SensorNoise::default() }, ..SimConfig::default() };
     let mut a = standing_sim(cfg.clone());
     let mut b = standing_sim(cfg);
     let (ra, rb) = (a.read_sensors(), b.read_sensors());
     assert_eq!(ra, rb);
     let exact = *a.joint_pos();
-    assert!(
-        ra.joint_pos
-            .iter()
-            .zip(exact)
-            .all(|(n, q)| (n - q).abs() <= 0.01)
-    );
+    assert!(ra.joint_pos.iter().zip(exact).all(|(n, q)| (n - q).abs() <= 0.01));
     assert!(ra.joint_pos != exact);
 }
 
 fn bad(urdf: &str) -> String {
     let cfg = RobotConfig::default();
-    Robot::from_urdf_str(urdf, Path::new("robots/bad.urdf"), &cfg)
-        .expect_err("must fail")
-        .to_string()
+    Robot::from_urdf_str(urdf, Path::new("robots/bad.urdf"), &cfg).expect_err("must fail").to_string()
 }
 
-const LINK: &str = r#"<link name="base"><inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>"#;
+const LINK: &str =
+    r#"<link name="base"><inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>"#;
 
 #[test]
 fn malformed_urdf_errors_name_file_and_problem() {
@@ -387,24 +300,14 @@ fn malformed_urdf_errors_name_file_and_problem() {
     let e = bad(&format!(
         r#"<robot name="r">{LINK}<joint name="j" type="revolute"><parent link="base"/><child link="ghost"/><axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>"#
     ));
-    assert!(
-        e.contains("bad.urdf") && e.contains("joint `j`") && e.contains("child link `ghost`"),
-        "{e}"
-    );
+    assert!(e.contains("bad.urdf") && e.contains("joint `j`") && e.contains("child link `ghost`"), "{e}");
     let e = bad(&format!(
         r#"<robot name="r">{LINK}<link name="a"/><joint name="j" type="revolute"><parent link="nolink"/><child link="a"/><axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>"#
     ));
-    assert!(
-        e.contains("bad.urdf") && e.contains("parent link `nolink`"),
-        "{e}"
-    );
-    let e = bad(
-        r#"<robot name="r"><link name="base"><collision><geometry><mesh filename="trunk.stl"/></geometry></collision></link></robot>"#,
-    );
-    assert!(
-        e.contains("bad.urdf") && e.contains("link `base`") && e.contains("mesh"),
-        "{e}"
-    );
+    assert!(e.contains("bad.urdf") && e.contains("parent link `nolink`"), "{e}");
+    let e =
+        bad(r#"<robot name="r"><link name="base"><collision><geometry><mesh filename="trunk.stl"/></geometry></collision></link></robot>"#);
+    assert!(e.contains("bad.urdf") && e.contains("link `base`") && e.contains("mesh"), "{e}");
     // A well-formed URDF that lacks a configured joint.
     let e = bad(&format!(r#"<robot name="r">{LINK}</robot>"#));
     assert!(e.contains("bad.urdf") && e.contains("FR_hip_joint"), "{e}");
@@ -412,26 +315,16 @@ fn malformed_urdf_errors_name_file_and_problem() {
     let e = bad(&format!(
         r#"<robot name="r">{LINK}<link name="a"/><joint name="f" type="floating"><parent link="base"/><child link="a"/></joint></robot>"#
     ));
-    assert!(
-        e.contains("joint `f`") && e.contains("unsupported joint type"),
-        "{e}"
-    );
+    assert!(e.contains("joint `f`") && e.contains("unsupported joint type"), "{e}");
     // A missing file is an Io error naming the path.
-    let cfg = RobotConfig {
-        urdf: "no/such/robot.urdf".into(),
-        ..RobotConfig::default()
-    };
+    let cfg = RobotConfig { urdf: "no/such/robot.urdf".into(), ..RobotConfig::default() };
     let e = Robot::load(&cfg).unwrap_err().to_string();
     assert!(e.contains("no/such/robot.urdf"), "{e}");
 }
 
 #[test]
 fn multibody_model_builds_and_stands() {
-    let cfg = SimConfig {
-        joint_model: JointModel::Multibody,
-        solver_iterations: 1,
-        ..SimConfig::default()
-    };
+    let cfg = SimConfig { joint_model: JointModel::Multibody, solver_iterations: 1, ..SimConfig::default() };
     let mut sim = standing_sim(cfg);
     let q0 = sim.default_pose();
     for _ in 0..50 {

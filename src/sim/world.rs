@@ -28,12 +28,7 @@ pub struct BaseState {
 impl BaseState {
     /// At rest at `position` with identity orientation.
     pub fn at(position: Vector) -> Self {
-        BaseState {
-            position,
-            orientation: Rotation::IDENTITY,
-            lin_vel: Vector::ZERO,
-            ang_vel: Vector::ZERO,
-        }
+        BaseState { position, orientation: Rotation::IDENTITY, lin_vel: Vector::ZERO, ang_vel: Vector::ZERO }
     }
 }
 
@@ -119,10 +114,7 @@ impl QuadrupedSim {
             });
         }
         if !(cfg.dt > 0.0) || cfg.decimation == 0 || cfg.solver_iterations == 0 {
-            return Err(Error::Config {
-                field: "sim".into(),
-                msg: "dt, decimation and solver_iterations must be > 0".into(),
-            });
+            return Err(Error::Config { field: "sim".into(), msg: "dt, decimation and solver_iterations must be > 0".into() });
         }
         let mut state = PhysState {
             islands: IslandManager::new(),
@@ -135,71 +127,35 @@ impl QuadrupedSim {
             soft_bodies: SoftBodySet::new(),
             ccd: CCDSolver::new(),
         };
-        let robot_filter = if cfg.self_collision {
-            GROUND_GROUP | ROBOT_GROUP
-        } else {
-            GROUND_GROUP
-        };
+        let robot_filter = if cfg.self_collision { GROUND_GROUP | ROBOT_GROUP } else { GROUND_GROUP };
         let mut ground = Vec::new();
         for c in cfg.terrain.colliders() {
-            let c = c
-                .friction(cfg.friction)
-                .collision_groups(InteractionGroups::new(
-                    GROUND_GROUP,
-                    ROBOT_GROUP,
-                    InteractionTestMode::And,
-                ));
+            let c = c.friction(cfg.friction).collision_groups(InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And));
             ground.push(state.colliders.insert(c));
         }
         let options = UrdfLoaderOptions {
             rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
-            collider_blueprint: ColliderBuilder::default()
-                .density(0.0)
-                .friction(cfg.friction)
-                .collision_groups(InteractionGroups::new(
-                    ROBOT_GROUP,
-                    robot_filter,
-                    InteractionTestMode::And,
-                )),
+            collider_blueprint: ColliderBuilder::default().density(0.0).friction(cfg.friction).collision_groups(InteractionGroups::new(
+                ROBOT_GROUP,
+                robot_filter,
+                InteractionTestMode::And,
+            )),
             ..Default::default()
         };
-        let mesh_dir = robot
-            .path
-            .parent()
-            .map(|p| p.to_path_buf())
-            .unwrap_or_default();
+        let mesh_dir = robot.path.parent().map(|p| p.to_path_buf()).unwrap_or_default();
         let urdf_robot = UrdfRobot::from_robot(&robot.urdf, options, &mesh_dir);
         let link_index: Vec<usize> = urdf_robot.links.iter().map(|l| l.urdf_link_index).collect();
-        let joint_index: Vec<usize> = urdf_robot
-            .joints
-            .iter()
-            .map(|j| j.urdf_joint_index)
-            .collect();
+        let joint_index: Vec<usize> = urdf_robot.joints.iter().map(|j| j.urdf_joint_index).collect();
         let joint_data: Vec<GenericJoint> = urdf_robot.joints.iter().map(|j| j.joint).collect();
         let (links, rjoints): (
             Vec<(RigidBodyHandle, Vec<ColliderHandle>)>,
-            Vec<(
-                Option<ImpulseJointHandle>,
-                Option<MultibodyJointHandle>,
-                RigidBodyHandle,
-                RigidBodyHandle,
-            )>,
+            Vec<(Option<ImpulseJointHandle>, Option<MultibodyJointHandle>, RigidBodyHandle, RigidBodyHandle)>,
         ) = match cfg.joint_model {
             JointModel::Impulse => {
-                let h = urdf_robot.insert_using_impulse_joints(
-                    &mut state.bodies,
-                    &mut state.colliders,
-                    &mut state.impulse_joints,
-                );
+                let h = urdf_robot.insert_using_impulse_joints(&mut state.bodies, &mut state.colliders, &mut state.impulse_joints);
                 (
-                    h.links
-                        .iter()
-                        .map(|l| (l.body, l.colliders.iter().map(|c| c.handle).collect()))
-                        .collect(),
-                    h.joints
-                        .iter()
-                        .map(|j| (Some(j.joint), None, j.link1, j.link2))
-                        .collect(),
+                    h.links.iter().map(|l| (l.body, l.colliders.iter().map(|c| c.handle).collect())).collect(),
+                    h.joints.iter().map(|j| (Some(j.joint), None, j.link1, j.link2)).collect(),
                 )
             }
             JointModel::Multibody => {
@@ -210,14 +166,8 @@ impl QuadrupedSim {
                     UrdfMultibodyOptions::DISABLE_SELF_CONTACTS,
                 );
                 (
-                    h.links
-                        .iter()
-                        .map(|l| (l.body, l.colliders.iter().map(|c| c.handle).collect()))
-                        .collect(),
-                    h.joints
-                        .iter()
-                        .map(|j| (None, j.joint, j.link1, j.link2))
-                        .collect(),
+                    h.links.iter().map(|l| (l.body, l.colliders.iter().map(|c| c.handle).collect())).collect(),
+                    h.joints.iter().map(|j| (None, j.joint, j.link1, j.link2)).collect(),
                 )
             }
         };
@@ -226,19 +176,13 @@ impl QuadrupedSim {
             link_bodies[li] = Some(links[k].0);
         }
         let root = robot.tree.order[0];
-        let base = link_bodies[root]
-            .ok_or_else(|| Error::invalid("QuadrupedSim::new", "the root link has no body"))?;
+        let base = link_bodies[root].ok_or_else(|| Error::invalid("QuadrupedSim::new", "the root link has no body"))?;
         let mut joints = Vec::with_capacity(NUM_JOINTS);
         for info in &robot.joints {
             let k = joint_index
                 .iter()
                 .position(|&j| j == info.tree_index)
-                .ok_or_else(|| {
-                    Error::invalid(
-                        "QuadrupedSim::new",
-                        format!("joint `{}` was dropped by the URDF loader", info.name),
-                    )
-                })?;
+                .ok_or_else(|| Error::invalid("QuadrupedSim::new", format!("joint `{}` was dropped by the URDF loader", info.name)))?;
             let (imp, mb, parent, child) = rjoints[k];
             joints.push(SimJoint {
                 parent,
@@ -258,16 +202,12 @@ impl QuadrupedSim {
                 link = robot.tree.joints[robot.tree.parent_joint[link].unwrap_or(0)].parent;
             }
             let body = link_bodies[link].unwrap_or(base);
-            let foot_in_body =
-                (frames0[link].rot.inverse() * (frames0[foot].pos - frames0[link].pos)).as_vec3();
+            let foot_in_body = (frames0[link].rot.inverse() * (frames0[foot].pos - frames0[link].pos)).as_vec3();
             let mut best: Option<(f32, ColliderHandle)> = None;
             for &ch in state.bodies[body].colliders() {
                 let c = &state.colliders[ch];
                 if c.shape().as_ball().is_some() {
-                    let local = c
-                        .position_wrt_parent()
-                        .map(|p| p.translation)
-                        .unwrap_or(Vector::ZERO);
+                    let local = c.position_wrt_parent().map(|p| p.translation).unwrap_or(Vector::ZERO);
                     let d = (local - foot_in_body).length();
                     if best.is_none_or(|(bd, _)| d < bd) {
                         best = Some((d, ch));
@@ -277,10 +217,7 @@ impl QuadrupedSim {
             foot_colliders[l] = best.map(|b| b.1).ok_or_else(|| Error::Format {
                 path: robot.path.clone(),
                 location: format!("link `{}`", robot.tree.links[link]),
-                msg: format!(
-                    "foot `{}` needs a sphere collision on this link",
-                    robot.tree.links[foot]
-                ),
+                msg: format!("foot `{}` needs a sphere collision on this link", robot.tree.links[foot]),
             })?;
         }
         let base_colliders = state.bodies[base].colliders().to_vec();
@@ -288,9 +225,7 @@ impl QuadrupedSim {
         // Multibody per-DoF extras: armature, passive damping.
         if cfg.joint_model == JointModel::Multibody {
             let link = state.multibody_joints.rigid_body_link(base).copied();
-            if let Some(mb) =
-                link.and_then(|l| state.multibody_joints.get_multibody_mut(l.multibody))
-            {
+            if let Some(mb) = link.and_then(|l| state.multibody_joints.get_multibody_mut(l.multibody)) {
                 for j in &joints {
                     if let Some(l) = state_mb_link(mb, j.child) {
                         let dof = mb.link(l).map(|x| x.assembly_id()).unwrap_or(0);
@@ -312,11 +247,7 @@ impl QuadrupedSim {
         params.warmstart_joints = cfg.warmstart_joints;
         params.contact_recycling = cfg.contact_recycling;
         // The URDF inertial of the base, as the loader attached it (colliders have density 0).
-        let base_mprops = match state.bodies[base]
-            .mass_properties()
-            .additional_local_mprops
-            .as_deref()
-        {
+        let base_mprops = match state.bodies[base].mass_properties().additional_local_mprops.as_deref() {
             Some(RigidBodyAdditionalMassProps::MassProps(mp)) => *mp,
             _ => state.bodies[base].mass_properties().local_mprops,
         };
@@ -359,11 +290,7 @@ impl QuadrupedSim {
         sim.pristine = sim.state.clone();
         let q0 = sim.default_pose();
         let z = sim.standing_height(&q0);
-        sim.reset(
-            BaseState::at(Vector::new(0.0, 0.0, z)),
-            &q0,
-            &[0.0; NUM_JOINTS],
-        );
+        sim.reset(BaseState::at(Vector::new(0.0, 0.0, z)), &q0, &[0.0; NUM_JOINTS]);
         Ok(sim)
     }
 
@@ -397,16 +324,8 @@ impl QuadrupedSim {
     /// with its lowest foot sphere.
     pub fn standing_height(&self, q: &[f32]) -> f32 {
         let feet = self.robot.feet_positions(q);
-        let r = self
-            .foot_colliders
-            .iter()
-            .map(|&c| {
-                self.state.colliders[c]
-                    .shape()
-                    .as_ball()
-                    .map_or(0.0, |b| b.radius)
-            })
-            .fold(0.0, f32::max);
+        let r =
+            self.foot_colliders.iter().map(|&c| self.state.colliders[c].shape().as_ball().map_or(0.0, |b| b.radius)).fold(0.0, f32::max);
         let lowest = feet.iter().map(|f| f[2]).fold(f32::INFINITY, f32::min);
         self.cfg.terrain.height(0.0, 0.0) - lowest + r
     }
@@ -467,12 +386,7 @@ impl QuadrupedSim {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
 
-    fn set_state_impulse(
-        &mut self,
-        base: &BaseState,
-        q: &[f32; NUM_JOINTS],
-        qd: &[f32; NUM_JOINTS],
-    ) {
+    fn set_state_impulse(&mut self, base: &BaseState, q: &[f32; NUM_JOINTS], qd: &[f32; NUM_JOINTS]) {
         let tree = &self.robot.tree;
         let frames = self.robot.link_frames(q);
         let qd_full = self.robot.tree_positions(qd);
@@ -497,40 +411,23 @@ impl QuadrupedSim {
         for (l, body) in self.link_bodies.iter().enumerate() {
             let Some(h) = *body else { continue };
             let rb = &mut self.state.bodies[h];
-            let pose =
-                Pose::from_parts(o[l].as_vec3(), (brot * frames[l].rot).as_quat().normalize());
+            let pose = Pose::from_parts(o[l].as_vec3(), (brot * frames[l].rot).as_quat().normalize());
             rb.set_position(pose, true);
-            let com = pose
-                .transform_point(rb.mass_properties().local_mprops.local_com)
-                .as_dvec3();
+            let com = pose.transform_point(rb.mass_properties().local_mprops.local_com).as_dvec3();
             rb.set_linvel((v[l] + w[l].cross(com - o[l])).as_vec3(), true);
             rb.set_angvel(w[l].as_vec3(), true);
         }
     }
 
-    fn set_state_multibody(
-        &mut self,
-        base: &BaseState,
-        q: &[f32; NUM_JOINTS],
-        qd: &[f32; NUM_JOINTS],
-    ) {
-        let Some(link) = self
-            .state
-            .multibody_joints
-            .rigid_body_link(self.base)
-            .copied()
-        else {
+    fn set_state_multibody(&mut self, base: &BaseState, q: &[f32; NUM_JOINTS], qd: &[f32; NUM_JOINTS]) {
+        let Some(link) = self.state.multibody_joints.rigid_body_link(self.base).copied() else {
             return;
         };
         {
             let rb = &mut self.state.bodies[self.base];
             rb.set_position(Pose::from_parts(base.position, base.orientation), true);
         }
-        let Some(mb) = self
-            .state
-            .multibody_joints
-            .get_multibody_mut(link.multibody)
-        else {
+        let Some(mb) = self.state.multibody_joints.get_multibody_mut(link.multibody) else {
             return;
         };
         let mut disp = vec![0.0; mb.ndofs()];
@@ -564,9 +461,7 @@ impl QuadrupedSim {
             if let Some(h) = j.multibody {
                 if let Some((mb, l)) = self.state.multibody_joints.get_mut(h) {
                     if let Some(link) = mb.link_mut(l) {
-                        link.joint
-                            .data
-                            .set_motor_position(JointAxis::AngX, t, kp, kd);
+                        link.joint.data.set_motor_position(JointAxis::AngX, t, kp, kd);
                     }
                 }
             }
@@ -616,8 +511,7 @@ impl QuadrupedSim {
                     self.state.bodies[h].reset_torques(false);
                 }
                 for (i, j) in self.joints.iter().enumerate() {
-                    let axis =
-                        self.state.bodies[j.parent].rotation() * (j.frame1.rotation * Vector::X);
+                    let axis = self.state.bodies[j.parent].rotation() * (j.frame1.rotation * Vector::X);
                     self.state.bodies[j.child].add_torque(axis * tau[i], false);
                     self.state.bodies[j.parent].add_torque(-axis * tau[i], false);
                 }
@@ -636,12 +530,7 @@ impl QuadrupedSim {
     /// Policy step from a normalised action: `q* = q0 + action_scale·a`.
     pub fn step_action(&mut self, action: &[f32; NUM_JOINTS]) -> &SimStatus {
         let mut t = [0.0; NUM_JOINTS];
-        super::actuator::action_to_targets(
-            &self.robot.default_pose(),
-            action,
-            self.cfg.action_scale,
-            &mut t,
-        );
+        super::actuator::action_to_targets(&self.robot.default_pose(), action, self.cfg.action_scale, &mut t);
         self.step(&t)
     }
 
@@ -672,11 +561,7 @@ impl QuadrupedSim {
         for &h in &self.bodies {
             let b = &self.state.bodies[h];
             let p = b.translation();
-            if !(p.is_finite()
-                && b.linvel().is_finite()
-                && b.angvel().is_finite()
-                && b.rotation().is_finite())
-            {
+            if !(p.is_finite() && b.linvel().is_finite() && b.angvel().is_finite() && b.rotation().is_finite()) {
                 return Some(FailReason::NonFinite);
             }
             let speed = b.linvel().length();
@@ -707,12 +592,8 @@ impl QuadrupedSim {
     pub fn joint_error(&self) -> f32 {
         let mut e: f32 = 0.0;
         for j in &self.joints {
-            let a1 = self.state.bodies[j.parent]
-                .position()
-                .transform_point(j.frame1.translation);
-            let a2 = self.state.bodies[j.child]
-                .position()
-                .transform_point(j.frame2.translation);
+            let a1 = self.state.bodies[j.parent].position().transform_point(j.frame1.translation);
+            let a2 = self.state.bodies[j.child].position().transform_point(j.frame2.translation);
             e = e.max((a1 - a2).length());
         }
         e
@@ -814,7 +695,5 @@ impl QuadrupedSim {
 }
 
 fn state_mb_link(mb: &Multibody, body: RigidBodyHandle) -> Option<usize> {
-    mb.links()
-        .find(|l| l.rigid_body_handle() == body)
-        .map(|l| l.link_id())
+    mb.links().find(|l| l.rigid_body_handle() == body).map(|l| l.link_id())
 }

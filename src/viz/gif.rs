@@ -169,7 +169,15 @@ pub struct RolloutVideo {
 
 impl Default for RolloutVideo {
     fn default() -> Self {
-        RolloutVideo { seconds: 10.0, fps: 25.0, seed: 0, command: Some([0.5, 0.0, 0.0]), dither: false, render: RenderConfig::default(), still: None }
+        RolloutVideo {
+            seconds: 10.0,
+            fps: 25.0,
+            seed: 0,
+            command: Some([0.5, 0.0, 0.0]),
+            dither: false,
+            render: RenderConfig::default(),
+            still: None,
+        }
     }
 }
 
@@ -225,7 +233,12 @@ pub fn record_rollout(
                 command: Some(cmd),
                 caption: Some(format!(
                     "t {:.2}s cmd {:.2} {:.2} {:.2} v {:.2} {:.2}",
-                    i as f32 * policy_dt, cmd[0], cmd[1], cmd[2], v.x, v.y
+                    i as f32 * policy_dt,
+                    cmd[0],
+                    cmd[1],
+                    cmd[2],
+                    v.x,
+                    v.y
                 )),
             };
             let frame = renderer.render(env.sim(), &overlay);
@@ -240,7 +253,11 @@ pub fn record_rollout(
         policy(&obs, &mut act)?;
         let st = env.step_into(&act, &mut obs, &mut terms);
         if st.terminated || st.truncated {
-            if st.terminated { terminations += 1 } else { truncations += 1 }
+            if st.terminated {
+                terminations += 1
+            } else {
+                truncations += 1
+            }
             env.reset_into(Some(derive_seed(video.seed, (terminations + truncations) as u64)), &mut obs);
             renderer.reset_view();
         }

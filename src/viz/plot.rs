@@ -28,7 +28,10 @@ impl Metrics {
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
         let err = |line: usize, msg: String| Error::Format { path: path.to_path_buf(), location: format!("line {line}"), msg };
         let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
-        let (n0, header) = lines.by_ref().find(|(_, l)| !l.trim().is_empty()).ok_or_else(|| err(1, "empty file: a header line naming the columns is missing".into()))?;
+        let (n0, header) = lines
+            .by_ref()
+            .find(|(_, l)| !l.trim().is_empty())
+            .ok_or_else(|| err(1, "empty file: a header line naming the columns is missing".into()))?;
         let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
         if let Some(c) = columns.iter().find(|c| c.is_empty() || c.parse::<f64>().is_ok()) {
             return Err(err(n0, format!("the first line must name the columns (a header), found `{c}`")));
@@ -45,7 +48,11 @@ impl Metrics {
             let mut row = Vec::with_capacity(cells.len());
             for (j, c) in cells.iter().enumerate() {
                 let c = c.trim();
-                let v = if c.is_empty() { f64::NAN } else { c.parse::<f64>().map_err(|_| err(n, format!("column `{}`: `{c}` is not a number", columns[j])))? };
+                let v = if c.is_empty() {
+                    f64::NAN
+                } else {
+                    c.parse::<f64>().map_err(|_| err(n, format!("column `{}`: `{c}` is not a number", columns[j])))?
+                };
                 row.push(v);
             }
             rows.push(row);
@@ -105,7 +112,15 @@ fn nice_step(span: f64, n: f64) -> f64 {
     let raw = (span / n).max(1e-300);
     let p = 10f64.powf(raw.log10().floor());
     let m = raw / p;
-    p * if m < 1.5 { 1.0 } else if m < 3.5 { 2.0 } else if m < 7.5 { 5.0 } else { 10.0 }
+    p * if m < 1.5 {
+        1.0
+    } else if m < 3.5 {
+        2.0
+    } else if m < 7.5 {
+        5.0
+    } else {
+        10.0
+    }
 }
 
 /// A tick label: plain decimals with as many places as `step` needs, or `1.5e4` notation for
@@ -132,7 +147,8 @@ pub fn draw_chart(im: &mut Image, x0: i64, y0: i64, w: i64, h: i64, chart: &Char
     if right - left < 10 || bottom - top < 10 {
         return;
     }
-    let finite: Vec<(f64, f64)> = chart.series.iter().flat_map(|s| s.points.iter().copied()).filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
+    let finite: Vec<(f64, f64)> =
+        chart.series.iter().flat_map(|s| s.points.iter().copied()).filter(|(x, y)| x.is_finite() && y.is_finite()).collect();
     if finite.is_empty() {
         im.text(left + 8, (top + bottom) / 2, "no data", 1, AXIS);
         im.line(left as f32, bottom as f32, right as f32, bottom as f32, 1.0, AXIS);

@@ -87,7 +87,8 @@ fn rollout_gif_has_one_frame_per_second_step() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-const METRICS: &str = "iteration,steps,steps_per_s,mean_return,mean_episode_length,approx_kl,kl,mean_std,learning_rate,Episode/track,Episode/torque
+const METRICS: &str =
+    "iteration,steps,steps_per_s,mean_return,mean_episode_length,approx_kl,kl,mean_std,learning_rate,Episode/track,Episode/torque
 1,100,900,NaN,NaN,0.01,0.012,1.0,0.001,NaN,NaN
 2,200,950,-3.5,40,0.02,0.018,0.95,0.0005,0.1,-0.01
 3,300,1000,-1.0,80,0.005,0.006,0.9,0.0001,0.3,-0.02

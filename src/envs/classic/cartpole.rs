@@ -97,10 +97,7 @@ impl Env for CartPole {
         let x = (Self::X_THRESHOLD * 2.0) as f32;
         let th = (Self::THETA_THRESHOLD * 2.0) as f32;
         let inf = f32::INFINITY;
-        Space::Box {
-            low: vec![-x, -inf, -th, -inf],
-            high: vec![x, inf, th, inf],
-        }
+        Space::Box { low: vec![-x, -inf, -th, -inf], high: vec![x, inf, th, inf] }
     }
 
     fn action_space(&self) -> Space {
@@ -129,19 +126,14 @@ impl Env for CartPole {
 
     fn step_into(&mut self, action: &[f32], obs: &mut [f32], terms: &mut [f32]) -> Step {
         // Action 1 pushes right; anything else (0, or an invalid value) pushes left.
-        let force = if action.first() == Some(&1.0) {
-            Self::FORCE_MAG
-        } else {
-            -Self::FORCE_MAG
-        };
+        let force = if action.first() == Some(&1.0) { Self::FORCE_MAG } else { -Self::FORCE_MAG };
         let [mut x, mut x_dot, mut theta, mut theta_dot] = self.state;
         let total_mass = Self::MASS_POLE + Self::MASS_CART;
         let polemass_length = Self::MASS_POLE * Self::LENGTH;
         let (sin, cos) = theta.sin_cos();
 
         let temp = (force + polemass_length * theta_dot * theta_dot * sin) / total_mass;
-        let theta_acc = (Self::GRAVITY * sin - cos * temp)
-            / (Self::LENGTH * (4.0 / 3.0 - Self::MASS_POLE * cos * cos / total_mass));
+        let theta_acc = (Self::GRAVITY * sin - cos * temp) / (Self::LENGTH * (4.0 / 3.0 - Self::MASS_POLE * cos * cos / total_mass));
         let x_acc = temp - polemass_length * theta_acc * cos / total_mass;
 
         // Explicit Euler: positions advance with the old velocities.
@@ -155,21 +147,13 @@ impl Env for CartPole {
         // Written as gymnasium writes it (a NaN state does not terminate here; a VecEnv
         // catches it as a failure).
         #[allow(clippy::manual_range_contains)]
-        let terminated = x < -Self::X_THRESHOLD
-            || x > Self::X_THRESHOLD
-            || theta < -Self::THETA_THRESHOLD
-            || theta > Self::THETA_THRESHOLD;
+        let terminated = x < -Self::X_THRESHOLD || x > Self::X_THRESHOLD || theta < -Self::THETA_THRESHOLD || theta > Self::THETA_THRESHOLD;
         let reward = if self.done { 0.0 } else { 1.0 };
         self.done |= terminated;
 
         self.write_obs(obs);
         terms[0] = reward;
-        Step {
-            reward,
-            terminated,
-            truncated: self.max_steps.is_some_and(|n| self.steps >= n),
-            failed: false,
-        }
+        Step { reward, terminated, truncated: self.max_steps.is_some_and(|n| self.steps >= n), failed: false }
     }
 }
 
@@ -199,12 +183,7 @@ mod tests {
         let temp = (10.0 + 0.05 * 0.0016 * s) / 1.1;
         let th_acc = (9.8 * s - c * temp) / (0.5 * (4.0 / 3.0 - 0.1 * c * c / 1.1));
         let x_acc = temp - 0.05 * th_acc * c / 1.1;
-        let want = [
-            0.01 + 0.02 * -0.02,
-            -0.02 + 0.02 * x_acc,
-            0.03 + 0.02 * 0.04,
-            0.04 + 0.02 * th_acc,
-        ];
+        let want = [0.01 + 0.02 * -0.02, -0.02 + 0.02 * x_acc, 0.03 + 0.02 * 0.04, 0.04 + 0.02 * th_acc];
         assert_eq!(env.state(), want);
         assert_eq!(r.obs, want.map(|v| v as f32).to_vec());
         assert_eq!((r.reward, r.terminated, r.truncated), (1.0, false, false));
@@ -234,11 +213,7 @@ mod tests {
         let mut env = CartPole::new();
         let mut obs = env.reset(Some(5));
         for t in 1..=500 {
-            let a = if obs[2] + 0.5 * obs[3] > 0.0 {
-                1.0
-            } else {
-                0.0
-            };
+            let a = if obs[2] + 0.5 * obs[3] > 0.0 { 1.0 } else { 0.0 };
             let r = env.step(&[a]);
             obs = r.obs;
             assert!(!r.terminated, "fell at step {t}");

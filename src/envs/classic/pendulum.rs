@@ -98,10 +98,7 @@ fn angle_normalize(x: f64) -> f64 {
 impl Env for Pendulum {
     fn observation_space(&self) -> Space {
         let v = Self::MAX_SPEED as f32;
-        Space::Box {
-            low: vec![-1.0, -1.0, -v],
-            high: vec![1.0, 1.0, v],
-        }
+        Space::Box { low: vec![-1.0, -1.0, -v], high: vec![1.0, 1.0, v] }
     }
 
     fn action_space(&self) -> Space {
@@ -142,8 +139,7 @@ impl Env for Pendulum {
         let reward = -(c_angle + c_vel + c_torque);
 
         let (g, m, l, dt) = (self.g, Self::M, Self::L, Self::DT);
-        let new_thdot = (thdot + (3.0 * g / (2.0 * l) * th.sin() + 3.0 / (m * l * l) * u) * dt)
-            .clamp(-Self::MAX_SPEED, Self::MAX_SPEED);
+        let new_thdot = (thdot + (3.0 * g / (2.0 * l) * th.sin() + 3.0 / (m * l * l) * u) * dt).clamp(-Self::MAX_SPEED, Self::MAX_SPEED);
         self.theta = th + new_thdot * dt;
         self.theta_dot = new_thdot;
         self.steps += 1;
@@ -152,12 +148,7 @@ impl Env for Pendulum {
         terms[0] = -c_angle as f32;
         terms[1] = -c_vel as f32;
         terms[2] = -c_torque as f32;
-        Step {
-            reward: reward as f32,
-            terminated: false,
-            truncated: self.max_steps.is_some_and(|n| self.steps >= n),
-            failed: false,
-        }
+        Step { reward: reward as f32, terminated: false, truncated: self.max_steps.is_some_and(|n| self.steps >= n), failed: false }
     }
 }
 
@@ -206,12 +197,7 @@ mod tests {
         // The applied torque is 2, and θ̇ hits the 8 rad/s cap.
         assert_eq!(env.state().1, 8.0);
         let cost = (std::f64::consts::FRAC_PI_2).powi(2) + 0.1 * 7.9 * 7.9 + 0.001 * 4.0;
-        assert!(
-            (r.reward as f64 + cost).abs() < 1e-5,
-            "{} vs {}",
-            r.reward,
-            -cost
-        );
+        assert!((r.reward as f64 + cost).abs() < 1e-5, "{} vs {}", r.reward, -cost);
     }
 
     #[test]

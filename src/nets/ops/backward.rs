@@ -93,11 +93,19 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
             let (br, bc) = (bv.shape()[0], bv.shape()[1]);
             let (gr, gc) = (g.rows(), g.cols());
             if need(*a) {
-                let d = if *ta { mm(bv.data(), br, bc, *tb, g.data(), gr, gc, true) } else { mm(g.data(), gr, gc, false, bv.data(), br, bc, !tb) };
+                let d = if *ta {
+                    mm(bv.data(), br, bc, *tb, g.data(), gr, gc, true)
+                } else {
+                    mm(g.data(), gr, gc, false, bv.data(), br, bc, !tb)
+                };
                 accumulate(grads, *a, Tensor::from_parts(av.shape().to_vec(), d));
             }
             if need(*b) {
-                let d = if *tb { mm(g.data(), gr, gc, true, av.data(), ar, ac, *ta) } else { mm(av.data(), ar, ac, !ta, g.data(), gr, gc, false) };
+                let d = if *tb {
+                    mm(g.data(), gr, gc, true, av.data(), ar, ac, *ta)
+                } else {
+                    mm(av.data(), ar, ac, !ta, g.data(), gr, gc, false)
+                };
                 accumulate(grads, *b, Tensor::from_parts(bv.shape().to_vec(), d));
             }
         }
@@ -138,7 +146,11 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
                     let (sa, sb) = (broadcast_to(av, g.shape())?, broadcast_to(bv, g.shape())?);
                     let first = |x: T, y: T| if *kind == BinaryKind::Min { x <= y } else { x >= y };
                     let pick = |to_a: bool| {
-                        let d = g.data().iter().zip(sa.data().iter().zip(sb.data())).map(|(&gv, (&x, &y))| if first(x, y) == to_a { gv } else { T::ZERO });
+                        let d = g
+                            .data()
+                            .iter()
+                            .zip(sa.data().iter().zip(sb.data()))
+                            .map(|(&gv, (&x, &y))| if first(x, y) == to_a { gv } else { T::ZERO });
                         Tensor::from_parts(g.shape().to_vec(), d.collect())
                     };
                     (Some(pick(true)), Some(pick(false)))
@@ -398,7 +410,8 @@ pub(crate) fn symbolic<T: Real>(tape: &mut Tape<T>, out: Var, g: Var, reach: &[b
                     let os = shape_of(tape, out);
                     let sa = broadcast_to(tape.value(a), &os)?;
                     let sb = broadcast_to(tape.value(b), &os)?;
-                    let m: Vec<bool> = sa.data().iter().zip(sb.data()).map(|(&x, &y)| if kind == BinaryKind::Min { x <= y } else { x >= y }).collect();
+                    let m: Vec<bool> =
+                        sa.data().iter().zip(sb.data()).map(|(&x, &y)| if kind == BinaryKind::Min { x <= y } else { x >= y }).collect();
                     let z = tape.constant(Tensor::zeros(&os));
                     (tape.select(&m, g, z)?, tape.select(&m, z, g)?)
                 }

@@ -32,7 +32,10 @@ impl ConvGeom {
         let (sh, sw) = stride;
         let (ph, pw) = pad;
         if sh == 0 || sw == 0 || x[2] + 2 * ph < wt[2] || x[3] + 2 * pw < wt[3] {
-            return Err(Error::invalid("conv2d", format!("kernel {:?} with stride {stride:?}, padding {pad:?} does not fit input {x:?}", &wt[2..])));
+            return Err(Error::invalid(
+                "conv2d",
+                format!("kernel {:?} with stride {stride:?}, padding {pad:?} does not fit input {x:?}", &wt[2..]),
+            ));
         }
         let oh = (x[2] + 2 * ph - wt[2]) / sh + 1;
         let ow = (x[3] + 2 * pw - wt[3]) / sw + 1;

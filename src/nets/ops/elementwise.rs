@@ -81,29 +81,101 @@ macro_rules! with_kind {
         use $crate::nets::ops::elementwise::UnaryKind as U;
         use $crate::nets::ops::elementwise::code_consts as c;
         match $kind {
-            U::Neg => { const $K: u8 = c::NEG; let $p = T::ZERO; $body }
-            U::Exp => { const $K: u8 = c::EXP; let $p = T::ZERO; $body }
-            U::Log => { const $K: u8 = c::LOG; let $p = T::ZERO; $body }
-            U::Sqrt => { const $K: u8 = c::SQRT; let $p = T::ZERO; $body }
-            U::Abs => { const $K: u8 = c::ABS; let $p = T::ZERO; $body }
-            U::Square => { const $K: u8 = c::SQUARE; let $p = T::ZERO; $body }
-            U::Recip => { const $K: u8 = c::RECIP; let $p = T::ZERO; $body }
-            U::Tanh => { const $K: u8 = c::TANH; let $p = T::ZERO; $body }
-            U::Sigmoid => { const $K: u8 = c::SIGMOID; let $p = T::ZERO; $body }
-            U::Relu => { const $K: u8 = c::RELU; let $p = T::ZERO; $body }
-            U::Elu(a) => { const $K: u8 = c::ELU; let $p = a; $body }
-            U::LeakyRelu(a) => { const $K: u8 = c::LEAKY; let $p = a; $body }
-            U::Softplus => { const $K: u8 = c::SOFTPLUS; let $p = T::ZERO; $body }
-            U::Mish => { const $K: u8 = c::MISH; let $p = T::ZERO; $body }
-            U::Pow(a) => { const $K: u8 = c::POW; let $p = a; $body }
-            U::AddScalar(a) => { const $K: u8 = c::ADDS; let $p = a; $body }
-            U::MulScalar(a) => { const $K: u8 = c::MULS; let $p = a; $body }
-            U::Huber(a) => { const $K: u8 = c::HUBER; let $p = a; $body }
+            U::Neg => {
+                const $K: u8 = c::NEG;
+                let $p = T::ZERO;
+                $body
+            }
+            U::Exp => {
+                const $K: u8 = c::EXP;
+                let $p = T::ZERO;
+                $body
+            }
+            U::Log => {
+                const $K: u8 = c::LOG;
+                let $p = T::ZERO;
+                $body
+            }
+            U::Sqrt => {
+                const $K: u8 = c::SQRT;
+                let $p = T::ZERO;
+                $body
+            }
+            U::Abs => {
+                const $K: u8 = c::ABS;
+                let $p = T::ZERO;
+                $body
+            }
+            U::Square => {
+                const $K: u8 = c::SQUARE;
+                let $p = T::ZERO;
+                $body
+            }
+            U::Recip => {
+                const $K: u8 = c::RECIP;
+                let $p = T::ZERO;
+                $body
+            }
+            U::Tanh => {
+                const $K: u8 = c::TANH;
+                let $p = T::ZERO;
+                $body
+            }
+            U::Sigmoid => {
+                const $K: u8 = c::SIGMOID;
+                let $p = T::ZERO;
+                $body
+            }
+            U::Relu => {
+                const $K: u8 = c::RELU;
+                let $p = T::ZERO;
+                $body
+            }
+            U::Elu(a) => {
+                const $K: u8 = c::ELU;
+                let $p = a;
+                $body
+            }
+            U::LeakyRelu(a) => {
+                const $K: u8 = c::LEAKY;
+                let $p = a;
+                $body
+            }
+            U::Softplus => {
+                const $K: u8 = c::SOFTPLUS;
+                let $p = T::ZERO;
+                $body
+            }
+            U::Mish => {
+                const $K: u8 = c::MISH;
+                let $p = T::ZERO;
+                $body
+            }
+            U::Pow(a) => {
+                const $K: u8 = c::POW;
+                let $p = a;
+                $body
+            }
+            U::AddScalar(a) => {
+                const $K: u8 = c::ADDS;
+                let $p = a;
+                $body
+            }
+            U::MulScalar(a) => {
+                const $K: u8 = c::MULS;
+                let $p = a;
+                $body
+            }
+            U::Huber(a) => {
+                const $K: u8 = c::HUBER;
+                let $p = a;
+                $body
+            }
         }
     }};
 }
-pub(crate) use with_kind;
 pub(crate) use code as code_consts;
+pub(crate) use with_kind;
 
 /// `y = f(x)` for kind code `K` with parameter `p` (α, slope, exponent, scalar, δ).
 #[inline(always)]
@@ -127,7 +199,11 @@ pub(crate) fn f_k<T: Real, const K: u8>(p: T, x: T) -> T {
             if x > T::ZERO { x } else { e }
         }
         LEAKY => {
-            if x > T::ZERO { x } else { p * x }
+            if x > T::ZERO {
+                x
+            } else {
+                p * x
+            }
         }
         SOFTPLUS => softplus(x),
         MISH => x * softplus(x).tanh(),
@@ -165,13 +241,25 @@ pub(crate) fn df_k<T: Real, const K: u8>(p: T, x: T, y: T) -> T {
         TANH => T::ONE - y * y,
         SIGMOID => y * (T::ONE - y),
         RELU => {
-            if x > T::ZERO { T::ONE } else { T::ZERO }
+            if x > T::ZERO {
+                T::ONE
+            } else {
+                T::ZERO
+            }
         }
         ELU => {
-            if x > T::ZERO { T::ONE } else { y + p }
+            if x > T::ZERO {
+                T::ONE
+            } else {
+                y + p
+            }
         }
         LEAKY => {
-            if x > T::ZERO { T::ONE } else { p }
+            if x > T::ZERO {
+                T::ONE
+            } else {
+                p
+            }
         }
         SOFTPLUS => sigmoid(x),
         MISH => {
@@ -195,13 +283,25 @@ pub(crate) fn dfy_k<T: Real, const K: u8>(p: T, y: T) -> T {
         TANH => T::ONE - y * y,
         SIGMOID => y * (T::ONE - y),
         RELU => {
-            if y > T::ZERO { T::ONE } else { T::ZERO }
+            if y > T::ZERO {
+                T::ONE
+            } else {
+                T::ZERO
+            }
         }
         ELU => {
-            if y > T::ZERO { T::ONE } else { y + p }
+            if y > T::ZERO {
+                T::ONE
+            } else {
+                y + p
+            }
         }
         LEAKY => {
-            if y > T::ZERO { T::ONE } else { p }
+            if y > T::ZERO {
+                T::ONE
+            } else {
+                p
+            }
         }
         _ => T::ZERO,
     }
@@ -219,8 +319,6 @@ impl<T: Real> UnaryKind<T> {
         with_kind!(self, K, p => df_k::<T, K>(p, x, y))
     }
 }
-
-
 
 /// Element-wise binary ops; operands broadcast as in numpy.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -129,7 +129,9 @@ fn losses_gradcheck() {
 #[test]
 fn conv_and_pool_gradcheck() {
     // stride 1 / padding 1, and stride 2 / no padding, non-square kernels and images
-    ok(check(&[sample(&[2, 2, 5, 4], 44), sample(&[3, 2, 3, 3], 45), sample(&[3], 46)], |t, v| t.conv2d(v[0], v[1], Some(v[2]), (1, 1), (1, 1))));
+    ok(check(&[sample(&[2, 2, 5, 4], 44), sample(&[3, 2, 3, 3], 45), sample(&[3], 46)], |t, v| {
+        t.conv2d(v[0], v[1], Some(v[2]), (1, 1), (1, 1))
+    }));
     ok(check(&[sample(&[1, 2, 6, 7], 47), sample(&[2, 2, 3, 2], 48)], |t, v| t.conv2d(v[0], v[1], None, (2, 2), (0, 1))));
     ok(check(&[sample(&[2, 3, 7], 49), sample(&[4, 3, 3], 50), sample(&[4], 51)], |t, v| t.conv1d(v[0], v[1], Some(v[2]), 2, 1)));
     ok(check(&[sample(&[2, 2, 4, 6], 52)], |t, v| t.max_pool2d(v[0], 2, 2)));

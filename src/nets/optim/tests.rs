@@ -129,7 +129,13 @@ fn weight_decay_is_l2_for_adam_and_decoupled_for_adamw() {
 
 #[test]
 fn groups_have_their_own_lr_and_unmatched_params_use_the_default() {
-    let mut m = Bag::<f64>::new(&[("actor.w", vec![0.0]), ("actor_x", vec![0.0]), ("critic.w", vec![0.0]), ("disc.head.w", vec![0.0]), ("std", vec![0.0])]);
+    let mut m = Bag::<f64>::new(&[
+        ("actor.w", vec![0.0]),
+        ("actor_x", vec![0.0]),
+        ("critic.w", vec![0.0]),
+        ("disc.head.w", vec![0.0]),
+        ("std", vec![0.0]),
+    ]);
     let mut opt = Optimizer::<f64>::new(OptimKind::sgd(0.0), ParamGroup::new("default", 1.0))
         .unwrap()
         .with_group(ParamGroup::new("actor", 0.1).prefix("actor"))

@@ -36,9 +36,11 @@ fn gradcheck_six_steps_with_reset_and_padding() {
         let m = rnn::<f64>(kind, 3, 4, layers, 11);
         let x = sample(&[steps, b, 3], 1);
         let h0 = sample(&[b, m.state_size()], 2);
-        check_module(&m, &[x.clone(), h0.clone()], |t, m, v| seq_all(t, m, v, Some(&resets), None)).unwrap_or_else(|e| panic!("{kind:?} x{layers}, resets: {e}"));
+        check_module(&m, &[x.clone(), h0.clone()], |t, m, v| seq_all(t, m, v, Some(&resets), None))
+            .unwrap_or_else(|e| panic!("{kind:?} x{layers}, resets: {e}"));
         if layers == 1 {
-            check_module(&m, &[x, h0], |t, m, v| seq_all(t, m, v, Some(&resets), Some(&valid))).unwrap_or_else(|e| panic!("{kind:?}, resets + valid: {e}"));
+            check_module(&m, &[x, h0], |t, m, v| seq_all(t, m, v, Some(&resets), Some(&valid)))
+                .unwrap_or_else(|e| panic!("{kind:?}, resets + valid: {e}"));
         }
     }
 }
@@ -71,7 +73,10 @@ fn reset_cuts_the_dependence_on_earlier_steps() {
             let (out, _) = m.forward_seq(&mut tape, x, h0, Some(&resets), None).unwrap();
             let seed = Tensor::from_fn(&[steps, b, 4], |i| if i / (b * 4) >= reset_at && (i / 4) % b == row { 1.0 } else { 0.0 });
             let g = tape.backward_with(out, seed).unwrap();
-            (g.leaf_index(x.index()).unwrap().clone(), g.leaf_index(h0.index()).cloned().unwrap_or_else(|| Tensor::zeros(&[b, m.state_size()])))
+            (
+                g.leaf_index(x.index()).unwrap().clone(),
+                g.leaf_index(h0.index()).cloned().unwrap_or_else(|| Tensor::zeros(&[b, m.state_size()])),
+            )
         };
         let at = |g: &Tensor<f64>, t: usize, r: usize| g.data()[(t * b + r) * 3..(t * b + r + 1) * 3].to_vec();
         let (gx, gh) = grads_for_row(1);
@@ -169,7 +174,10 @@ fn parameter_names_shapes_and_init_follow_pytorch() {
     let m = rnn::<f64>(RnnKind::Lstm, 5, 8, 2, 17);
     let named = m.named_tensors();
     let names: Vec<&str> = named.iter().map(|(n, _)| n.as_str()).collect();
-    assert_eq!(names, ["weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0", "weight_ih_l1", "weight_hh_l1", "bias_ih_l1", "bias_hh_l1"]);
+    assert_eq!(
+        names,
+        ["weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0", "weight_ih_l1", "weight_hh_l1", "bias_ih_l1", "bias_hh_l1"]
+    );
     let shapes: Vec<&[usize]> = named.iter().map(|(_, t)| t.shape()).collect();
     assert_eq!(shapes, [&[32, 5][..], &[32, 8], &[32], &[32], &[32, 8], &[32, 8], &[32], &[32]]);
     let bound = 1.0 / 8f64.sqrt();
@@ -216,7 +224,12 @@ fn gate_order_matches_pytorch_by_hand() {
         let sv = tape.constant(Tensor::new(&[1, want.len()], if kind == RnnKind::Lstm { vec![h, c] } else { vec![h] }).unwrap());
         let (_, s2) = m.step(&mut tape, xv, sv).unwrap();
         for (k, w) in want.iter().enumerate() {
-            assert!((state[k] - w).abs() < 1e-12 && (tape.value(s2).data()[k] - w).abs() < 1e-12, "{kind:?}[{k}]: {} / {} vs {w}", state[k], tape.value(s2).data()[k]);
+            assert!(
+                (state[k] - w).abs() < 1e-12 && (tape.value(s2).data()[k] - w).abs() < 1e-12,
+                "{kind:?}[{k}]: {} / {} vs {w}",
+                state[k],
+                tape.value(s2).data()[k]
+            );
         }
     }
 }

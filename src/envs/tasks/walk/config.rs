@@ -85,7 +85,13 @@ pub struct WalkCommands {
 
 impl Default for WalkCommands {
     fn default() -> Self {
-        WalkCommands { lin_vel_x: (-1.0, 1.0), lin_vel_y: (-0.5, 0.5), ang_vel_z: (-1.0, 1.0), resampling_time_range: (3.0, 5.0), rel_standing_envs: 0.05 }
+        WalkCommands {
+            lin_vel_x: (-1.0, 1.0),
+            lin_vel_y: (-0.5, 0.5),
+            ang_vel_z: (-1.0, 1.0),
+            resampling_time_range: (3.0, 5.0),
+            rel_standing_envs: 0.05,
+        }
     }
 }
 
@@ -107,7 +113,13 @@ pub struct WalkRandomization {
 
 impl Default for WalkRandomization {
     fn default() -> Self {
-        WalkRandomization { enabled: true, friction_range: (0.4, 1.0), added_mass_range: (-1.0, 1.0), push_interval_s: (10.0, 15.0), push_vel_xy: 0.5 }
+        WalkRandomization {
+            enabled: true,
+            friction_range: (0.4, 1.0),
+            added_mass_range: (-1.0, 1.0),
+            push_interval_s: (10.0, 15.0),
+            push_vel_xy: 0.5,
+        }
     }
 }
 
@@ -160,4 +172,3 @@ impl Default for WalkConfig {
         }
     }
 }
-

@@ -127,4 +127,3 @@ pub fn evaluate_sweep(cfg: &WalkConfig, seed: u64, mut policy: impl FnMut(&[f32]
     r.cot = if cot_n > 0 { cot_sum / cot_n as f64 } else { f64::NAN };
     Ok(r)
 }
-

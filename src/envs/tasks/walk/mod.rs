@@ -381,4 +381,3 @@ impl Env for WalkEnv {
         out[OBS_DIM + 10] = self.sim.base_state().position.z;
     }
 }
-
