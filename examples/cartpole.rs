@@ -8,10 +8,10 @@
 mod common;
 
 use clap::Parser;
-use common::{Args, Defaults, maybe_resume, print_returns, print_summary};
-use legged_rl::algos::{Runner, TimeoutBootstrap, TrainConfig, evaluate};
+use common::{Args, Defaults, evaluate_checkpoint, maybe_resume, print_summary};
+use legged_rl::algos::{Runner, TimeoutBootstrap, TrainConfig};
 use legged_rl::envs::classic::CartPole;
-use legged_rl::nets::{Activation, Checkpoint};
+use legged_rl::nets::Activation;
 
 /// Hyper-parameters that solve CartPole fast (after rl-zoo's): a Categorical head on small
 /// tanh MLPs, 16 envs × 32 steps, γ 0.98, λ 0.8, many epochs on small minibatches.
@@ -36,18 +36,13 @@ fn default_config() -> TrainConfig {
     c
 }
 
-fn main() -> legged_rl::Result<()> {
-    let args = Args::parse();
+fn main() -> std::process::ExitCode {
+    common::report(run(Args::parse()))
+}
 
+fn run(args: Args) -> legged_rl::Result<()> {
     if let Some(path) = &args.eval {
-        let ck = Checkpoint::load(path)?;
-        let mut cfg = TrainConfig::from_checkpoint(&ck)?;
-        cfg.runner.num_envs = 1;
-        let mut runner = Runner::new(cfg, |_| CartPole::new())?;
-        runner.restore(&ck)?;
-        let returns = evaluate(&runner.ppo.policy, (0..100).map(|_| CartPole::new()).collect(), args.seed + 1_000)?;
-        print_returns("cartpole", &returns);
-        return Ok(());
+        return evaluate_checkpoint(path, args.seed + 1_000, CartPole::new);
     }
 
     let cfg = args.train_config(default_config(), Defaults { steps: 150_000, minutes: None, envs: 16, threads: 1 })?;

@@ -8,10 +8,10 @@
 mod common;
 
 use clap::Parser;
-use common::{Args, Defaults, maybe_resume, print_returns, print_summary};
-use legged_rl::algos::{Runner, TimeoutBootstrap, TrainConfig, evaluate};
+use common::{Args, Defaults, evaluate_checkpoint, maybe_resume, print_summary};
+use legged_rl::algos::{Runner, TimeoutBootstrap, TrainConfig};
 use legged_rl::envs::classic::Pendulum;
-use legged_rl::nets::{Activation, Checkpoint};
+use legged_rl::nets::Activation;
 
 /// Hyper-parameters that solve Pendulum fast: small tanh MLPs, normalized observations,
 /// many envs with short rollouts, γ 0.95 (a swing-up horizon of ~20 steps is enough).
@@ -38,18 +38,13 @@ fn default_config() -> TrainConfig {
     c
 }
 
-fn main() -> legged_rl::Result<()> {
-    let args = Args::parse();
+fn main() -> std::process::ExitCode {
+    common::report(run(Args::parse()))
+}
 
+fn run(args: Args) -> legged_rl::Result<()> {
     if let Some(path) = &args.eval {
-        let ck = Checkpoint::load(path)?;
-        let mut cfg = TrainConfig::from_checkpoint(&ck)?;
-        cfg.runner.num_envs = 1;
-        let mut runner = Runner::new(cfg, |_| Pendulum::new())?;
-        runner.restore(&ck)?;
-        let returns = evaluate(&runner.ppo.policy, (0..100).map(|_| Pendulum::new()).collect(), args.seed + 1_000)?;
-        print_returns("pendulum", &returns);
-        return Ok(());
+        return evaluate_checkpoint(path, args.seed + 1_000, Pendulum::new);
     }
 
     let cfg = args.train_config(default_config(), Defaults { steps: 500_000, minutes: None, envs: 64, threads: 1 })?;

@@ -8,7 +8,6 @@
 //! ```
 
 use clap::Parser;
-use legged_rl::Result;
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -17,10 +16,16 @@ struct Args {
     run_dir: PathBuf,
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
     let args = Args::parse();
-    for p in legged_rl::viz::plot_run(&args.run_dir)? {
-        println!("wrote {}", p.display());
+    match legged_rl::viz::plot_run(&args.run_dir) {
+        Ok(paths) => {
+            paths.iter().for_each(|p| println!("wrote {}", p.display()));
+            std::process::ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::ExitCode::FAILURE
+        }
     }
-    Ok(())
 }

@@ -110,9 +110,11 @@ fn print_eval(r: &SweepResult) {
     );
 }
 
-fn main() -> Result<()> {
-    let args = Args::parse();
+fn main() -> std::process::ExitCode {
+    common::report(run(Args::parse()))
+}
 
+fn run(args: Args) -> legged_rl::Result<()> {
     if let Some(path) = &args.eval {
         let ck = Checkpoint::load(path)?;
         let r = evaluate(&ck, args.seed + 1_000)?;

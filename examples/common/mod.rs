@@ -76,6 +76,18 @@ impl Args {
     }
 }
 
+/// Runs an example's body and reports an error by its message (which names the file, line or
+/// field at fault) with exit code 1.
+pub fn report(r: Result<()>) -> std::process::ExitCode {
+    match r {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 /// Loads `--resume` into the runner, if given.
 pub fn maybe_resume<E: legged_rl::envs::Env>(args: &Args, runner: &mut legged_rl::algos::Runner<E>) -> Result<()> {
     if let Some(p) = &args.resume {
@@ -92,6 +104,20 @@ pub fn print_summary(s: &Summary) {
         "{}: mean return {:.2}, mean episode length {:.0} after {} steps ({} iterations) in {:.1} s ({:.0} steps/s); run {dir}",
         s.task, s.mean_return, s.mean_episode_length, s.steps, s.iterations, s.wall_seconds, s.steps_per_s
     );
+}
+
+/// Evaluates the deterministic policy of the checkpoint at `path` over 100 episodes of
+/// envs made by `make` and prints mean / min / max return.
+pub fn evaluate_checkpoint<E: legged_rl::envs::Env>(path: &std::path::Path, seed: u64, make: impl Fn() -> E) -> Result<()> {
+    let ck = legged_rl::nets::Checkpoint::load(path)?;
+    let mut cfg = TrainConfig::from_checkpoint(&ck)?;
+    cfg.runner.num_envs = 1;
+    let task = cfg.runner.task.clone();
+    let mut runner = legged_rl::algos::Runner::new(cfg, |_| make())?;
+    runner.restore(&ck)?;
+    let returns = legged_rl::algos::evaluate(&runner.ppo.policy, (0..100).map(|_| make()).collect(), seed)?;
+    print_returns(&task, &returns);
+    Ok(())
 }
 
 /// Prints mean / min / max of evaluation returns.

@@ -104,7 +104,7 @@ impl TrainConfig {
         let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
         toml::from_str(&text).map_err(|e| Error::Format {
             path: p.into(),
-            location: e.span().map_or("file".into(), |s| format!("byte {}", s.start)),
+            location: e.span().map_or("file".into(), |s| format!("line {}", text[..s.start.min(text.len())].matches('\n').count() + 1)),
             msg: e.message().to_string(),
         })
     }
