@@ -388,25 +388,7 @@ impl<T: Real> Conv1dEncoder<T> {
     }
 }
 
-macro_rules! conv_module {
-    ($($ty:ident),*) => {$(
-        impl<T: Real> Module<T> for $ty<T> {
-            fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, &Param<T>)) {
-                f(&join(prefix, "weight"), &self.weight);
-                if let Some(b) = &self.bias {
-                    f(&join(prefix, "bias"), b);
-                }
-            }
-            fn visit_mut(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param<T>)) {
-                f(&join(prefix, "weight"), &mut self.weight);
-                if let Some(b) = &mut self.bias {
-                    f(&join(prefix, "bias"), b);
-                }
-            }
-        }
-    )*};
-}
-conv_module!(Conv2d, Conv1d);
+crate::nets::module::weight_bias_module!(Conv2d, Conv1d);
 
 macro_rules! encoder_module {
     ($($ty:ident),*) => {$(

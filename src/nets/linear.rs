@@ -1,7 +1,7 @@
 //! The Linear layer and the activation functions that modules name.
 
 use super::init;
-use super::module::{Module, Param, join};
+use super::module::Param;
 use super::ops::UnaryKind;
 use super::real::{Real, simd};
 use super::tape::{Tape, Var};
@@ -115,17 +115,4 @@ impl<T: Real> Linear<T> {
     }
 }
 
-impl<T: Real> Module<T> for Linear<T> {
-    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, &Param<T>)) {
-        f(&join(prefix, "weight"), &self.weight);
-        if let Some(b) = &self.bias {
-            f(&join(prefix, "bias"), b);
-        }
-    }
-    fn visit_mut(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param<T>)) {
-        f(&join(prefix, "weight"), &mut self.weight);
-        if let Some(b) = &mut self.bias {
-            f(&join(prefix, "bias"), b);
-        }
-    }
-}
+super::module::weight_bias_module!(Linear);

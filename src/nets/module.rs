@@ -64,6 +64,28 @@ pub trait Module<T: Real> {
     }
 }
 
+/// `impl Module` for layers made of a `weight: Param<T>` and a `bias: Option<Param<T>>`
+/// (Linear, Conv2d, Conv1d): parameter names `weight`, `bias`.
+macro_rules! weight_bias_module {
+    ($($ty:ident),*) => {$(
+        impl<T: $crate::nets::Real> $crate::nets::Module<T> for $ty<T> {
+            fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, &$crate::nets::Param<T>)) {
+                f(&$crate::nets::join(prefix, "weight"), &self.weight);
+                if let Some(b) = &self.bias {
+                    f(&$crate::nets::join(prefix, "bias"), b);
+                }
+            }
+            fn visit_mut(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut $crate::nets::Param<T>)) {
+                f(&$crate::nets::join(prefix, "weight"), &mut self.weight);
+                if let Some(b) = &mut self.bias {
+                    f(&$crate::nets::join(prefix, "bias"), b);
+                }
+            }
+        }
+    )*};
+}
+pub(crate) use weight_bias_module;
+
 /// `prefix.name`, or `name` when the prefix is empty.
 pub fn join(prefix: &str, name: &str) -> String {
     if prefix.is_empty() { name.to_string() } else { format!("{prefix}.{name}") }
