@@ -1,6 +1,6 @@
 //! What the robot can sense: IMU-style base velocities and projected gravity (base frame),
 //! joint encoders, foot contact forces and states from the narrow phase, feet positions,
-//! and terrain heights on a grid around the base (from [`super::Terrain::height`]).
+//! and terrain heights on a grid around the base (from [`super::terrain::TerrainMap::height`]).
 //! Optional uniform noise per sensor, drawn from the sim's seeded stream.
 
 use rand::Rng;
@@ -152,7 +152,7 @@ impl QuadrupedSim {
                 let y = (j as f32 - (ny as f32 - 1.0) / 2.0) * step;
                 let wx = s.position.x + cy * x - sy * y;
                 let wy = s.position.y + sy * x + cy * y;
-                out.push(self.cfg.terrain.height(wx, wy));
+                out.push(self.terrain.height(wx, wy));
             }
         }
         out

@@ -1,10 +1,15 @@
 //! Terrain: the ground geometry and an analytic height query `height(x, y)` (world frame, m)
-//! that sensors and tasks use instead of ray casts. Flat only for now.
+//! that sensors and tasks use instead of ray casts.
+//!
+//! [`Terrain`] is the serializable description (part of [`super::SimConfig`]);
+//! [`Terrain::build`] turns it into a [`TerrainMap`], the generated geometry that a
+//! [`super::QuadrupedSim`] holds: its colliders and its height query.
 
+use crate::error::Result;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-/// The ground the robot stands on.
+/// The ground the robot stands on (a description; [`Terrain::build`] generates it).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Terrain {
     /// An infinite plane at height `z`, m (a half-space collider in the simulator).
@@ -21,17 +26,35 @@ impl Default for Terrain {
 }
 
 impl Terrain {
+    /// Generates the geometry; a description that cannot be built is an error naming the field.
+    pub fn build(&self) -> Result<TerrainMap> {
+        Ok(TerrainMap { desc: self.clone() })
+    }
+}
+
+/// Generated terrain: colliders and the exact surface height.
+#[derive(Clone, Debug)]
+pub struct TerrainMap {
+    desc: Terrain,
+}
+
+impl TerrainMap {
+    /// The description this map was built from.
+    pub fn description(&self) -> &Terrain {
+        &self.desc
+    }
+
     /// Ground height under world point `(x, y)`, m.
     pub fn height(&self, _x: f32, _y: f32) -> f32 {
-        match self {
+        match &self.desc {
             Terrain::Flat { z } => *z,
         }
     }
 
     /// Colliders (no parent body: fixed in the world) that realise this terrain. The top
-    /// surface of every collider is the surface that [`Terrain::height`] describes.
+    /// surface of every collider is the surface that [`TerrainMap::height`] describes.
     pub fn colliders(&self) -> Vec<ColliderBuilder> {
-        match self {
+        match &self.desc {
             // a half-space: contacts against it are analytic (no polygonal feature maps)
             Terrain::Flat { z } => {
                 vec![ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vector::Z)).translation(Vector::new(0.0, 0.0, *z))]
@@ -46,7 +69,7 @@ mod tests {
 
     #[test]
     fn flat_height_is_constant() {
-        let t = Terrain::Flat { z: 0.1 };
+        let t = Terrain::Flat { z: 0.1 }.build().unwrap();
         assert_eq!(t.height(3.0, -7.0), 0.1);
         assert_eq!(t.colliders().len(), 1);
     }

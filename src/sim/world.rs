@@ -9,6 +9,7 @@ use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
 
 use super::actuator::{MotorModel, Pd};
 use super::robot::Robot;
+use super::terrain::TerrainMap;
 use super::{FailReason, JointModel, NUM_FEET, NUM_JOINTS, SimConfig, SimStatus};
 use crate::error::{Error, Result};
 
@@ -80,6 +81,8 @@ pub struct QuadrupedSim {
     pub(crate) base_colliders: Vec<ColliderHandle>,
     /// Terrain colliders.
     pub(crate) ground: Vec<ColliderHandle>,
+    /// The generated terrain (height queries).
+    pub(crate) terrain: TerrainMap,
     base_mprops: MassProperties,
     mass_offset: f32,
     pub(crate) targets: [f32; NUM_JOINTS],
@@ -128,8 +131,9 @@ impl QuadrupedSim {
             ccd: CCDSolver::new(),
         };
         let robot_filter = if cfg.self_collision { GROUND_GROUP | ROBOT_GROUP } else { GROUND_GROUP };
+        let terrain = cfg.terrain.build()?;
         let mut ground = Vec::new();
-        for c in cfg.terrain.colliders() {
+        for c in terrain.colliders() {
             let c = c.friction(cfg.friction).collision_groups(InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And));
             ground.push(state.colliders.insert(c));
         }
@@ -272,6 +276,7 @@ impl QuadrupedSim {
             foot_colliders,
             base_colliders,
             ground,
+            terrain,
             base_mprops,
             mass_offset: 0.0,
             targets: [0.0; NUM_JOINTS],
@@ -327,7 +332,7 @@ impl QuadrupedSim {
         let r =
             self.foot_colliders.iter().map(|&c| self.state.colliders[c].shape().as_ball().map_or(0.0, |b| b.radius)).fold(0.0, f32::max);
         let lowest = feet.iter().map(|f| f[2]).fold(f32::INFINITY, f32::min);
-        self.cfg.terrain.height(0.0, 0.0) - lowest + r
+        self.terrain.height(0.0, 0.0) - lowest + r
     }
 
     /// The configuration this sim was built with.
@@ -568,7 +573,7 @@ impl QuadrupedSim {
             if speed > self.cfg.max_speed {
                 return Some(FailReason::Speed(speed));
             }
-            let depth = self.cfg.terrain.height(p.x, p.y) - p.z;
+            let depth = self.terrain.height(p.x, p.y) - p.z;
             if depth > self.cfg.max_penetration {
                 return Some(FailReason::BelowGround(depth));
             }
@@ -638,6 +643,11 @@ impl QuadrupedSim {
         let b = &mut self.state.bodies[self.base];
         b.set_linvel(lin, true);
         b.set_angvel(ang, true);
+    }
+
+    /// The generated terrain: exact surface heights.
+    pub fn terrain(&self) -> &TerrainMap {
+        &self.terrain
     }
 
     /// The terrain's colliders (fixed, no parent body).

@@ -227,7 +227,7 @@ pub fn render_frame(sim: &QuadrupedSim, camera: &Camera, cfg: &RenderConfig, ove
 
 fn draw_overlay(im: &mut Image, sim: &QuadrupedSim, camera: &Camera, cfg: &RenderConfig, overlay: &Overlay) {
     let base = sim.base_state();
-    let ground = sim.config().terrain.height(base.position.x, base.position.y) + 0.01;
+    let ground = sim.terrain().height(base.position.x, base.position.y) + 0.01;
     if cfg.velocity_arrows {
         let o = Vector::new(base.position.x, base.position.y, ground);
         let fwd = base.orientation * Vector::X;
