@@ -29,7 +29,7 @@ fn stand(cfg: &SimConfig, seconds: f32) -> Stand {
     let two = (2.0 / (cfg.dt * cfg.decimation as f32)).round() as usize;
     let five = (5.0 / (cfg.dt * cfg.decimation as f32)).round() as usize;
     let mut r = Stand { z2: 0.0, dz: 0.0, min_up: 1.0, drift: 0.0, failed: false };
-    let mut q2 = q0;
+    let mut q2 = q0.clone();
     for k in 0..steps {
         if sim.step(&q0) != &legged_rl::sim::SimStatus::Ok {
             r.failed = true;
@@ -40,7 +40,7 @@ fn stand(cfg: &SimConfig, seconds: f32) -> Stand {
             r.z2 = b.position.z;
         }
         if k + 1 == five {
-            q2 = *sim.joint_pos();
+            q2 = sim.joint_pos().to_vec();
         }
         if k + 1 >= two {
             r.dz = r.dz.max((b.position.z - r.z2).abs());
@@ -67,8 +67,9 @@ fn throughput(cfg: &SimConfig, standing: bool, seconds: f32) -> (f64, usize, f32
     let mut fails = 0usize;
     let mut jerr: f32 = 0.0;
     let t = Instant::now();
+    let mut target = q0.clone();
     for k in 0..policy_steps {
-        let mut target = q0;
+        target.copy_from_slice(&q0);
         if !standing {
             for q in target.iter_mut() {
                 *q += 0.25 * rng.random_range(-1.0f32..1.0);

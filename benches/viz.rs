@@ -7,7 +7,7 @@
 use std::time::Instant;
 
 use legged_rl::envs::Env;
-use legged_rl::envs::tasks::walk::{OBS_DIM, REWARD_TERMS, WalkConfig, WalkEnv};
+use legged_rl::envs::tasks::walk::{WalkConfig, WalkEnv};
 use legged_rl::viz::{Overlay, RenderConfig, Renderer, RolloutVideo, record_rollout};
 
 /// An open-loop trot so the legs move: diagonal pairs swing in antiphase at 2 Hz.
@@ -25,8 +25,8 @@ fn main() {
     let mut cfg = WalkConfig::default();
     cfg.randomization.enabled = false;
     let mut env = WalkEnv::new(cfg.clone()).expect("walk env");
-    let mut obs = [0.0f32; OBS_DIM];
-    let mut terms = [0.0f32; REWARD_TERMS.len()];
+    let mut obs = vec![0.0f32; env.observation_space().dim()];
+    let mut terms = vec![0.0f32; env.reward_terms().len()];
     let mut act = [0.0f32; 12];
     env.set_fixed_command(Some([0.5, 0.0, 0.0]));
     env.reset_into(Some(0), &mut obs);

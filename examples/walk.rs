@@ -69,8 +69,9 @@ fn evaluate(ck: &Checkpoint, seed: u64) -> Result<SweepResult> {
     let (runner, wcfg) = restore(ck)?;
     let policy = &runner.ppo.policy;
     let mut scratch = InferScratch::default();
+    let obs_dim = runner.env.obs_dim();
     walk::evaluate_sweep(&wcfg, seed, |obs, actions| {
-        let rows = obs.len() / walk::OBS_DIM;
+        let rows = obs.len() / obs_dim;
         policy.act_deterministic(obs, rows, &mut [], &mut scratch, actions)
     })
 }

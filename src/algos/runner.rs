@@ -207,6 +207,9 @@ impl<E: Env> Runner<E> {
         for t in self.env.reward_terms() {
             header.push_str(&format!(",Episode/{t}"));
         }
+        for m in self.env.metric_names() {
+            header.push_str(&format!(",Env/{m}"));
+        }
         writeln!(w, "{header}").map_err(|e| Error::io(&mpath, e))?;
         self.metrics = Some(w);
         self.run_dir = Some(dir);
@@ -358,6 +361,9 @@ impl<E: Env> Runner<E> {
             for t in terms {
                 row.push_str(&format!(",{t}"));
             }
+            for m in self.env.mean_metrics() {
+                row.push_str(&format!(",{m}"));
+            }
             writeln!(w, "{row}").map_err(|e| Error::io("metrics.csv", e))?;
         }
         self.last_stats = Some(stats.clone());
@@ -390,6 +396,7 @@ impl<E: Env> Runner<E> {
             "learning_rate": self.ppo.learning_rate,
             "rng": { "seed": hex(&rng.get_seed()), "stream": rng.get_stream().to_string(), "word_pos": rng.get_word_pos().to_string() },
             "config": serde_json::to_value(&self.config).unwrap_or(serde_json::Value::Null),
+            "env_state": self.env.persistent_states(),
         });
         ck
     }
@@ -436,6 +443,13 @@ impl<E: Env> Runner<E> {
         rng.set_stream(num(r, "stream")? as u64);
         rng.set_word_pos(num(r, "word_pos")?);
         p.rng = rng;
+        if let Some(v) = m.get("env_state") {
+            let states: Vec<Vec<f64>> = serde_json::from_value(v.clone()).map_err(|_| field("env_state"))?;
+            if states.len() == self.env.num_envs() {
+                self.env.set_persistent_states(&states)?;
+            }
+        }
+        let p = &mut self.ppo;
         p.storage.clear();
         p.reset_states();
         self.env.reset(derive_seed(self.config.runner.seed, self.iteration as u64 + 1));

@@ -219,6 +219,30 @@ pub trait Env: Send {
     /// is right for envs without one.
     fn privileged_obs_into(&self, _out: &mut [f32]) {}
 
+    /// Names of env-level scalars worth logging (e.g. a terrain curriculum level), fixed for
+    /// the env's lifetime. [`crate::envs::VecEnv::mean_metrics`] averages them over envs.
+    fn metric_names(&self) -> &[&'static str] {
+        &[]
+    }
+
+    /// Writes the current values of [`Env::metric_names`] into `out`.
+    fn metrics_into(&self, _out: &mut [f32]) {}
+
+    /// State that survives resets and a learner needs to continue exactly from a checkpoint
+    /// (a curriculum level, say). Empty for envs without such state.
+    fn persistent_state(&self) -> Vec<f64> {
+        Vec::new()
+    }
+
+    /// Restores what [`Env::persistent_state`] returned; a malformed state is an error.
+    fn set_persistent_state(&mut self, state: &[f64]) -> crate::Result<()> {
+        if state.is_empty() {
+            Ok(())
+        } else {
+            Err(crate::Error::invalid("Env::set_persistent_state", format!("this env keeps no state, got {} values", state.len())))
+        }
+    }
+
     /// Allocating form of [`Env::reset_into`].
     fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
         let mut obs = vec![0.0; self.observation_space().dim()];

@@ -1,6 +1,7 @@
 //! Environments: the [`Env`] trait every task implements, the parallel [`VecEnv`] that feeds
-//! training, the [`check_env`] contract checker, and classic-control references
-//! ([`classic::Pendulum`], [`classic::CartPole`]).
+//! training, the [`check_env`] contract checker, the legged-robot env every locomotion task
+//! runs on ([`legged::LeggedEnv`] with a [`legged::Task`]), the tasks themselves
+//! ([`tasks`]), and classic-control references ([`classic::Pendulum`], [`classic::CartPole`]).
 //!
 //! # Semantics (gymnasium 1.x)
 //! - `reset(Some(seed))` re-seeds the env's own ChaCha RNG, `reset(None)` continues its stream.
@@ -38,6 +39,7 @@ pub mod check;
 pub mod classic;
 pub mod env;
 mod episode_log;
+pub mod legged;
 pub mod tasks;
 pub mod vec_env;
 mod vec_step;

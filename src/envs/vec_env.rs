@@ -387,6 +387,38 @@ impl<E: Env> VecEnv<E> {
         self.slots.get(i).map(|s| s.ep_len)
     }
     /// Env `i`.
+    pub fn metric_names(&self) -> &[&'static str] {
+        self.slots.first().map_or(&[], |s| s.env.metric_names())
+    }
+
+    /// Means over envs of [`Env::metric_names`] (in that order).
+    pub fn mean_metrics(&self) -> Vec<f64> {
+        let n = self.metric_names().len();
+        let mut sum = vec![0.0f64; n];
+        let mut buf = vec![0.0f32; n];
+        for s in &self.slots {
+            s.env.metrics_into(&mut buf);
+            sum.iter_mut().zip(&buf).for_each(|(a, &b)| *a += b as f64);
+        }
+        sum.iter().map(|v| v / self.slots.len().max(1) as f64).collect()
+    }
+
+    /// [`Env::persistent_state`] of every env, in env order.
+    pub fn persistent_states(&self) -> Vec<Vec<f64>> {
+        self.slots.iter().map(|s| s.env.persistent_state()).collect()
+    }
+
+    /// Restores [`VecEnv::persistent_states`]; the count must match the env count.
+    pub fn set_persistent_states(&mut self, states: &[Vec<f64>]) -> Result<()> {
+        if states.len() != self.slots.len() {
+            return Err(Error::invalid("VecEnv::set_persistent_states", format!("{} states for {} envs", states.len(), self.slots.len())));
+        }
+        for (s, st) in self.slots.iter_mut().zip(states) {
+            s.env.set_persistent_state(st)?;
+        }
+        Ok(())
+    }
+
     pub fn env(&self, i: usize) -> Option<&E> {
         self.slots.get(i).map(|s| &s.env)
     }

@@ -269,7 +269,7 @@ pub(crate) mod tests {
         let mut sim = QuadrupedSim::new(SimConfig::default(), 0).unwrap();
         let q0 = sim.default_pose();
         let h = sim.standing_height(&q0);
-        sim.reset(crate::sim::BaseState::at(Vector::new(0.0, 0.0, h)), &q0, &[0.0; crate::sim::NUM_JOINTS]);
+        sim.reset(crate::sim::BaseState::at(Vector::new(0.0, 0.0, h)), &q0, &[]);
         sim
     }
 

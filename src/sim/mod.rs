@@ -33,10 +33,6 @@ pub use sensors::{SensorNoise, SensorReadings};
 pub use terrain::{Terrain, TerrainMap};
 pub use world::{BaseState, QuadrupedSim};
 
-/// Number of actuated joints of a quadruped (4 legs × hip, thigh, calf).
-pub const NUM_JOINTS: usize = 12;
-/// Number of feet.
-pub const NUM_FEET: usize = 4;
 
 /// How rapier represents the robot's joints.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -8,7 +8,6 @@ use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::world::{BaseState, QuadrupedSim};
-use super::{NUM_FEET, NUM_JOINTS};
 
 /// Half-widths of uniform noise added to each reading (0 = exact). Units as the reading.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -37,14 +36,14 @@ pub struct SensorReadings {
     pub ang_vel: [f32; 3],
     /// Unit gravity direction in the base frame (`[0, 0, −1]` when level).
     pub projected_gravity: [f32; 3],
-    /// Joint positions, rad.
-    pub joint_pos: [f32; NUM_JOINTS],
+    /// Joint positions, rad (joint order).
+    pub joint_pos: Vec<f32>,
     /// Joint velocities, rad/s.
-    pub joint_vel: [f32; NUM_JOINTS],
-    /// Normal contact force magnitude per foot, N.
-    pub foot_forces: [f32; NUM_FEET],
+    pub joint_vel: Vec<f32>,
+    /// Normal contact force magnitude per foot, N (leg order).
+    pub foot_forces: Vec<f32>,
     /// Foot in contact (force above [`super::SimConfig::contact_threshold`]).
-    pub foot_contacts: [bool; NUM_FEET],
+    pub foot_contacts: Vec<bool>,
 }
 
 impl QuadrupedSim {
@@ -73,23 +72,28 @@ impl QuadrupedSim {
     }
 
     /// Joint positions, rad (as of the end of the last step).
-    pub fn joint_pos(&self) -> &[f32; NUM_JOINTS] {
+    pub fn joint_pos(&self) -> &[f32] {
         &self.q
     }
 
     /// Joint velocities, rad/s.
-    pub fn joint_vel(&self) -> &[f32; NUM_JOINTS] {
+    pub fn joint_vel(&self) -> &[f32] {
         &self.qd
     }
 
     /// Normal contact force magnitude per foot, N: the normal impulses of every contact pair of
     /// the foot collider in the last physics step, divided by dt.
-    pub fn foot_forces(&self) -> [f32; NUM_FEET] {
-        let mut out = [0.0; NUM_FEET];
-        for (f, &c) in self.foot_colliders.iter().enumerate() {
-            out[f] = self.collider_force(c);
-        }
+    pub fn foot_forces(&self) -> Vec<f32> {
+        let mut out = vec![0.0; self.foot_colliders.len()];
+        self.foot_forces_into(&mut out);
         out
+    }
+
+    /// [`Self::foot_forces`] into `out` ([`QuadrupedSim::num_feet`] entries), no allocation.
+    pub fn foot_forces_into(&self, out: &mut [f32]) {
+        for (o, &c) in out.iter_mut().zip(&self.foot_colliders) {
+            *o = self.collider_force(c);
+        }
     }
 
     fn collider_force(&self, c: ColliderHandle) -> f32 {
@@ -103,8 +107,8 @@ impl QuadrupedSim {
     }
 
     /// Feet in contact (normal force above the threshold).
-    pub fn foot_contacts(&self) -> [bool; NUM_FEET] {
-        self.foot_forces().map(|f| f > self.cfg.contact_threshold)
+    pub fn foot_contacts(&self) -> Vec<bool> {
+        self.foot_forces().into_iter().map(|f| f > self.cfg.contact_threshold).collect()
     }
 
     /// Whether any base (trunk) collider touches anything: a termination contact.
@@ -126,14 +130,13 @@ impl QuadrupedSim {
 
     /// Foot positions in the world frame, m: centres of the foot spheres as simulated (the Go2
     /// sphere sits 2 mm behind the URDF foot frame).
-    pub fn feet_pos_world(&self) -> [Vector; NUM_FEET] {
-        self.foot_colliders.map(|c| self.state.colliders[c].position().translation)
+    pub fn feet_pos_world(&self) -> Vec<Vector> {
+        self.foot_colliders.iter().map(|&c| self.state.colliders[c].position().translation).collect()
     }
 
     /// Foot positions in the base frame, m (forward kinematics of the measured joint angles).
-    pub fn feet_pos_base(&self) -> [Vector; NUM_FEET] {
-        let p = self.robot.feet_positions(&self.q);
-        [0, 1, 2, 3].map(|i| Vector::from_array(p[i]))
+    pub fn feet_pos_base(&self) -> Vec<Vector> {
+        self.robot.feet_positions(&self.q).into_iter().map(Vector::from_array).collect()
     }
 
     /// Terrain heights (m, world z) at a grid of points around the base: `nx × ny` points with
@@ -141,21 +144,26 @@ impl QuadrupedSim {
     /// order (index `i·ny + j`, `i` along the heading). Returned relative to the world, not
     /// the base; subtract the base height for a legged_gym-style scan.
     pub fn height_scan(&self, nx: usize, ny: usize, step: f32) -> Vec<f32> {
+        let mut out = vec![0.0; nx * ny];
+        self.height_scan_into(nx, ny, step, &mut out);
+        out
+    }
+
+    /// [`Self::height_scan`] into `out` (`nx·ny` entries), no allocation.
+    pub fn height_scan_into(&self, nx: usize, ny: usize, step: f32, out: &mut [f32]) {
         let s = self.base_state();
         let fwd = s.orientation * Vector::X;
         let yaw = fwd.y.atan2(fwd.x);
         let (sy, cy) = yaw.sin_cos();
-        let mut out = Vec::with_capacity(nx * ny);
         for i in 0..nx {
             for j in 0..ny {
                 let x = (i as f32 - (nx as f32 - 1.0) / 2.0) * step;
                 let y = (j as f32 - (ny as f32 - 1.0) / 2.0) * step;
                 let wx = s.position.x + cy * x - sy * y;
                 let wy = s.position.y + sy * x + cy * y;
-                out.push(self.terrain.height(wx, wy));
+                out[i * ny + j] = self.terrain.height(wx, wy);
             }
         }
-        out
     }
 
     /// Reads every proprioceptive sensor, adding the configured noise (advances the noise
@@ -165,8 +173,8 @@ impl QuadrupedSim {
             lin_vel: self.base_lin_vel().to_array(),
             ang_vel: self.base_ang_vel().to_array(),
             projected_gravity: self.projected_gravity().to_array(),
-            joint_pos: self.q,
-            joint_vel: self.qd,
+            joint_pos: self.q.clone(),
+            joint_vel: self.qd.clone(),
             foot_forces: self.foot_forces(),
             foot_contacts: self.foot_contacts(),
         };

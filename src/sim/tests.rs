@@ -24,7 +24,7 @@ fn standing_sim(cfg: SimConfig) -> QuadrupedSim {
 fn stand_test_holds_default_pose_30s() {
     let mut sim = standing_sim(SimConfig::default());
     let q0 = sim.default_pose();
-    let (mut z2, mut q5) = (0.0, q0);
+    let (mut z2, mut q5) = (0.0, q0.clone());
     let (mut dz, mut creep, mut min_up): (f32, f32, f32) = (0.0, 0.0, 1.0);
     for k in 1..=1500 {
         assert_eq!(sim.step(&q0), &SimStatus::Ok, "step {k}");
@@ -33,14 +33,14 @@ fn stand_test_holds_default_pose_30s() {
             z2 = b.position.z;
         }
         if k == 250 {
-            q5 = *sim.joint_pos();
+            q5 = sim.joint_pos().to_vec();
         }
         if k >= 100 {
             dz = dz.max((b.position.z - z2).abs());
             min_up = min_up.min((b.orientation * Vec3::Z).z);
         }
         if k >= 250 {
-            for i in 0..NUM_JOINTS {
+            for i in 0..sim.num_joints() {
                 creep = creep.max((sim.joint_pos()[i] - q5[i]).abs());
             }
         }
@@ -53,7 +53,7 @@ fn stand_test_holds_default_pose_30s() {
     let weight = sim.total_mass() * 9.81;
     let f: f32 = sim.foot_forces().iter().sum();
     assert!((f - weight).abs() < 0.05 * weight, "foot forces {f} N vs weight {weight} N");
-    assert_eq!(sim.foot_contacts(), [true; 4]);
+    assert_eq!(sim.foot_contacts(), vec![true; 4]);
     assert!(!sim.base_contact() && !sim.leg_contact());
 }
 
@@ -152,14 +152,14 @@ fn applied_torques_respect_limits_under_random_targets() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let mut saturated = 0;
     for _ in 0..200 {
-        let mut t = q0;
+        let mut t = q0.clone();
         for v in t.iter_mut() {
             *v += rng.random_range(-1.5f32..1.5);
         }
         assert_eq!(sim.step(&t), &SimStatus::Ok);
         assert_eq!(sim.substep_torques().len(), 4);
         for tau in sim.substep_torques() {
-            for i in 0..NUM_JOINTS {
+            for i in 0..12 {
                 assert!(tau[i].abs() <= limits[i] + 1e-4, "joint {i}: {} > {}", tau[i], limits[i]);
                 saturated += (tau[i].abs() > limits[i] - 1e-3) as usize;
             }
@@ -223,7 +223,7 @@ fn reset_restores_exactly() {
     let q0 = sim.default_pose();
     let z = sim.standing_height(&q0);
     let mut rng = ChaCha8Rng::seed_from_u64(9);
-    let targets: Vec<[f32; 12]> = (0..60).map(|_| q0.map(|q| q + rng.random_range(-0.3f32..0.3))).collect();
+    let targets: Vec<Vec<f32>> = (0..60).map(|_| q0.iter().map(|q| q + rng.random_range(-0.3f32..0.3)).collect()).collect();
     let start = BaseState { lin_vel: Vec3::new(0.3, 0.0, 0.0), ..BaseState::at(Vec3::new(0.1, 0.0, z + 0.02)) };
     let mut qd = [0.0; 12];
     qd[1] = 1.0;
@@ -234,8 +234,8 @@ fn reset_restores_exactly() {
             sim.step(t);
             let b = sim.base_state();
             trace.extend(b.position.to_array().map(f32::to_bits));
-            trace.extend(sim.joint_pos().map(f32::to_bits));
-            trace.extend(sim.substep_torques()[3].map(f32::to_bits));
+            trace.extend(sim.joint_pos().iter().map(|x| x.to_bits()));
+            trace.extend(sim.substep_torques().nth(3).unwrap().iter().map(|x| x.to_bits()));
         }
         trace
     };
@@ -280,8 +280,8 @@ fn noise_is_seeded_and_bounded() {
     let mut b = standing_sim(cfg);
     let (ra, rb) = (a.read_sensors(), b.read_sensors());
     assert_eq!(ra, rb);
-    let exact = *a.joint_pos();
-    assert!(ra.joint_pos.iter().zip(exact).all(|(n, q)| (n - q).abs() <= 0.01));
+    let exact = a.joint_pos().to_vec();
+    assert!(ra.joint_pos.iter().zip(&exact).all(|(n, q)| (n - q).abs() <= 0.01));
     assert!(ra.joint_pos != exact);
 }
 

@@ -10,7 +10,7 @@ use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
 use super::actuator::{MotorModel, Pd};
 use super::robot::Robot;
 use super::terrain::TerrainMap;
-use super::{FailReason, JointModel, NUM_FEET, NUM_JOINTS, SimConfig, SimStatus};
+use super::{FailReason, JointModel, SimConfig, SimStatus};
 use crate::error::{Error, Result};
 
 /// Base (root link) state in the world frame.
@@ -76,7 +76,7 @@ pub struct QuadrupedSim {
     pub(crate) base: RigidBodyHandle,
     pub(crate) joints: Vec<SimJoint>,
     /// Foot sphere colliders, leg order.
-    pub(crate) foot_colliders: [ColliderHandle; NUM_FEET],
+    pub(crate) foot_colliders: Vec<ColliderHandle>,
     /// Colliders on the base body (termination contacts).
     pub(crate) base_colliders: Vec<ColliderHandle>,
     /// Terrain colliders.
@@ -85,13 +85,19 @@ pub struct QuadrupedSim {
     pub(crate) terrain: TerrainMap,
     base_mprops: MassProperties,
     mass_offset: f32,
-    pub(crate) targets: [f32; NUM_JOINTS],
-    pub(crate) q: [f32; NUM_JOINTS],
-    pub(crate) qd: [f32; NUM_JOINTS],
-    /// Applied torques of every substep of the last `step`, N·m: `[decimation][12]`.
-    pub(crate) torques: Vec<[f32; NUM_JOINTS]>,
-    /// Joint velocities at the start of every substep of the last `step`, rad/s.
-    pub(crate) substep_qd: Vec<[f32; NUM_JOINTS]>,
+    /// Number of actuated joints (from the robot).
+    pub(crate) nj: usize,
+    pub(crate) targets: Vec<f32>,
+    pub(crate) q: Vec<f32>,
+    pub(crate) qd: Vec<f32>,
+    /// Applied torques of every substep of the last `step`, N·m: `[decimation × nj]` flat.
+    pub(crate) torques: Vec<f32>,
+    /// Joint velocities at the start of every substep of the last `step`, rad/s, same layout.
+    pub(crate) substep_qd: Vec<f32>,
+    /// Default pose, joint order (cached from the robot).
+    default_q: Vec<f32>,
+    /// Scratch for [`Self::step_action`].
+    action_targets: Vec<f32>,
     status: SimStatus,
     pub(crate) time: f64,
     pub(crate) rng: ChaCha8Rng,
@@ -106,16 +112,13 @@ impl QuadrupedSim {
     /// its feet on the ground, and keeps a pristine snapshot. `seed` drives sensor noise.
     pub fn new(cfg: SimConfig, seed: u64) -> Result<Self> {
         let robot = Robot::load(&cfg.robot)?;
-        if robot.num_joints() != NUM_JOINTS || robot.feet.len() != NUM_FEET {
+        if robot.num_joints() == 0 || robot.feet.is_empty() {
             return Err(Error::Config {
                 field: "robot.joints".into(),
-                msg: format!(
-                    "a quadruped needs {NUM_JOINTS} joints and {NUM_FEET} feet, got {} and {}",
-                    robot.num_joints(),
-                    robot.feet.len()
-                ),
+                msg: format!("a legged robot needs actuated joints and feet, got {} and {}", robot.num_joints(), robot.feet.len()),
             });
         }
+        let nj = robot.num_joints();
         if !(cfg.dt > 0.0) || cfg.decimation == 0 || cfg.solver_iterations == 0 {
             return Err(Error::Config { field: "sim".into(), msg: "dt, decimation and solver_iterations must be > 0".into() });
         }
@@ -181,7 +184,7 @@ impl QuadrupedSim {
         }
         let root = robot.tree.order[0];
         let base = link_bodies[root].ok_or_else(|| Error::invalid("QuadrupedSim::new", "the root link has no body"))?;
-        let mut joints = Vec::with_capacity(NUM_JOINTS);
+        let mut joints = Vec::with_capacity(nj);
         for info in &robot.joints {
             let k = joint_index
                 .iter()
@@ -199,7 +202,7 @@ impl QuadrupedSim {
         }
         // Feet: the ball collider on the nearest ancestor body of each foot frame.
         let frames0 = robot.tree.link_frames(&vec![0.0; robot.tree.joints.len()]);
-        let mut foot_colliders = [ColliderHandle::invalid(); NUM_FEET];
+        let mut foot_colliders = vec![ColliderHandle::invalid(); robot.feet.len()];
         for (l, &foot) in robot.feet.iter().enumerate() {
             let mut link = foot;
             while link_bodies[link].is_none() {
@@ -279,11 +282,14 @@ impl QuadrupedSim {
             terrain,
             base_mprops,
             mass_offset: 0.0,
-            targets: [0.0; NUM_JOINTS],
-            q: [0.0; NUM_JOINTS],
-            qd: [0.0; NUM_JOINTS],
-            torques: vec![[0.0; NUM_JOINTS]; cfg.decimation],
-            substep_qd: vec![[0.0; NUM_JOINTS]; cfg.decimation],
+            nj,
+            targets: vec![0.0; nj],
+            q: vec![0.0; nj],
+            qd: vec![0.0; nj],
+            torques: vec![0.0; cfg.decimation * nj],
+            substep_qd: vec![0.0; cfg.decimation * nj],
+            default_q: robot.default_pose(),
+            action_targets: vec![0.0; nj],
             status: SimStatus::Ok,
             time: 0.0,
             rng: ChaCha8Rng::seed_from_u64(seed),
@@ -295,7 +301,7 @@ impl QuadrupedSim {
         sim.pristine = sim.state.clone();
         let q0 = sim.default_pose();
         let z = sim.standing_height(&q0);
-        sim.reset(BaseState::at(Vector::new(0.0, 0.0, z)), &q0, &[0.0; NUM_JOINTS]);
+        sim.reset(BaseState::at(Vector::new(0.0, 0.0, z)), &q0, &vec![0.0; nj]);
         Ok(sim)
     }
 
@@ -346,10 +352,18 @@ impl QuadrupedSim {
     }
 
     /// Default joint positions, rad.
-    pub fn default_pose(&self) -> [f32; NUM_JOINTS] {
-        let mut q = [0.0; NUM_JOINTS];
-        q.copy_from_slice(&self.robot.default_pose());
-        q
+    pub fn default_pose(&self) -> Vec<f32> {
+        self.robot.default_pose()
+    }
+
+    /// Number of actuated joints (the length of every joint-indexed slice of this sim).
+    pub fn num_joints(&self) -> usize {
+        self.nj
+    }
+
+    /// Number of feet (the length of every foot-indexed slice).
+    pub fn num_feet(&self) -> usize {
+        self.foot_colliders.len()
     }
 
     /// Health of the simulation.
@@ -364,8 +378,11 @@ impl QuadrupedSim {
 
     /// Restores the pristine world, then sets the base state and the joint positions (rad) and
     /// velocities (rad/s). Domain-randomisation settings (friction, mass offset) persist.
-    /// Targets are set to `q`.
-    pub fn reset(&mut self, base: BaseState, q: &[f32; NUM_JOINTS], qd: &[f32; NUM_JOINTS]) {
+    /// Targets are set to `q`. `q` and `qd` have [`Self::num_joints`] entries (extra entries
+    /// are ignored, missing ones read as 0).
+    pub fn reset(&mut self, base: BaseState, q: &[f32], qd: &[f32]) {
+        let (q, qd) = (fit(q, self.nj), fit(qd, self.nj));
+        let (q, qd) = (&q[..], &qd[..]);
         self.state = self.pristine.clone();
         self.status = SimStatus::Ok;
         self.time = 0.0;
@@ -376,12 +393,10 @@ impl QuadrupedSim {
             JointModel::Impulse => self.set_state_impulse(&base, q, qd),
             JointModel::Multibody => self.set_state_multibody(&base, q, qd),
         }
-        self.targets = *q;
-        self.q = *q;
-        self.qd = *qd;
-        for t in self.torques.iter_mut() {
-            *t = [0.0; NUM_JOINTS];
-        }
+        self.targets.copy_from_slice(q);
+        self.q.copy_from_slice(q);
+        self.qd.copy_from_slice(qd);
+        self.torques.fill(0.0);
         self.set_motor_targets();
     }
 
@@ -391,7 +406,7 @@ impl QuadrupedSim {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
 
-    fn set_state_impulse(&mut self, base: &BaseState, q: &[f32; NUM_JOINTS], qd: &[f32; NUM_JOINTS]) {
+    fn set_state_impulse(&mut self, base: &BaseState, q: &[f32], qd: &[f32]) {
         let tree = &self.robot.tree;
         let frames = self.robot.link_frames(q);
         let qd_full = self.robot.tree_positions(qd);
@@ -424,7 +439,7 @@ impl QuadrupedSim {
         }
     }
 
-    fn set_state_multibody(&mut self, base: &BaseState, q: &[f32; NUM_JOINTS], qd: &[f32; NUM_JOINTS]) {
+    fn set_state_multibody(&mut self, base: &BaseState, q: &[f32], qd: &[f32]) {
         let Some(link) = self.state.multibody_joints.rigid_body_link(self.base).copied() else {
             return;
         };
@@ -499,18 +514,21 @@ impl QuadrupedSim {
     /// One policy step: targets `q*` (rad, joint order) held for `decimation` physics steps,
     /// each running the PD law then the physics. Records the applied torque of every substep
     /// ([`Self::substep_torques`]). Does nothing once the status is `Failed`.
-    pub fn step(&mut self, targets: &[f32; NUM_JOINTS]) -> &SimStatus {
+    /// `targets` has [`Self::num_joints`] entries (missing ones keep their previous target).
+    pub fn step(&mut self, targets: &[f32]) -> &SimStatus {
         if self.status != SimStatus::Ok {
             return &self.status;
         }
-        self.targets = *targets;
+        let n = targets.len().min(self.nj);
+        self.targets[..n].copy_from_slice(&targets[..n]);
         self.set_motor_targets();
         for s in 0..self.cfg.decimation {
             self.read_joints();
-            let mut tau = [0.0; NUM_JOINTS];
-            self.pd.torques(&self.targets, &self.q, &self.qd, &mut tau);
-            self.torques[s] = tau;
-            self.substep_qd[s] = self.qd;
+            let nj = self.nj;
+            let tau = &mut self.torques[s * nj..(s + 1) * nj];
+            self.pd.torques(&self.targets, &self.q, &self.qd, tau);
+            self.substep_qd[s * nj..(s + 1) * nj].copy_from_slice(&self.qd);
+            let tau = &self.torques[s * nj..(s + 1) * nj];
             if self.cfg.motor_model == MotorModel::Explicit {
                 for &h in &self.bodies {
                     self.state.bodies[h].reset_torques(false);
@@ -533,10 +551,13 @@ impl QuadrupedSim {
     }
 
     /// Policy step from a normalised action: `q* = q0 + action_scale·a`.
-    pub fn step_action(&mut self, action: &[f32; NUM_JOINTS]) -> &SimStatus {
-        let mut t = [0.0; NUM_JOINTS];
-        super::actuator::action_to_targets(&self.robot.default_pose(), action, self.cfg.action_scale, &mut t);
-        self.step(&t)
+    pub fn step_action(&mut self, action: &[f32]) -> &SimStatus {
+        let mut t = std::mem::take(&mut self.action_targets);
+        t.resize(self.nj, 0.0);
+        super::actuator::action_to_targets(&self.default_q, action, self.cfg.action_scale, &mut t);
+        self.step(&t);
+        self.action_targets = t;
+        &self.status
     }
 
     fn physics_step(&mut self) {
@@ -581,15 +602,21 @@ impl QuadrupedSim {
         None
     }
 
-    /// Applied joint torques of every substep of the last [`Self::step`], N·m:
-    /// `[decimation][12]`, joint order.
-    pub fn substep_torques(&self) -> &[[f32; NUM_JOINTS]] {
-        &self.torques
+    /// Applied joint torques of every substep of the last [`Self::step`], N·m: one slice of
+    /// [`Self::num_joints`] values (joint order) per substep.
+    pub fn substep_torques(&self) -> std::slice::ChunksExact<'_, f32> {
+        self.torques.chunks_exact(self.nj)
     }
 
-    /// Joint velocities at the start of every substep of the last step, rad/s: `[decimation][12]`.
-    pub fn substep_joint_vel(&self) -> &[[f32; NUM_JOINTS]] {
-        &self.substep_qd
+    /// Applied torques of the last substep of the last step, N·m (zeros after a reset).
+    pub fn last_torques(&self) -> &[f32] {
+        &self.torques[self.torques.len() - self.nj..]
+    }
+
+    /// Joint velocities at the start of every substep of the last step, rad/s: one slice per
+    /// substep.
+    pub fn substep_joint_vel(&self) -> std::slice::ChunksExact<'_, f32> {
+        self.substep_qd.chunks_exact(self.nj)
     }
 
     /// Largest joint-constraint violation, m: the distance between the two anchors of any
@@ -605,7 +632,7 @@ impl QuadrupedSim {
     }
 
     /// Current joint targets, rad.
-    pub fn targets(&self) -> &[f32; NUM_JOINTS] {
+    pub fn targets(&self) -> &[f32] {
         &self.targets
     }
 
@@ -706,4 +733,12 @@ impl QuadrupedSim {
 
 fn state_mb_link(mb: &Multibody, body: RigidBodyHandle) -> Option<usize> {
     mb.links().find(|l| l.rigid_body_handle() == body).map(|l| l.link_id())
+}
+
+/// `v` cut or zero-padded to `n` entries.
+fn fit(v: &[f32], n: usize) -> Vec<f32> {
+    let mut out = vec![0.0; n];
+    let k = v.len().min(n);
+    out[..k].copy_from_slice(&v[..k]);
+    out
 }

@@ -1,5 +1,5 @@
-//! Frames → animated GIF, and [`record_rollout`]: a policy driving a [`WalkEnv`], rendered
-//! to a GIF as it runs.
+//! Frames → animated GIF, and [`record_rollout`]: a policy driving a [`LeggedEnv`] (any
+//! task), rendered to a GIF as it runs.
 //!
 //! Colours go through one fixed palette, a 6 × 7 × 6 RGB cube (252 colours; green gets the
 //! extra level because the eye resolves it best), optionally with 4 × 4 ordered dithering.
@@ -12,10 +12,9 @@ use std::time::Instant;
 
 use super::image::Image;
 use super::render::{Overlay, RenderConfig, Renderer};
-use crate::envs::tasks::walk::{OBS_DIM, REWARD_TERMS, WalkEnv};
+use crate::envs::legged::{LeggedEnv, Task};
 use crate::envs::{Env, derive_seed};
 use crate::error::{Error, Result};
-use crate::sim::NUM_JOINTS;
 
 const LEVELS: [usize; 3] = [6, 7, 6];
 
@@ -198,11 +197,11 @@ pub struct RolloutReport {
     pub wall_seconds: f64,
 }
 
-/// Steps `env` for `video.seconds` under `policy(obs [48], action [12])` from a reset at
+/// Steps `env` for `video.seconds` under `policy(obs [obs_dim], action [act_dim])` from a reset at
 /// `video.seed`, rendering every k-th policy step into the GIF at `path`. An episode that
 /// ends is reset (at the next derived seed) and the recording goes on, so falls stay visible.
-pub fn record_rollout(
-    env: &mut WalkEnv,
+pub fn record_rollout<T: Task>(
+    env: &mut LeggedEnv<T>,
     video: &RolloutVideo,
     path: impl AsRef<Path>,
     mut policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
@@ -220,9 +219,9 @@ pub fn record_rollout(
     if video.command.is_some() {
         env.set_fixed_command(video.command);
     }
-    let mut obs = [0.0f32; OBS_DIM];
-    let mut act = [0.0f32; NUM_JOINTS];
-    let mut terms = [0.0f32; REWARD_TERMS.len()];
+    let mut obs = vec![0.0f32; env.observation_space().dim()];
+    let mut act = vec![0.0f32; env.action_space().dim()];
+    let mut terms = vec![0.0f32; env.reward_terms().len()];
     env.reset_into(Some(video.seed), &mut obs);
     let (mut terminations, mut truncations) = (0, 0);
     for i in 0..steps {

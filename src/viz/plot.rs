@@ -266,7 +266,8 @@ fn chart(m: &Metrics, title: &str, columns: &[&str], log: bool) -> Option<Chart>
     (!series.is_empty()).then(|| Chart { title: title.into(), x_label: "iteration".into(), series, auto_log_y: log })
 }
 
-/// The charts of `curves.png`: those of the health columns present in `m`.
+/// The charts of `curves.png`: those of the health columns present in `m`, then one per
+/// `Env/<name>` column (env-level scalars such as the mean terrain level).
 pub fn health_charts(m: &Metrics) -> Vec<Chart> {
     [
         chart(m, "mean_return", &["mean_return"], false),
@@ -278,6 +279,7 @@ pub fn health_charts(m: &Metrics) -> Vec<Chart> {
     ]
     .into_iter()
     .flatten()
+    .chain(m.columns.iter().filter(|c| c.starts_with("Env/")).filter_map(|c| chart(m, c, &[c.as_str()], false)))
     .collect()
 }
 

@@ -12,10 +12,10 @@ use rapier3d::prelude::Vector;
 
 use super::image::{Image, Rgb};
 use crate::sim::camera::{Camera, Hit, HitKind, Scene};
-use crate::sim::{NUM_FEET, QuadrupedSim};
+use crate::sim::QuadrupedSim;
 
 /// Leg colours in leg order FR, FL, RR, RL (red, green, blue, orange).
-pub const LEG_COLORS: [Rgb; NUM_FEET] = [[214, 56, 48], [60, 170, 70], [52, 100, 214], [238, 150, 30]];
+pub const LEG_COLORS: [Rgb; 4] = [[214, 56, 48], [60, 170, 70], [52, 100, 214], [238, 150, 30]];
 /// Trunk colour.
 pub const TRUNK_COLOR: Rgb = [70, 74, 86];
 /// Commanded-velocity arrow colour.
@@ -196,7 +196,7 @@ fn shade(scene: &Scene<'_>, cfg: &RenderConfig, light: Vector, ray: &Ray, hit: &
             let odd = ((p.x / s).floor() as i64 + (p.y / s).floor() as i64) & 1 == 1;
             if odd { [150.0, 146.0, 136.0] } else { [196.0, 192.0, 180.0] }
         }
-        HitKind::Robot { leg: Some(l), .. } => to_f(LEG_COLORS[l % NUM_FEET]),
+        HitKind::Robot { leg: Some(l), .. } => to_f(LEG_COLORS[l % LEG_COLORS.len()]),
         HitKind::Robot { leg: None, .. } => to_f(TRUNK_COLOR),
     };
     let n = hit.normal;

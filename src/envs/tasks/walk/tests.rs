@@ -1,8 +1,16 @@
 //! Tests of the walk task.
 
 use super::*;
-use crate::envs::{VecEnv, check_env};
+use crate::envs::legged::STANDARD_TERMS;
+use crate::envs::{Env, VecEnv, check_env};
+use crate::sim::BaseState;
 use rand::{Rng, SeedableRng};
+use rapier3d::prelude::{Rotation, Vector};
+
+/// Go2 walk observation sizes: 9 base + 3 command + 3 × 12 joints (q, q̇, last action); the
+/// privileged one adds 4 contacts, 4 forces, friction, mass offset, base height.
+const OBS_DIM: usize = 48;
+const PRIVILEGED_DIM: usize = 59;
 
 fn short() -> WalkConfig {
     WalkConfig { episode_length_s: 2.0, ..WalkConfig::default() }
@@ -20,7 +28,7 @@ fn random_rollout(threads: usize, steps: usize) -> Vec<f32> {
     let mut v = VecEnv::new(envs, 7, threads).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let mut trace = Vec::new();
-    let mut actions = vec![0.0f32; 4 * NUM_JOINTS];
+    let mut actions = vec![0.0f32; 4 * 12];
     for _ in 0..steps {
         actions.iter_mut().for_each(|a| *a = rng.random_range(-1.5..1.5));
         v.step(&actions).unwrap();
@@ -41,13 +49,13 @@ fn seeded_rollouts_are_identical_on_one_and_two_threads() {
 fn a_blown_up_env_is_ended_and_reset_while_the_others_continue() {
     let make = || VecEnv::new((0..3).map(|_| WalkEnv::new(short()).unwrap()).collect(), 11, 1).unwrap();
     let (mut clean, mut hit) = (make(), make());
-    let actions = vec![0.1f32; 3 * NUM_JOINTS];
+    let actions = vec![0.1f32; 3 * 12];
     for t in 0..40 {
         if t == 10 {
             // a 5 km/s kick: the sim must report a failure, not panic or poison the others
             let e = hit.env_mut(1).unwrap();
-            let s = e.sim.base_state();
-            e.sim.set_base_velocity(Vector::new(5000.0, 0.0, 0.0), s.ang_vel);
+            let s = e.sim().base_state();
+            e.core_mut().sim.set_base_velocity(Vector::new(5000.0, 0.0, 0.0), s.ang_vel);
         }
         clean.step(&actions).unwrap();
         hit.step(&actions).unwrap();
@@ -71,18 +79,18 @@ fn observation_layout_matches_the_sim_and_the_command() {
     let mut env = WalkEnv::new(cfg).unwrap();
     env.set_fixed_command(Some([0.5, -0.25, 0.8]));
     let mut obs = vec![0.0; OBS_DIM];
-    let mut terms = vec![0.0; REWARD_TERMS.len()];
+    let mut terms = vec![0.0; STANDARD_TERMS.len()];
     env.reset_into(Some(1), &mut obs);
-    let a = [0.2f32; NUM_JOINTS];
+    let a = [0.2f32; 12];
     let st = env.step_into(&a, &mut obs, &mut terms);
     assert!(!st.terminated && !st.failed);
-    let v = env.sim.base_lin_vel();
-    let g = env.sim.projected_gravity();
+    let v = env.sim().base_lin_vel();
+    let g = env.sim().projected_gravity();
     assert!((obs[0] - 2.0 * v.x).abs() < 1e-6 && (obs[6] - g.x).abs() < 1e-6);
     assert_eq!(&obs[9..12], &[1.0, -0.5, 0.2]);
-    let q = env.sim.joint_pos();
-    for j in 0..NUM_JOINTS {
-        assert!((obs[12 + j] - (q[j] - env.default_pose[j])).abs() < 1e-6);
+    let q = env.sim().joint_pos();
+    for j in 0..12 {
+        assert!((obs[12 + j] - (q[j] - env.core().default_pose[j])).abs() < 1e-6);
         assert_eq!(obs[36 + j], 0.2, "last action");
     }
     let sum: f32 = terms.iter().sum();
@@ -97,7 +105,7 @@ fn observation_layout_matches_the_sim_and_the_command() {
 fn a_flipped_robot_terminates() {
     let mut env = WalkEnv::new(short()).unwrap();
     let mut obs = vec![0.0; OBS_DIM];
-    let mut terms = vec![0.0; REWARD_TERMS.len()];
+    let mut terms = vec![0.0; STANDARD_TERMS.len()];
     env.reset_into(Some(2), &mut obs);
     let base = BaseState {
         position: Vector::new(0.0, 0.0, 0.5),
@@ -105,10 +113,11 @@ fn a_flipped_robot_terminates() {
         lin_vel: Vector::ZERO,
         ang_vel: Vector::ZERO,
     };
-    env.sim.reset(base, &env.default_pose.clone(), &[0.0; NUM_JOINTS]);
+    let q0 = env.core().default_pose.clone();
+    env.core_mut().sim.reset(base, &q0, &[]);
     let mut ended = false;
     for _ in 0..100 {
-        let st = env.step_into(&[0.0; NUM_JOINTS], &mut obs, &mut terms);
+        let st = env.step_into(&[0.0; 12], &mut obs, &mut terms);
         if st.terminated {
             ended = true;
             break;
@@ -130,4 +139,36 @@ fn robot_mass_is_known_before_the_first_step() {
     // the cost of transport divides by it
     let env = WalkEnv::new(short()).unwrap();
     assert!((env.mass() - 15.0).abs() < 1.5, "mass {}", env.mass());
+}
+
+/// FNV-1a over the bits of every observation, privileged observation, reward and flag of a
+/// seeded random-action rollout of `envs` envs.
+fn rollout_fingerprint(cfg: WalkConfig, envs: usize, steps: usize) -> u64 {
+    let list: Vec<WalkEnv> = (0..envs).map(|_| WalkEnv::new(cfg.clone()).unwrap()).collect();
+    let mut v = VecEnv::new(list, 5, 1).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let mut h: u64 = 0xcbf29ce484222325;
+    let mut eat = |x: u32| {
+        for b in x.to_le_bytes() {
+            h = (h ^ b as u64).wrapping_mul(0x100000001b3);
+        }
+    };
+    let mut actions = vec![0.0f32; envs * 12];
+    for _ in 0..steps {
+        actions.iter_mut().for_each(|a| *a = rng.random_range(-1.0..1.0));
+        v.step(&actions).unwrap();
+        v.obs().iter().chain(v.privileged().unwrap()).chain(v.final_obs()).chain(v.terms()).for_each(|x| eat(x.to_bits()));
+        v.terminated().iter().chain(v.truncated()).for_each(|&b| eat(b as u32));
+    }
+    h
+}
+
+#[test]
+fn walk_rollouts_match_the_recorded_fingerprint() {
+    // Recorded from the walk env before the task framework existed (commit 0251c50): the
+    // framework must reproduce the old WalkEnv bit for bit. A deliberate change to the walk
+    // task's physics, observations, rewards or RNG use changes these; re-record them then.
+    let a = rollout_fingerprint(short(), 3, 300);
+    let b = rollout_fingerprint(WalkConfig::default(), 2, 700);
+    assert_eq!((a, b), (0x75321a9f289b052d, 0x43bd2a8ad49a7ed4), "walk rollouts changed: {a:#x} {b:#x}");
 }

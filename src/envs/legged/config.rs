@@ -1,0 +1,302 @@
+//! The configuration every legged task shares ([`LeggedConfig`]) and its parts. A task adds
+//! its own parameters as `task` (the `[env.task]` table) and sets its own defaults through
+//! [`super::Task::default_config`].
+
+use crate::sim::SimConfig;
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// Weights of the shared reward terms (per second: each term is multiplied by the policy dt).
+/// Names follow Isaac Lab's `velocity_env_cfg`; the defaults are its Go2-flat values. A task
+/// reports the terms it lists in [`super::Task::reward_terms`]; weight 0 switches one off.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardWeights {
+    /// `exp(−‖cmd_xy − v_xy‖²/σ²)`, σ² = [`RewardWeights::tracking_sigma`]. Default 1.5.
+    pub track_lin_vel_xy_exp: f32,
+    /// `exp(−(cmd_yaw − ω_z)²/σ²)`. Default 0.75.
+    pub track_ang_vel_z_exp: f32,
+    /// `v_z²` (base frame). Default −2.
+    pub lin_vel_z_l2: f32,
+    /// `ω_x² + ω_y²`. Default −0.05.
+    pub ang_vel_xy_l2: f32,
+    /// `Σ τ²` of the applied torques (last substep), N²·m². Default −2e-4.
+    pub dof_torques_l2: f32,
+    /// `Σ ((q̇ − q̇_prev)/dt)²`. Default −2.5e-7.
+    pub dof_acc_l2: f32,
+    /// `Σ (a − a_prev)²`. Default −0.01.
+    pub action_rate_l2: f32,
+    /// `Σ_feet (t_air − threshold)` at each touchdown, only when `‖cmd_xy‖ > 0.1`. Default 0.25.
+    pub feet_air_time: f32,
+    /// Air-time threshold, s. Default 0.5.
+    pub feet_air_time_threshold: f32,
+    /// `g_x² + g_y²` of the projected gravity. Default −2.5.
+    pub flat_orientation_l2: f32,
+    /// 1 while a thigh or calf touches the ground. Default −1.
+    pub undesired_contacts: f32,
+    /// Number of feet that touched down this step within [`RewardWeights::step_edge_distance`]
+    /// of a step edge (a height change of more than 3 cm). Default 0 (off; the climbing tasks
+    /// turn it on).
+    pub feet_step_edge: f32,
+    /// Distance from a foot's touchdown point to an edge below which it counts, m. Default 0.05.
+    pub step_edge_distance: f32,
+    /// σ² of both tracking kernels. Default 0.25.
+    pub tracking_sigma: f32,
+}
+
+impl Default for RewardWeights {
+    fn default() -> Self {
+        RewardWeights {
+            track_lin_vel_xy_exp: 1.5,
+            track_ang_vel_z_exp: 0.75,
+            lin_vel_z_l2: -2.0,
+            ang_vel_xy_l2: -0.05,
+            dof_torques_l2: -2e-4,
+            dof_acc_l2: -2.5e-7,
+            action_rate_l2: -0.01,
+            feet_air_time: 0.25,
+            feet_air_time_threshold: 0.5,
+            flat_orientation_l2: -2.5,
+            undesired_contacts: -1.0,
+            feet_step_edge: 0.0,
+            step_edge_distance: 0.05,
+            tracking_sigma: 0.25,
+        }
+    }
+}
+
+/// Velocity commands and their resampling (Isaac Lab `UniformVelocityCommandCfg` names).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Commands {
+    /// Forward velocity range, m/s. Default (−1, 1).
+    pub lin_vel_x: (f32, f32),
+    /// Lateral velocity range, m/s. Default (−0.5, 0.5).
+    pub lin_vel_y: (f32, f32),
+    /// Yaw rate range, rad/s. Default (−1, 1).
+    pub ang_vel_z: (f32, f32),
+    /// A new command is drawn after a time uniform in this range, s. Default (3, 5).
+    pub resampling_time_range: (f32, f32),
+    /// Probability that a drawn command is zero (stand still). Default 0.05.
+    pub rel_standing_envs: f32,
+}
+
+impl Default for Commands {
+    fn default() -> Self {
+        Commands {
+            lin_vel_x: (-1.0, 1.0),
+            lin_vel_y: (-0.5, 0.5),
+            ang_vel_z: (-1.0, 1.0),
+            resampling_time_range: (3.0, 5.0),
+            rel_standing_envs: 0.05,
+        }
+    }
+}
+
+/// Domain randomization, on by default as in the recipe.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Randomization {
+    /// Master switch. Default true.
+    pub enabled: bool,
+    /// Ground friction drawn per episode. Default (0.4, 1.0).
+    pub friction_range: (f32, f32),
+    /// Mass added to the trunk per episode, kg. Default (−1, 1).
+    pub added_mass_range: (f32, f32),
+    /// Interval between pushes, s. Default (10, 15).
+    pub push_interval_s: (f32, f32),
+    /// A push sets the base xy velocity to its current value plus U(±this), m/s. Default 0.5.
+    pub push_vel_xy: f32,
+}
+
+impl Default for Randomization {
+    fn default() -> Self {
+        Randomization {
+            enabled: true,
+            friction_range: (0.4, 1.0),
+            added_mass_range: (-1.0, 1.0),
+            push_interval_s: (10.0, 15.0),
+            push_vel_xy: 0.5,
+        }
+    }
+}
+
+/// Uniform observation noise half-widths in the observation's raw units (Isaac Lab values).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Noise {
+    /// Base linear velocity, m/s. Default 0.1.
+    pub lin_vel: f32,
+    /// Base angular velocity, rad/s. Default 0.2.
+    pub ang_vel: f32,
+    /// Projected gravity. Default 0.05.
+    pub gravity: f32,
+    /// Joint positions, rad. Default 0.01.
+    pub joint_pos: f32,
+    /// Joint velocities, rad/s. Default 1.5.
+    pub joint_vel: f32,
+    /// Height-scan heights, m (actor scan only). Default 0.02.
+    pub height_scan: f32,
+}
+
+impl Default for Noise {
+    fn default() -> Self {
+        Noise { lin_vel: 0.1, ang_vel: 0.2, gravity: 0.05, joint_pos: 0.01, joint_vel: 1.5, height_scan: 0.02 }
+    }
+}
+
+/// The legged_gym height scan: `nx × ny` points `step` apart centred on the base, aligned
+/// with its yaw; each value is `clip(base_z − offset − h, −clip, clip)·scale`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HeightScan {
+    /// Give the scan to the actor (the end of its observation). Default false.
+    pub actor: bool,
+    /// Give the scan to the critic (its privileged observation; implied by `actor`). Default false.
+    pub critic: bool,
+    /// Points along the heading. Default 17 (x ∈ −0.8 … 0.8 m).
+    pub nx: usize,
+    /// Points across. Default 11 (y ∈ −0.5 … 0.5 m).
+    pub ny: usize,
+    /// Grid spacing, m. Default 0.1.
+    pub step: f32,
+    /// Offset subtracted from the base height, m. Default 0.5.
+    pub offset: f32,
+    /// Clip of the unscaled value, m. Default 1.
+    pub clip: f32,
+    /// Observation scale. Default 5.
+    pub scale: f32,
+}
+
+impl Default for HeightScan {
+    fn default() -> Self {
+        HeightScan { actor: false, critic: false, nx: 17, ny: 11, step: 0.1, offset: 0.5, clip: 1.0, scale: 5.0 }
+    }
+}
+
+impl HeightScan {
+    /// Number of scan points.
+    pub fn len(&self) -> usize {
+        self.nx * self.ny
+    }
+    /// Whether the scan has no points.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// The game-inspired terrain curriculum (legged_gym `terrain_levels_vel`), active on grid
+/// terrain: at each reset a robot that walked farther than half a tile from its spawn point
+/// moves one level (row) up, one that covered less than half of its commanded distance moves
+/// one down (floored at 0); one that passes the top level goes to a random level.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Curriculum {
+    /// Master switch (ignored on flat terrain). Default true.
+    pub enabled: bool,
+    /// Initial levels are uniform in `0..=max_init_level` (clamped to the rows). Default 4.
+    pub max_init_level: usize,
+}
+
+impl Default for Curriculum {
+    fn default() -> Self {
+        Curriculum { enabled: true, max_init_level: 4 }
+    }
+}
+
+/// The parameters of a task that has none of its own (an empty `[env.task]` table).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoParams {}
+
+/// Everything that configures a [`super::LeggedEnv`]: the simulation, episode, commands,
+/// rewards, randomization, noise and observation options shared by every task, plus the
+/// task's own parameters `P`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LeggedConfig<P> {
+    /// The simulation (robot, terrain, physics, decimation, action scale).
+    pub sim: SimConfig,
+    /// Episode length, s (default 20; 1000 policy steps at 50 Hz).
+    pub episode_length_s: f32,
+    pub commands: Commands,
+    pub rewards: RewardWeights,
+    pub randomization: Randomization,
+    /// Add [`LeggedConfig::noise`] to the actor observation (default true).
+    pub observation_noise: bool,
+    pub noise: Noise,
+    /// Actions are clipped to ±this before they reach the actuators (default 100, legged_gym).
+    pub clip_actions: f32,
+    /// How many past actions the actor observes (most recent first). Default 1.
+    pub action_history: usize,
+    pub height_scan: HeightScan,
+    pub curriculum: Curriculum,
+    /// The task's own parameters.
+    pub task: P,
+}
+
+impl<P: Default> Default for LeggedConfig<P> {
+    fn default() -> Self {
+        LeggedConfig {
+            sim: SimConfig::default(),
+            episode_length_s: 20.0,
+            commands: Commands::default(),
+            rewards: RewardWeights::default(),
+            randomization: Randomization::default(),
+            observation_noise: true,
+            noise: Noise::default(),
+            clip_actions: 100.0,
+            action_history: 1,
+            height_scan: HeightScan::default(),
+            curriculum: Curriculum::default(),
+            task: P::default(),
+        }
+    }
+}
+
+/// Checks the shared fields; errors name the field.
+pub(crate) fn validate<P>(cfg: &LeggedConfig<P>) -> Result<()> {
+    let bad = |field: &str, msg: String| Err(Error::Config { field: field.into(), msg });
+    if !(cfg.episode_length_s > 0.0) {
+        return bad("episode_length_s", format!("must be positive, got {}", cfg.episode_length_s));
+    }
+    check_ranges(&[
+        ("commands.lin_vel_x", cfg.commands.lin_vel_x),
+        ("commands.lin_vel_y", cfg.commands.lin_vel_y),
+        ("commands.ang_vel_z", cfg.commands.ang_vel_z),
+        ("commands.resampling_time_range", cfg.commands.resampling_time_range),
+        ("randomization.friction_range", cfg.randomization.friction_range),
+        ("randomization.added_mass_range", cfg.randomization.added_mass_range),
+        ("randomization.push_interval_s", cfg.randomization.push_interval_s),
+    ])?;
+    if cfg.commands.resampling_time_range.0 <= 0.0 {
+        return bad("commands.resampling_time_range", "must be positive".into());
+    }
+    if cfg.randomization.push_interval_s.0 <= 0.0 {
+        return bad("randomization.push_interval_s", "must be positive".into());
+    }
+    if cfg.randomization.friction_range.0 <= 0.0 {
+        return bad("randomization.friction_range", "friction must be positive".into());
+    }
+    if !(cfg.clip_actions > 0.0) {
+        return bad("clip_actions", format!("must be positive, got {}", cfg.clip_actions));
+    }
+    if cfg.action_history == 0 || cfg.action_history > 50 {
+        return bad("action_history", format!("must be in 1..=50, got {}", cfg.action_history));
+    }
+    let hs = &cfg.height_scan;
+    if (hs.actor || hs.critic) && (hs.is_empty() || !(hs.step > 0.0) || !(hs.clip > 0.0) || !hs.scale.is_finite()) {
+        return bad("height_scan", "needs nx, ny ≥ 1 and positive step and clip".into());
+    }
+    Ok(())
+}
+
+/// Checks named `(low, high)` ranges: finite with low ≤ high; the error names the range.
+pub(crate) fn check_ranges(ranges: &[(&str, (f32, f32))]) -> Result<()> {
+    for &(name, (lo, hi)) in ranges {
+        if !(lo <= hi) || !lo.is_finite() || !hi.is_finite() {
+            return Err(Error::Config { field: name.into(), msg: format!("range ({lo}, {hi}) must be finite with low ≤ high") });
+        }
+    }
+    Ok(())
+}

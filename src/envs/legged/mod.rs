@@ -1,0 +1,698 @@
+//! The legged-robot environment every locomotion task runs on: [`LeggedEnv<T: Task>`].
+//!
+//! The shared env ([`LeggedCore`]) owns what all tasks have in common — the robot in its
+//! rapier world with PD actuation, the terrain and the curriculum over its levels, velocity
+//! commands, domain randomization, pushes, observation noise, the action history, episode
+//! statistics, the standard terminations (trunk contact, flip, simulation failure, time-out)
+//! and the privileged critic observation — and computes the common state once per step. A
+//! [`Task`] supplies only what differs: its default config (terrain, commands, weights), the
+//! spawn pose, its command or goal, extra observations, its named reward terms, extra
+//! terminations and the curriculum outcome. Joint and foot counts come from the robot.
+//!
+//! Actor observation (`A` values), in this order:
+//! `[v_base·2 (3), ω_base·0.25 (3), projected gravity (3), command·(2, 2, 0.25) (3),
+//! q − q0 (nj), q̇·0.05 (nj), last K actions (K·nj, most recent first), task observations
+//! (Task::obs_dim), height scan (nx·ny, when `height_scan.actor`)]`, noisy when
+//! `observation_noise` is on, clipped to ±100. For the Go2 with K = 1 and no scan that is the
+//! 48-value walk observation. Privileged (critic) observation: the same `A` values without
+//! noise, then foot contact states (nf), foot normal forces / (m·g) (nf), ground friction (1),
+//! trunk mass offset (1), base height above the terrain under it (1), and the height scan when
+//! `height_scan.critic` is on and the actor does not already see it.
+//!
+//! Rewards are named terms, each `weight · value · dt` (dt = the policy step), logged per
+//! term; their sum is the reward.
+//!
+//! # Adding a task
+//! One file: a struct implementing [`Task`] (with a `Params` struct for its `[env.task]`
+//! table), a `type MyEnv = LeggedEnv<MyTask>;`, and an example. See `tasks/stand_up.rs` for a
+//! task with its own rewards and no velocity commands, `tasks/stairs.rs` for one on terrain.
+
+mod config;
+mod eval;
+mod rewards;
+mod stats;
+#[cfg(test)]
+mod tests;
+
+pub use config::{Commands, Curriculum, HeightScan, LeggedConfig, NoParams, Noise, Randomization, RewardWeights};
+pub use eval::{EpisodeOutcome, run_episodes};
+pub use rewards::STANDARD_TERMS;
+pub use stats::EpisodeStats;
+
+use crate::envs::{Env, Space, Step};
+use crate::sim::terrain::TileGeometry;
+use crate::sim::{BaseState, QuadrupedSim, SimStatus, Terrain};
+use crate::{Error, Result};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rapier3d::prelude::{Rotation, Vector};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+/// Where a task places the robot at a reset: base position on the ground plane (world frame,
+/// m) and heading (rad). The base height follows from the terrain under the feet.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Spawn {
+    pub x: f32,
+    pub y: f32,
+    pub yaw: f32,
+}
+
+/// How a finished episode moves the robot's terrain level.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LevelChange {
+    Up,
+    Stay,
+    Down,
+}
+
+/// What a locomotion task adds to the shared [`LeggedCore`]. Every method but the reward
+/// terms has a default that behaves like the walk task.
+pub trait Task: Send + Sized {
+    /// The task's own parameters (the `[env.task]` table).
+    type Params: Clone + Default + PartialEq + std::fmt::Debug + Serialize + DeserializeOwned + Send + Sync;
+    /// The task's name: run folders are `runs/<NAME>/…`.
+    const NAME: &'static str;
+
+    /// The full default config of the task (terrain, commands, reward weights, parameters).
+    fn default_config() -> LeggedConfig<Self::Params>;
+    /// Builds the task for a freshly built core; checks the parameters (errors name the field).
+    fn new(core: &LeggedCore<Self::Params>) -> Result<Self>;
+    /// Names of the reward terms, in the order [`Task::rewards`] writes them.
+    fn reward_terms(&self) -> &'static [&'static str];
+    /// Unweighted-by-dt values of the reward terms after a step (the env multiplies by dt).
+    fn rewards(&mut self, core: &LeggedCore<Self::Params>, values: &mut [f32]);
+
+    /// Number of task observations in the actor observation.
+    fn obs_dim(&self) -> usize {
+        0
+    }
+    /// Writes the task observations (noise-free).
+    fn write_obs(&self, _core: &LeggedCore<Self::Params>, _out: &mut [f32]) {}
+    /// Starts an episode: resets the task's own state and says where the robot stands.
+    fn reset(&mut self, core: &mut LeggedCore<Self::Params>) -> Spawn {
+        core.default_spawn()
+    }
+    /// Draws a new command (at reset and whenever the resampling timer runs out).
+    fn resample_command(&mut self, core: &mut LeggedCore<Self::Params>) {
+        core.sample_velocity_command();
+    }
+    /// Runs after the rewards of a step, before the termination checks (goals, timers).
+    fn after_step(&mut self, _core: &mut LeggedCore<Self::Params>) {}
+    /// Task terminations beyond trunk contact, flip and simulation failure.
+    fn terminated(&self, _core: &LeggedCore<Self::Params>) -> bool {
+        false
+    }
+    /// The curriculum's verdict on the episode that just ended.
+    fn level_change(&self, core: &LeggedCore<Self::Params>) -> LevelChange {
+        core.distance_level_change()
+    }
+}
+
+/// The state every legged task shares; tasks read it (and draw from its RNG).
+pub struct LeggedCore<P> {
+    /// The configuration (shared part and the task's parameters).
+    pub cfg: LeggedConfig<P>,
+    /// The robot and its world.
+    pub sim: QuadrupedSim,
+    /// The env's random stream (re-seeded by `reset(Some(seed))`).
+    pub rng: ChaCha8Rng,
+    /// The env's index in its vector env (chooses its terrain column).
+    pub index: usize,
+    /// Policy step, s.
+    pub policy_dt: f32,
+    max_steps: usize,
+    /// Policy steps since the reset.
+    pub step_count: usize,
+    /// The command `(vx m/s, vy m/s, yaw rate rad/s)`, base frame.
+    pub command: [f32; 3],
+    fixed_command: Option<[f32; 3]>,
+    command_timer: f32,
+    push_timer: f32,
+    /// Ground friction of this episode.
+    pub friction: f32,
+    /// Mass added to the trunk this episode, kg.
+    pub added_mass: f32,
+    /// Joint count and foot count of the robot.
+    pub nj: usize,
+    pub nf: usize,
+    /// The clipped action of the current step.
+    pub action: Vec<f32>,
+    /// The last K actions before this step, most recent first (`K·nj`).
+    pub history: Vec<f32>,
+    /// Joint velocities of the previous step, rad/s.
+    pub last_qd: Vec<f32>,
+    /// Time each foot has been in the air, s.
+    pub feet_air_time: Vec<f32>,
+    feet_in_contact: Vec<bool>,
+    /// Feet that touched down in this step.
+    pub first_contact: Vec<bool>,
+    /// Air time of each foot just before its latest touchdown, s.
+    pub touchdown_air_time: Vec<f32>,
+    /// Feet in contact after this step.
+    pub contacts: Vec<bool>,
+    /// Foot normal forces after this step, N.
+    pub forces: Vec<f32>,
+    /// Base velocities (base frame) and projected gravity after this step.
+    pub lin_vel: Vector,
+    pub ang_vel: Vector,
+    pub gravity: Vector,
+    /// Statistics of the current episode.
+    pub stats: EpisodeStats,
+    /// Default joint pose, rad.
+    pub default_pose: Vec<f32>,
+    /// Base height above flat ground when standing in the default pose, m.
+    pub stand_height: f32,
+    mass: f32,
+    noise_scale: Vec<f32>,
+    /// Terrain level (row) of this env, and its column; `None` on flat terrain.
+    pub level: Option<usize>,
+    pub column: usize,
+    /// Where the current episode started (world frame).
+    pub origin: Vector,
+    /// Whether the last step ended the episode (terminated or truncated).
+    pub episode_ended: bool,
+}
+
+impl<P> LeggedCore<P> {
+    /// The default spawn: the centre of the env's terrain tile (the origin on flat ground),
+    /// heading uniform in [−π, π).
+    pub fn default_spawn(&mut self) -> Spawn {
+        let yaw = self.rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+        let (x, y) = self.tile_centre();
+        Spawn { x, y, yaw }
+    }
+
+    /// Centre of the env's current tile (world xy), `(0, 0)` on flat terrain.
+    pub fn tile_centre(&self) -> (f32, f32) {
+        match self.level.and_then(|l| self.sim.terrain().tile(l, self.column)) {
+            Some(t) => (t.origin.x, t.origin.y),
+            None => (0.0, 0.0),
+        }
+    }
+
+    /// The resolved geometry of the env's current tile (`None` on flat terrain).
+    pub fn tile_geometry(&self) -> Option<&TileGeometry> {
+        self.level.and_then(|l| self.sim.terrain().tile(l, self.column)).map(|t| &t.geometry)
+    }
+
+    /// Draws a velocity command from `cfg.commands` and the time until the next one.
+    pub fn sample_velocity_command(&mut self) {
+        let (lo, hi) = self.cfg.commands.resampling_time_range;
+        self.command_timer = if hi > lo { self.rng.random_range(lo..hi) } else { lo };
+        if let Some(c) = self.fixed_command {
+            self.command = c;
+            return;
+        }
+        let c = &self.cfg.commands;
+        let draw = |rng: &mut ChaCha8Rng, (lo, hi): (f32, f32)| if hi > lo { rng.random_range(lo..hi) } else { lo };
+        let cmd = [draw(&mut self.rng, c.lin_vel_x), draw(&mut self.rng, c.lin_vel_y), draw(&mut self.rng, c.ang_vel_z)];
+        let stand = self.rng.random::<f32>() < c.rel_standing_envs;
+        self.command = if stand { [0.0; 3] } else { cmd };
+    }
+
+    /// Whether the command is held fixed (evaluation).
+    pub fn fixed_command(&self) -> Option<[f32; 3]> {
+        self.fixed_command
+    }
+
+    /// Total robot mass including the randomized trunk offset, kg.
+    pub fn mass(&self) -> f32 {
+        self.mass + self.added_mass
+    }
+
+    /// Base height above the terrain directly under it, m.
+    pub fn base_height(&self) -> f32 {
+        let p = self.sim.base_state().position;
+        p.z - self.sim.terrain().height(p.x, p.y)
+    }
+
+    /// Horizontal distance of the base from where the episode started, m.
+    pub fn distance_from_origin(&self) -> f32 {
+        let p = self.sim.base_state().position;
+        (p.x - self.origin.x).hypot(p.y - self.origin.y)
+    }
+
+    /// legged_gym's rule: up after walking farther than half a tile from the spawn point,
+    /// down after covering less than half the distance the commands asked for over a full
+    /// episode (the episode's mean commanded speed × its full length).
+    pub fn distance_level_change(&self) -> LevelChange {
+        let d = self.distance_from_origin();
+        let half_tile = match self.sim.config().terrain {
+            Terrain::Grid(ref g) => 0.5 * g.tile_length.min(g.tile_width),
+            _ => f32::INFINITY,
+        };
+        let mean_speed = self.stats.commanded_distance / self.stats.time.max(1e-9);
+        let asked = mean_speed as f32 * self.cfg.episode_length_s;
+        if d > half_tile {
+            LevelChange::Up
+        } else if d < 0.5 * asked {
+            LevelChange::Down
+        } else {
+            LevelChange::Stay
+        }
+    }
+
+    /// Episode done flags for the standard terminations: trunk contact or a flip.
+    pub fn fell(&self) -> bool {
+        self.sim.base_contact() || self.gravity.z > 0.0
+    }
+
+    fn schedule_push(&mut self) {
+        let (lo, hi) = self.cfg.randomization.push_interval_s;
+        self.push_timer = if hi > lo { self.rng.random_range(lo..hi) } else { lo };
+    }
+
+    fn num_terrain_rows(&self) -> usize {
+        match &self.cfg.sim.terrain {
+            Terrain::Grid(g) => g.rows,
+            _ => 0,
+        }
+    }
+
+    fn move_level(&mut self, change: LevelChange) {
+        let rows = self.num_terrain_rows();
+        let Some(level) = self.level else { return };
+        if !self.cfg.curriculum.enabled || rows == 0 {
+            return;
+        }
+        self.level = Some(match change {
+            LevelChange::Up if level + 1 >= rows => self.rng.random_range(0..rows),
+            LevelChange::Up => level + 1,
+            LevelChange::Down => level.saturating_sub(1),
+            LevelChange::Stay => level,
+        });
+    }
+
+    /// Base height at which the robot in its default pose stands at `(x, y)` with yaw `yaw`:
+    /// its feet 1 cm above the highest terrain point under any foot or the base.
+    fn spawn_height(&self, x: f32, y: f32, yaw: f32) -> f32 {
+        let (s, c) = yaw.sin_cos();
+        let mut top = self.sim.terrain().height(x, y);
+        for f in self.sim.robot().feet_positions(&self.default_pose) {
+            let (fx, fy) = (x + c * f[0] - s * f[1], y + s * f[0] + c * f[1]);
+            top = top.max(self.sim.terrain().height(fx, fy));
+        }
+        top + (self.stand_height - self.sim.terrain().height(0.0, 0.0)) + 0.01
+    }
+
+    /// Writes the noise-free actor observation (see the module docs for the layout), except
+    /// the task observations, which [`LeggedEnv`] writes into `obs[task_range]`.
+    fn clean_obs(&self, obs: &mut [f32]) {
+        let v = self.sim.base_lin_vel().to_array();
+        let w = self.sim.base_ang_vel().to_array();
+        let g = self.sim.projected_gravity().to_array();
+        let c = self.command;
+        let parts: [&[f32]; 3] = [&v, &w, &g];
+        let mut k = 0;
+        for (p, scale) in parts.iter().zip([2.0, 0.25, 1.0]) {
+            for &x in p.iter() {
+                obs[k] = x * scale;
+                k += 1;
+            }
+        }
+        obs[9..12].copy_from_slice(&[c[0] * 2.0, c[1] * 2.0, c[2] * 0.25]);
+        let nj = self.nj;
+        let (q, qd) = (self.sim.joint_pos(), self.sim.joint_vel());
+        for j in 0..nj {
+            obs[12 + j] = q[j] - self.default_pose[j];
+            obs[12 + nj + j] = qd[j] * 0.05;
+        }
+        let h = 12 + 2 * nj;
+        obs[h..h + self.history.len()].copy_from_slice(&self.history);
+        if self.cfg.height_scan.actor {
+            let start = obs.len() - self.cfg.height_scan.len();
+            self.write_scan(start, obs);
+        }
+    }
+
+    /// The scaled height scan into `out[start..start + nx·ny]`.
+    fn write_scan(&self, start: usize, out: &mut [f32]) {
+        let hs = &self.cfg.height_scan;
+        let out = &mut out[start..start + hs.len()];
+        self.sim.height_scan_into(hs.nx, hs.ny, hs.step, out);
+        let z = self.sim.base_state().position.z;
+        for o in out.iter_mut() {
+            *o = (z - hs.offset - *o).clamp(-hs.clip, hs.clip) * hs.scale;
+        }
+    }
+}
+
+/// A legged robot running task `T`. One robot in one rapier world.
+pub struct LeggedEnv<T: Task> {
+    core: LeggedCore<T::Params>,
+    task: T,
+    obs_dim: usize,
+    priv_dim: usize,
+    /// Range of the task observations inside the actor observation.
+    task_range: std::ops::Range<usize>,
+}
+
+impl<T: Task> LeggedEnv<T> {
+    /// Builds env 0 of a vector env (see [`LeggedEnv::with_index`]).
+    pub fn new(cfg: LeggedConfig<T::Params>) -> Result<Self> {
+        Self::with_index(cfg, 0)
+    }
+
+    /// Builds the world of env `index` of a vector env: on grid terrain it holds column
+    /// `index mod cols` (all its levels), and the env's starting level is drawn from a stream
+    /// derived from the terrain seed and `index`. Errors name the config field at fault.
+    pub fn with_index(mut cfg: LeggedConfig<T::Params>, index: usize) -> Result<Self> {
+        config::validate(&cfg)?;
+        let mut column = 0;
+        let mut level = None;
+        if let Terrain::Grid(g) = &mut cfg.sim.terrain {
+            column = g.column.unwrap_or(index % g.cols.max(1));
+            g.column = Some(column);
+            let top = g.rows.saturating_sub(1).min(cfg.curriculum.max_init_level);
+            let mut r = ChaCha8Rng::seed_from_u64(crate::envs::derive_seed(g.seed, index as u64));
+            level = Some(if cfg.curriculum.enabled { r.random_range(0..=top) } else { top });
+        }
+        let sim = QuadrupedSim::new(cfg.sim.clone(), 0)?;
+        let policy_dt = cfg.sim.dt * cfg.sim.decimation as f32;
+        let max_steps = (cfg.episode_length_s / policy_dt).round().max(1.0) as usize;
+        let default_pose = sim.default_pose();
+        let stand_height = sim.standing_height(&default_pose);
+        let mass = sim.total_mass();
+        let (nj, nf) = (sim.num_joints(), sim.num_feet());
+        let hist = cfg.action_history * nj;
+        let scan_len = if cfg.height_scan.actor || cfg.height_scan.critic { cfg.height_scan.len() } else { 0 };
+        let mut core = LeggedCore {
+            sim,
+            rng: ChaCha8Rng::seed_from_u64(0),
+            index,
+            policy_dt,
+            max_steps,
+            step_count: 0,
+            command: [0.0; 3],
+            fixed_command: None,
+            command_timer: 0.0,
+            push_timer: 0.0,
+            friction: 1.0,
+            added_mass: 0.0,
+            nj,
+            nf,
+            action: vec![0.0; nj],
+            history: vec![0.0; hist],
+            last_qd: vec![0.0; nj],
+            feet_air_time: vec![0.0; nf],
+            feet_in_contact: vec![true; nf],
+            first_contact: vec![false; nf],
+            touchdown_air_time: vec![0.0; nf],
+            contacts: vec![false; nf],
+            forces: vec![0.0; nf],
+            lin_vel: Vector::ZERO,
+            ang_vel: Vector::ZERO,
+            gravity: Vector::new(0.0, 0.0, -1.0),
+            stats: EpisodeStats::default(),
+            default_pose,
+            stand_height,
+            mass,
+            noise_scale: Vec::new(),
+            level,
+            column,
+            origin: Vector::ZERO,
+            episode_ended: false,
+            cfg,
+        };
+        let task = T::new(&core)?;
+        let base = 12 + 2 * nj + hist;
+        let task_range = base..base + task.obs_dim();
+        let obs_dim = task_range.end + if core.cfg.height_scan.actor { scan_len } else { 0 };
+        let critic_scan = if core.cfg.height_scan.critic && !core.cfg.height_scan.actor { scan_len } else { 0 };
+        let priv_dim = obs_dim + 2 * nf + 3 + critic_scan;
+        let n = &core.cfg.noise;
+        let mut noise_scale = vec![0.0; obs_dim];
+        noise_scale[0..3].fill(n.lin_vel * 2.0);
+        noise_scale[3..6].fill(n.ang_vel * 0.25);
+        noise_scale[6..9].fill(n.gravity);
+        noise_scale[12..12 + nj].fill(n.joint_pos);
+        noise_scale[12 + nj..12 + 2 * nj].fill(n.joint_vel * 0.05);
+        if core.cfg.height_scan.actor {
+            noise_scale[task_range.end..].fill(n.height_scan * core.cfg.height_scan.scale);
+        }
+        core.noise_scale = noise_scale;
+        let mut env = LeggedEnv { core, task, obs_dim, priv_dim, task_range };
+        let mut obs = vec![0.0; env.obs_dim];
+        env.reset_into(Some(0), &mut obs);
+        Ok(env)
+    }
+
+    pub fn config(&self) -> &LeggedConfig<T::Params> {
+        &self.core.cfg
+    }
+    /// The shared state (for evaluation and inspection).
+    pub fn core(&self) -> &LeggedCore<T::Params> {
+        &self.core
+    }
+    /// Mutable shared state (tests, scripted evaluations).
+    pub fn core_mut(&mut self) -> &mut LeggedCore<T::Params> {
+        &mut self.core
+    }
+    pub fn task(&self) -> &T {
+        &self.task
+    }
+    /// The simulation, for rendering and inspection.
+    pub fn sim(&self) -> &QuadrupedSim {
+        &self.core.sim
+    }
+    /// The current command `(vx, vy, yaw rate)`.
+    pub fn command(&self) -> [f32; 3] {
+        self.core.command
+    }
+    /// Holds the command fixed (evaluation sweeps); `None` returns to the task's sampling.
+    pub fn set_fixed_command(&mut self, cmd: Option<[f32; 3]>) {
+        self.core.fixed_command = cmd;
+        if let Some(c) = cmd {
+            self.core.command = c;
+        }
+    }
+    /// Puts the env on terrain level `level` (clamped to the rows) for the next reset; no-op
+    /// on flat terrain.
+    pub fn set_level(&mut self, level: usize) {
+        let rows = self.core.num_terrain_rows();
+        if self.core.level.is_some() && rows > 0 {
+            self.core.level = Some(level.min(rows - 1));
+        }
+    }
+    /// Statistics of the current episode so far.
+    pub fn stats(&self) -> EpisodeStats {
+        self.core.stats
+    }
+    /// Total robot mass including the randomized trunk offset, kg.
+    pub fn mass(&self) -> f32 {
+        self.core.mass()
+    }
+
+    /// The actor observation: clean, plus uniform noise of half-width `noise_scale`
+    /// (raw-unit noise times the observation scale) when enabled.
+    fn write_obs(&mut self, obs: &mut [f32]) {
+        self.core.clean_obs(obs);
+        self.task.write_obs(&self.core, &mut obs[self.task_range.clone()]);
+        obs.iter_mut().for_each(|o| *o = o.clamp(-100.0, 100.0));
+        if self.core.cfg.observation_noise {
+            let c = &mut self.core;
+            for (o, &a) in obs.iter_mut().zip(&c.noise_scale) {
+                if a > 0.0 {
+                    *o = (*o + c.rng.random_range(-a..a)).clamp(-100.0, 100.0);
+                }
+            }
+        }
+    }
+}
+
+impl<T: Task> Env for LeggedEnv<T> {
+    fn observation_space(&self) -> Space {
+        Space::uniform(self.obs_dim, -100.0, 100.0)
+    }
+    fn action_space(&self) -> Space {
+        Space::uniform(self.core.nj, -self.core.cfg.clip_actions, self.core.cfg.clip_actions)
+    }
+    fn privileged_space(&self) -> Option<Space> {
+        Some(Space::uniform(self.priv_dim, -f32::INFINITY, f32::INFINITY))
+    }
+    fn reward_terms(&self) -> &[&'static str] {
+        self.task.reward_terms()
+    }
+    fn max_episode_steps(&self) -> Option<usize> {
+        Some(self.core.max_steps)
+    }
+    fn metric_names(&self) -> &[&'static str] {
+        if self.core.level.is_some() { &["terrain_level"] } else { &[] }
+    }
+    fn metrics_into(&self, out: &mut [f32]) {
+        if let (Some(l), Some(o)) = (self.core.level, out.first_mut()) {
+            *o = l as f32;
+        }
+    }
+    fn persistent_state(&self) -> Vec<f64> {
+        self.core.level.map(|l| vec![l as f64]).unwrap_or_default()
+    }
+    fn set_persistent_state(&mut self, state: &[f64]) -> Result<()> {
+        match (self.core.level, state) {
+            (None, []) => Ok(()),
+            (Some(_), [l]) if *l >= 0.0 && (*l as usize) < self.core.num_terrain_rows() => {
+                self.core.level = Some(*l as usize);
+                Ok(())
+            }
+            _ => Err(Error::invalid("LeggedEnv::set_persistent_state", format!("bad terrain level state {state:?}"))),
+        }
+    }
+
+    fn reset_into(&mut self, seed: Option<u64>, obs: &mut [f32]) {
+        let c = &mut self.core;
+        if let Some(s) = seed {
+            c.rng = ChaCha8Rng::seed_from_u64(s);
+        }
+        if c.episode_ended && c.level.is_some() {
+            let change = self.task.level_change(c);
+            c.move_level(change);
+        }
+        c.episode_ended = false;
+        let dr = &c.cfg.randomization;
+        if dr.enabled {
+            let (lo, hi) = dr.friction_range;
+            c.friction = if hi > lo { c.rng.random_range(lo..hi) } else { lo };
+            let (lo, hi) = dr.added_mass_range;
+            c.added_mass = if hi > lo { c.rng.random_range(lo..hi) } else { lo };
+        } else {
+            c.friction = c.cfg.sim.friction;
+            c.added_mass = 0.0;
+        }
+        c.sim.set_friction(c.friction);
+        c.sim.set_base_mass_offset(c.added_mass);
+        let spawn = self.task.reset(c);
+        let z = c.spawn_height(spawn.x, spawn.y, spawn.yaw);
+        let base = BaseState {
+            position: Vector::new(spawn.x, spawn.y, z),
+            orientation: Rotation::from_rotation_z(spawn.yaw),
+            lin_vel: Vector::ZERO,
+            ang_vel: Vector::ZERO,
+        };
+        c.origin = base.position;
+        let q0 = c.default_pose.clone();
+        c.sim.reset(base, &q0, &[]);
+        c.step_count = 0;
+        c.action.fill(0.0);
+        c.history.fill(0.0);
+        c.last_qd.fill(0.0);
+        c.feet_air_time.fill(0.0);
+        c.feet_in_contact.fill(true);
+        c.first_contact.fill(false);
+        c.touchdown_air_time.fill(0.0);
+        c.sim.foot_forces_into(&mut c.forces);
+        let thr = c.cfg.sim.contact_threshold;
+        for (k, &f) in c.contacts.iter_mut().zip(&c.forces) {
+            *k = f > thr;
+        }
+        c.lin_vel = c.sim.base_lin_vel();
+        c.ang_vel = c.sim.base_ang_vel();
+        c.gravity = c.sim.projected_gravity();
+        c.stats = EpisodeStats::default();
+        self.task.resample_command(c);
+        c.schedule_push();
+        self.write_obs(obs);
+    }
+
+    fn step_into(&mut self, action: &[f32], obs: &mut [f32], terms: &mut [f32]) -> Step {
+        let c = &mut self.core;
+        let clip = c.cfg.clip_actions;
+        for (d, &s) in c.action.iter_mut().zip(action) {
+            *d = s.clamp(-clip, clip);
+        }
+        let before = c.sim.base_state().position;
+        let status = c.sim.step_action(&c.action).clone();
+        c.step_count += 1;
+        if let SimStatus::Failed(_) = status {
+            obs.iter_mut().for_each(|o| *o = 0.0);
+            terms.iter_mut().for_each(|t| *t = 0.0);
+            c.episode_ended = true;
+            return Step { reward: 0.0, terminated: true, truncated: false, failed: true };
+        }
+        let dt = c.policy_dt;
+        c.lin_vel = c.sim.base_lin_vel();
+        c.ang_vel = c.sim.base_ang_vel();
+        c.gravity = c.sim.projected_gravity();
+        let (v, w, cmd) = (c.lin_vel, c.ang_vel, c.command);
+        // mechanical work over the substeps, distance, tracking errors
+        let sub_dt = c.cfg.sim.dt as f64;
+        for (tau, qd_s) in c.sim.substep_torques().zip(c.sim.substep_joint_vel()) {
+            c.stats.positive_work += tau.iter().zip(qd_s).map(|(t, q)| ((t * q) as f64).max(0.0)).sum::<f64>() * sub_dt;
+        }
+        let after = c.sim.base_state().position;
+        c.stats.distance += ((after.x - before.x) as f64).hypot((after.y - before.y) as f64);
+        c.stats.time += dt as f64;
+        c.stats.steps += 1;
+        c.stats.lin_vel_error_sum += ((v.x - cmd[0]) as f64).hypot((v.y - cmd[1]) as f64);
+        c.stats.yaw_rate_error_sum += ((w.z - cmd[2]) as f64).abs();
+        c.stats.commanded_distance += (cmd[0].hypot(cmd[1]) * dt) as f64;
+        // contacts and feet air time (time since lift-off, read at the touchdown)
+        c.sim.foot_forces_into(&mut c.forces);
+        let thr = c.cfg.sim.contact_threshold;
+        for f in 0..c.nf {
+            let on = c.forces[f] > thr;
+            c.contacts[f] = on;
+            c.first_contact[f] = on && !c.feet_in_contact[f];
+            if c.first_contact[f] {
+                c.touchdown_air_time[f] = c.feet_air_time[f];
+            }
+            c.feet_air_time[f] = if on { 0.0 } else { c.feet_air_time[f] + dt };
+            c.feet_in_contact[f] = on;
+        }
+        self.task.rewards(&self.core, terms);
+        let c = &mut self.core;
+        let mut reward = 0.0;
+        for t in terms.iter_mut() {
+            *t *= dt;
+            reward += *t;
+        }
+        let nj = c.nj;
+        let keep = c.history.len() - nj;
+        c.history.copy_within(0..keep, nj);
+        c.history[..nj].copy_from_slice(&c.action);
+        c.last_qd.copy_from_slice(c.sim.joint_vel());
+        self.task.after_step(&mut self.core);
+        let c = &mut self.core;
+        let terminated = c.fell() || self.task.terminated(c);
+        let truncated = !terminated && c.step_count >= c.max_steps;
+        c.episode_ended = terminated || truncated;
+
+        // commands and pushes
+        c.command_timer -= dt;
+        if c.command_timer <= 0.0 {
+            self.task.resample_command(c);
+        }
+        if c.cfg.randomization.enabled && c.cfg.randomization.push_vel_xy > 0.0 {
+            c.push_timer -= dt;
+            if c.push_timer <= 0.0 {
+                let p = c.cfg.randomization.push_vel_xy;
+                let s = c.sim.base_state();
+                let dv = Vector::new(c.rng.random_range(-p..p), c.rng.random_range(-p..p), 0.0);
+                c.sim.set_base_velocity(s.lin_vel + dv, s.ang_vel);
+                c.schedule_push();
+            }
+        }
+        self.write_obs(obs);
+        Step { reward, terminated, truncated, failed: false }
+    }
+
+    fn privileged_obs_into(&self, out: &mut [f32]) {
+        let c = &self.core;
+        let a = self.obs_dim;
+        c.clean_obs(&mut out[..a]);
+        self.task.write_obs(c, &mut out[self.task_range.clone()]);
+        out[..a].iter_mut().for_each(|o| *o = o.clamp(-100.0, 100.0));
+        let weight = c.mass() * 9.81;
+        let nf = c.nf;
+        for f in 0..nf {
+            out[a + f] = if c.forces[f] > c.cfg.sim.contact_threshold { 1.0 } else { 0.0 };
+            out[a + nf + f] = c.forces[f] / weight;
+        }
+        out[a + 2 * nf] = c.friction;
+        out[a + 2 * nf + 1] = c.added_mass;
+        out[a + 2 * nf + 2] = c.base_height();
+        if c.cfg.height_scan.critic && !c.cfg.height_scan.actor {
+            c.write_scan(a + 2 * nf + 3, out);
+        }
+    }
+}

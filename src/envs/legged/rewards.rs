@@ -1,0 +1,106 @@
+//! The shared reward terms: each a function of the state [`LeggedCore`] computed once per
+//! step, returning its unweighted value. A task writes `weight · value` for each term it
+//! lists (the env then multiplies by dt).
+
+use super::{LeggedCore, RewardWeights};
+
+/// The standard locomotion terms in the order [`LeggedCore::standard_terms`] writes them
+/// (the walk task's terms).
+pub const STANDARD_TERMS: [&str; 10] = [
+    "track_lin_vel_xy_exp",
+    "track_ang_vel_z_exp",
+    "lin_vel_z_l2",
+    "ang_vel_xy_l2",
+    "dof_torques_l2",
+    "dof_acc_l2",
+    "action_rate_l2",
+    "feet_air_time",
+    "flat_orientation_l2",
+    "undesired_contacts",
+];
+
+impl<P> LeggedCore<P> {
+    /// `weight · value` of the ten [`STANDARD_TERMS`] into `out[..10]`.
+    pub fn standard_terms(&self, r: &RewardWeights, out: &mut [f32]) {
+        let values = [
+            r.track_lin_vel_xy_exp * self.track_lin_vel_xy_exp(r.tracking_sigma),
+            r.track_ang_vel_z_exp * self.track_ang_vel_z_exp(r.tracking_sigma),
+            r.lin_vel_z_l2 * self.lin_vel.z * self.lin_vel.z,
+            r.ang_vel_xy_l2 * (self.ang_vel.x * self.ang_vel.x + self.ang_vel.y * self.ang_vel.y),
+            r.dof_torques_l2 * self.dof_torques_l2(),
+            r.dof_acc_l2 * self.dof_acc_l2(),
+            r.action_rate_l2 * self.action_rate_l2(),
+            r.feet_air_time * self.feet_air_time(r.feet_air_time_threshold),
+            r.flat_orientation_l2 * (self.gravity.x * self.gravity.x + self.gravity.y * self.gravity.y),
+            r.undesired_contacts * if self.sim.leg_contact() { 1.0 } else { 0.0 },
+        ];
+        out[..values.len()].copy_from_slice(&values);
+    }
+
+    /// `exp(−‖cmd_xy − v_xy‖²/σ²)` (base frame).
+    pub fn track_lin_vel_xy_exp(&self, sigma: f32) -> f32 {
+        let (c, v) = (self.command, self.lin_vel);
+        let err = (c[0] - v.x).powi(2) + (c[1] - v.y).powi(2);
+        (-err / sigma).exp()
+    }
+
+    /// `exp(−(cmd_yaw − ω_z)²/σ²)`.
+    pub fn track_ang_vel_z_exp(&self, sigma: f32) -> f32 {
+        let err = (self.command[2] - self.ang_vel.z).powi(2);
+        (-err / sigma).exp()
+    }
+
+    /// `Σ τ²` of the last substep's applied torques, N²·m².
+    pub fn dof_torques_l2(&self) -> f32 {
+        self.sim.last_torques().iter().map(|t| t * t).sum::<f32>()
+    }
+
+    /// `Σ ((q̇ − q̇_prev)/dt)²`.
+    pub fn dof_acc_l2(&self) -> f32 {
+        let dt = self.policy_dt;
+        self.sim.joint_vel().iter().zip(&self.last_qd).map(|(a, b)| ((a - b) / dt).powi(2)).sum::<f32>()
+    }
+
+    /// `Σ (a − a_prev)²`.
+    pub fn action_rate_l2(&self) -> f32 {
+        let prev = &self.history[..self.nj];
+        self.action.iter().zip(prev).map(|(x, y)| (x - y) * (x - y)).sum::<f32>()
+    }
+
+    /// `Σ_feet (t_air − threshold)` over the feet that touched down this step; 0 when the
+    /// commanded planar speed is at most 0.1 m/s.
+    pub fn feet_air_time(&self, threshold: f32) -> f32 {
+        let mut air = 0.0;
+        for f in 0..self.nf {
+            if self.first_contact[f] {
+                air += self.touchdown_air_time[f] - threshold;
+            }
+        }
+        if self.command[0].hypot(self.command[1]) <= 0.1 { 0.0 } else { air }
+    }
+
+    /// Number of feet that touched down this step within `distance` (m) of a step edge: a
+    /// place where the terrain height changes by more than 3 cm within that distance.
+    pub fn feet_step_edge(&self, distance: f32) -> f32 {
+        if !self.first_contact.iter().any(|&b| b) {
+            return 0.0;
+        }
+        let feet = self.sim.feet_pos_world();
+        let t = self.sim.terrain();
+        let mut n = 0.0;
+        for (f, p) in feet.iter().enumerate() {
+            if !self.first_contact[f] {
+                continue;
+            }
+            let h0 = t.height(p.x, p.y);
+            let d = distance;
+            let near = [(d, 0.0), (-d, 0.0), (0.0, d), (0.0, -d), (0.7 * d, 0.7 * d), (-0.7 * d, 0.7 * d), (0.7 * d, -0.7 * d), (-0.7 * d, -0.7 * d)]
+                .iter()
+                .any(|&(dx, dy)| (t.height(p.x + dx, p.y + dy) - h0).abs() > 0.03);
+            if near {
+                n += 1.0;
+            }
+        }
+        n
+    }
+}
