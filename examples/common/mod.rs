@@ -1,7 +1,10 @@
-//! What the training examples share: the command-line flags and the step from flags to a
-//! [`TrainConfig`]. Each example keeps its own defaults, task and evaluation.
+//! What the training examples share: the command-line flags, the step from flags to a
+//! [`TrainConfig`], and ([`legged`]) the train → evaluate → film flow of the locomotion
+//! tasks. Each example keeps its own defaults, task and evaluation.
 
 #![allow(dead_code)] // each example uses its own subset
+
+pub mod legged;
 
 use clap::Parser;
 use legged_rl::Result;
@@ -30,7 +33,7 @@ pub struct Args {
     #[arg(long, default_value = "runs")]
     pub out: PathBuf,
     /// A TOML file with `[runner]`, `[ppo]` (and, for tasks, `[env]`) tables; missing fields
-    /// keep the library defaults, a missing `[env]` table keeps the example's.
+    /// keep the library defaults, missing `[env]` entries keep the example's.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Evaluate this checkpoint instead of training.
@@ -43,7 +46,20 @@ pub struct Args {
     pub resume: Option<PathBuf>,
 }
 
+/// Deep merge: every entry of `over` replaces the one of `base`, except tables, which merge.
+pub fn merge_table(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_table(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
 /// What an example uses for the flags that were not given.
+#[derive(Clone, Copy)]
 pub struct Defaults {
     pub steps: u64,
     pub minutes: Option<f64>,
@@ -57,9 +73,10 @@ impl Args {
         let mut cfg = match &self.config {
             Some(p) => {
                 let mut c = TrainConfig::from_toml_file(p)?;
-                if c.env.is_empty() {
-                    c.env = default.env;
-                }
+                // the file's [env] entries override the example's, table by table
+                let mut env = default.env;
+                merge_table(&mut env, std::mem::take(&mut c.env));
+                c.env = env;
                 c
             }
             None => default,

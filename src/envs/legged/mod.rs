@@ -35,6 +35,7 @@ mod stats;
 mod tests;
 
 pub use config::{Commands, Curriculum, HeightScan, LeggedConfig, NoParams, Noise, Randomization, RewardWeights};
+pub(crate) use config::check_ranges;
 pub use eval::{EpisodeOutcome, run_episodes};
 pub use rewards::STANDARD_TERMS;
 pub use stats::EpisodeStats;

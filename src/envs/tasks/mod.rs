@@ -1,6 +1,12 @@
-//! Locomotion tasks: a simulated robot ([`crate::sim`]) plus commands, observations, named
-//! reward terms, terminations and randomization, behind the [`crate::envs::Env`] trait.
+//! Locomotion tasks on the shared [`crate::envs::legged::LeggedEnv`]: each a
+//! [`crate::envs::legged::Task`] with its config, reward terms and evaluation.
 
+pub mod box_climb;
+pub mod stairs;
+pub mod stand_up;
 pub mod walk;
 
-pub use walk::{WalkConfig, WalkEnv};
+pub use box_climb::{BoxClimb, BoxConfig, BoxEnv};
+pub use stairs::{Stairs, StairsConfig, StairsEnv};
+pub use stand_up::{StandUp, StandUpConfig, StandUpEnv};
+pub use walk::{Walk, WalkConfig, WalkEnv};

@@ -1,0 +1,122 @@
+//! The flow every locomotion example follows: train a task with the Isaac Lab PPO recipe,
+//! then evaluate the final policy into `eval.json` and film it into `rollout.gif`; or, with
+//! `--eval CHECKPOINT`, only the last two.
+
+use super::{Args, Defaults, maybe_resume, print_summary};
+use legged_rl::algos::{InferScratch, Runner, TimeoutBootstrap, TrainConfig};
+use legged_rl::envs::legged::{LeggedConfig, LeggedEnv, Task};
+use legged_rl::nets::{Activation, Checkpoint};
+use legged_rl::viz::{RolloutVideo, record_rollout};
+use legged_rl::{Error, Result};
+use serde::Serialize;
+use std::path::Path;
+
+/// The Isaac Lab Go2 PPO recipe — [128, 128, 128] ELU actor and critic, 24 steps per env,
+/// 5 epochs × 4 minibatches, adaptive lr (desired KL 0.01), entropy 0.01, init std 1 — with
+/// the task's default env config in `[env]`.
+pub fn recipe<T: Task>() -> TrainConfig {
+    let mut c = TrainConfig::default();
+    c.runner.task = T::NAME.into();
+    c.runner.save_interval = 50;
+    let p = &mut c.ppo;
+    p.num_steps_per_env = 24;
+    p.num_learning_epochs = 5;
+    p.num_mini_batches = 4;
+    p.learning_rate = 1e-3;
+    p.entropy_coef = 0.01;
+    p.init_noise_std = 1.0;
+    p.actor_hidden_dims = vec![128, 128, 128];
+    p.critic_hidden_dims = vec![128, 128, 128];
+    p.activation = Activation::Elu;
+    p.empirical_normalization = false;
+    p.timeout_bootstrap = TimeoutBootstrap::FinalObs;
+    c.env = toml::Table::try_from(T::default_config()).expect("task configs serialize to TOML");
+    c
+}
+
+/// The typed task config from the `[env]` table (missing fields keep the generic defaults;
+/// the examples always start from the task's full default table).
+pub fn task_config<T: Task>(c: &TrainConfig) -> Result<LeggedConfig<T::Params>> {
+    c.env.clone().try_into().map_err(|e: toml::de::Error| Error::Config { field: "env".into(), msg: e.to_string() })
+}
+
+/// A one-env runner holding the policy of `ck`, and the task config it was trained with.
+pub fn restore<T: Task>(ck: &Checkpoint) -> Result<(Runner<LeggedEnv<T>>, LeggedConfig<T::Params>)> {
+    let mut cfg = TrainConfig::from_checkpoint(ck)?;
+    cfg.runner.num_envs = 1;
+    cfg.runner.threads = 1;
+    let tcfg = task_config::<T>(&cfg)?;
+    let env = LeggedEnv::<T>::new(tcfg.clone())?;
+    let mut env = Some(env);
+    let mut runner = Runner::new(cfg, |_| env.take().expect("one env"))?;
+    // the checkpoint's env state belongs to the training envs, not to this one-env runner
+    let mut ck = ck.clone();
+    if let Some(m) = ck.metadata.as_object_mut() {
+        m.remove("env_state");
+    }
+    runner.restore(&ck)?;
+    Ok((runner, tcfg))
+}
+
+/// How an example evaluates and films its task.
+pub struct TaskExample<T: Task, R> {
+    /// Train defaults for the flags.
+    pub defaults: Defaults,
+    /// Evaluates the deterministic policy: `(config, seed, policy) → figures`.
+    pub evaluate: fn(&LeggedConfig<T::Params>, u64, &mut dyn FnMut(&[f32], &mut [f32]) -> Result<()>) -> Result<R>,
+    /// Prints the figures on one or a few lines.
+    pub print: fn(&R),
+    /// The rollout: what to film (the command, length).
+    pub video: RolloutVideo,
+    /// Prepares the filmed env (e.g. puts it on a terrain level) before the rollout starts.
+    pub prepare: fn(&mut LeggedEnv<T>),
+}
+
+impl<T: Task, R: Serialize> TaskExample<T, R> {
+    /// Trains (or with `--eval`, only evaluates), then writes `eval.json` and `rollout.gif`.
+    pub fn run(&self, args: Args) -> Result<()> {
+        if let Some(path) = &args.eval {
+            let ck = Checkpoint::load(path)?;
+            let dir = path.parent().and_then(Path::parent).unwrap_or(Path::new("."));
+            return self.evaluate_and_film(&ck, dir, args.seed);
+        }
+        let cfg = args.train_config(recipe::<T>(), Defaults { ..self.defaults })?;
+        let tcfg = task_config::<T>(&cfg)?;
+        LeggedEnv::<T>::new(tcfg.clone())?; // fail early, with the config error, before spawning envs
+        let mut runner = Runner::new(cfg, |i| LeggedEnv::<T>::with_index(tcfg.clone(), i).expect("checked above"))?;
+        maybe_resume(&args, &mut runner)?;
+        let s = runner.learn()?;
+        print_summary(&s);
+        let dir = s.run_dir.clone().unwrap_or_default();
+        self.evaluate_and_film(&runner.checkpoint(), &dir, args.seed)
+    }
+
+    fn evaluate_and_film(&self, ck: &Checkpoint, dir: &Path, seed: u64) -> Result<()> {
+        let (runner, tcfg) = restore::<T>(ck)?;
+        let policy = &runner.ppo.policy;
+        let obs_dim = runner.env.obs_dim();
+        let mut scratch = InferScratch::default();
+        let mut act = |obs: &[f32], actions: &mut [f32]| policy.act_deterministic(obs, obs.len() / obs_dim, &mut [], &mut scratch, actions);
+        let r = (self.evaluate)(&tcfg, seed + 1_000, &mut act)?;
+        (self.print)(&r);
+        let p = dir.join("eval.json");
+        let s = serde_json::to_string_pretty(&r).map_err(|e| Error::Invalid { op: "eval.json", msg: e.to_string() })?;
+        std::fs::write(&p, s).map_err(|e| Error::Io { path: p.clone(), source: e })?;
+        println!("wrote {}", p.display());
+
+        let mut vcfg = tcfg;
+        vcfg.randomization.enabled = false;
+        vcfg.observation_noise = false;
+        let mut env = LeggedEnv::<T>::new(vcfg)?;
+        (self.prepare)(&mut env);
+        let video = RolloutVideo { seed: seed + 2_000, still: Some((self.video.seconds / 2.0, dir.join("rollout.png"))), ..self.video.clone() };
+        match video.command {
+            Some([vx, vy, wz]) => println!("rollout: {} s at command vx {vx} m/s, vy {vy} m/s, yaw rate {wz} rad/s", video.seconds),
+            None => println!("rollout: {} s", video.seconds),
+        }
+        let path = dir.join("rollout.gif");
+        let r = record_rollout(&mut env, &video, &path, |obs, a| policy.act_deterministic(obs, 1, &mut [], &mut scratch, a))?;
+        println!("wrote {} ({} frames, {} falls, {:.1} s)", path.display(), r.frames, r.terminations, r.wall_seconds);
+        Ok(())
+    }
+}

@@ -1,0 +1,256 @@
+//! Box climb: walk to a box (a platform of height h) and climb onto it — all four feet on its
+//! top, trunk upright, for `hold_s` (default 1 s) — the box-climbing scenario of
+//! video-to-locomotion-amp.md with a hand-written reward and the height scan in both actor
+//! and critic observations.
+//!
+//! Terrain: 10 difficulty rows of one 8 × 8 m tile each, a 1.2 m box at the tile centre,
+//! 5 → 40 cm high. The robot starts 1.3–2 m from the box centre, roughly facing it. The
+//! command slot carries a velocity command toward the box centre in the base frame (up to
+//! `approach_speed`, zero once within 15 cm), so the standard tracking terms lead the robot
+//! there; `feet_on_box` (share of feet standing on the top) rewards the climb. The curriculum
+//! moves a robot up a row after a success, down after an episode without one.
+
+use crate::envs::legged::{
+    Commands, Curriculum, LeggedConfig, LeggedCore, LeggedEnv, LevelChange, RewardWeights, STANDARD_TERMS, Spawn, Task, run_episodes,
+};
+use crate::envs::{Env, derive_seed};
+use crate::sim::Terrain;
+use crate::sim::terrain::{TerrainGrid, TileGeometry, TileKind, TileSpec};
+use crate::{Error, Result};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Parameters of the box task (`[env.task]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BoxParams {
+    /// Start distance from the box centre, m. Default (1.3, 2.0).
+    pub spawn_distance: (f32, f32),
+    /// Largest heading error at the start, rad. Default 0.3.
+    pub spawn_yaw_noise: f32,
+    /// Largest commanded speed toward the box, m/s. Default 0.8.
+    pub approach_speed: f32,
+    /// How long the robot must stand on the box, s. Default 1.
+    pub hold_s: f32,
+    /// Weight of `feet_on_box`: share of feet in contact with the box top. Default 1.
+    pub feet_on_box: f32,
+}
+
+impl Default for BoxParams {
+    fn default() -> Self {
+        BoxParams { spawn_distance: (1.3, 2.0), spawn_yaw_noise: 0.3, approach_speed: 0.8, hold_s: 1.0, feet_on_box: 1.0 }
+    }
+}
+
+/// The box-climb task.
+pub struct BoxClimb {
+    held: f32,
+    succeeded: bool,
+}
+
+/// The box-climb environment.
+pub type BoxEnv = LeggedEnv<BoxClimb>;
+/// Its configuration.
+pub type BoxConfig = LeggedConfig<BoxParams>;
+
+/// Reward terms: the ten standard ones, the step-edge penalty, then `feet_on_box`.
+pub const BOX_TERMS: [&str; 12] = [
+    STANDARD_TERMS[0],
+    STANDARD_TERMS[1],
+    STANDARD_TERMS[2],
+    STANDARD_TERMS[3],
+    STANDARD_TERMS[4],
+    STANDARD_TERMS[5],
+    STANDARD_TERMS[6],
+    STANDARD_TERMS[7],
+    STANDARD_TERMS[8],
+    STANDARD_TERMS[9],
+    "feet_step_edge",
+    "feet_on_box",
+];
+
+/// Number of feet in contact with the top of the env's box.
+pub fn feet_on_box(core: &LeggedCore<BoxParams>) -> usize {
+    let Some(TileGeometry::Box { height, .. }) = core.tile_geometry().cloned() else { return 0 };
+    let t = core.sim.terrain();
+    core.sim.feet_pos_world().iter().zip(&core.contacts).filter(|(p, c)| **c && t.height(p.x, p.y) >= height - 1e-3).count()
+}
+
+/// Whether the robot stands on its box: every foot on the top and the trunk upright (its up
+/// axis within ~25° of vertical).
+pub fn on_box(core: &LeggedCore<BoxParams>) -> bool {
+    feet_on_box(core) == core.nf && core.gravity.z < -0.9
+}
+
+impl BoxClimb {
+    /// Time the robot has stood on the box without interruption, s.
+    pub fn held(&self) -> f32 {
+        self.held
+    }
+    /// Whether this episode has had a success.
+    pub fn succeeded(&self) -> bool {
+        self.succeeded
+    }
+
+    fn update_command(&self, core: &mut LeggedCore<BoxParams>) {
+        if core.fixed_command().is_some() {
+            return;
+        }
+        let (cx, cy) = core.tile_centre();
+        let s = core.sim.base_state();
+        let d = s.orientation.inverse() * rapier3d::prelude::Vector::new(cx - s.position.x, cy - s.position.y, 0.0);
+        let dist = d.x.hypot(d.y);
+        let speed = core.cfg.task.approach_speed.min(dist);
+        core.command = if dist < 0.15 {
+            [0.0; 3]
+        } else {
+            let yaw = if dist > 0.3 { d.y.atan2(d.x).clamp(-1.0, 1.0) } else { 0.0 };
+            [speed * d.x / dist, speed * d.y / dist, yaw]
+        };
+    }
+}
+
+/// The box terrain of the default config: `rows` box heights from `height.0` to `height.1`.
+pub fn box_terrain(rows: usize, height: (f32, f32)) -> TerrainGrid {
+    TerrainGrid { rows, cols: 1, tiles: vec![TileSpec { kind: TileKind::Box { height, size: 1.2 }, proportion: 1.0 }], ..TerrainGrid::default() }
+}
+
+impl Task for BoxClimb {
+    type Params = BoxParams;
+    const NAME: &'static str = "box";
+
+    fn default_config() -> BoxConfig {
+        let mut c = BoxConfig {
+            episode_length_s: 10.0,
+            commands: Commands { resampling_time_range: (0.5, 0.5), ..Commands::default() },
+            rewards: RewardWeights { feet_air_time: 0.1, flat_orientation_l2: 0.0, feet_step_edge: -1.0, ..RewardWeights::default() },
+            curriculum: Curriculum { enabled: true, max_init_level: 3 },
+            ..BoxConfig::default()
+        };
+        c.sim.terrain = Terrain::Grid(box_terrain(10, (0.05, 0.40)));
+        c.sim.max_penetration = 0.6;
+        c.height_scan.actor = true;
+        c.height_scan.critic = true;
+        c
+    }
+
+    fn new(core: &LeggedCore<BoxParams>) -> Result<Self> {
+        let p = &core.cfg.task;
+        crate::envs::legged::check_ranges(&[("task.spawn_distance", p.spawn_distance)])?;
+        let bad = |field: &str, msg: String| Err(Error::Config { field: field.into(), msg });
+        if !(p.spawn_distance.0 > 0.0) {
+            return bad("task.spawn_distance", "must be positive".into());
+        }
+        if !(p.hold_s > 0.0) {
+            return bad("task.hold_s", format!("must be positive, got {}", p.hold_s));
+        }
+        if !(p.approach_speed >= 0.0) {
+            return bad("task.approach_speed", format!("must be ≥ 0, got {}", p.approach_speed));
+        }
+        match &core.cfg.sim.terrain {
+            Terrain::Grid(g) if g.tiles.iter().all(|t| matches!(t.kind, TileKind::Box { .. })) => Ok(BoxClimb { held: 0.0, succeeded: false }),
+            _ => bad("sim.terrain", "the box task needs a Grid terrain of Box tiles".into()),
+        }
+    }
+
+    fn reward_terms(&self) -> &'static [&'static str] {
+        &BOX_TERMS
+    }
+
+    fn reset(&mut self, core: &mut LeggedCore<BoxParams>) -> Spawn {
+        self.held = 0.0;
+        self.succeeded = false;
+        let p = core.cfg.task.clone();
+        let (cx, cy) = core.tile_centre();
+        let (lo, hi) = p.spawn_distance;
+        let r = if hi > lo { core.rng.random_range(lo..hi) } else { lo };
+        let a = core.rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+        let noise = if p.spawn_yaw_noise > 0.0 { core.rng.random_range(-p.spawn_yaw_noise..p.spawn_yaw_noise) } else { 0.0 };
+        // facing the box: heading a + π (pointing back to the centre), plus noise
+        Spawn { x: cx + r * a.cos(), y: cy + r * a.sin(), yaw: a + std::f32::consts::PI + noise }
+    }
+
+    fn resample_command(&mut self, core: &mut LeggedCore<BoxParams>) {
+        core.sample_velocity_command(); // keeps the resampling timer running; the goal overrides it
+        self.update_command(core);
+    }
+
+    fn rewards(&mut self, core: &LeggedCore<BoxParams>, values: &mut [f32]) {
+        let r = &core.cfg.rewards;
+        core.standard_terms(r, values);
+        values[10] = r.feet_step_edge * core.feet_step_edge(r.step_edge_distance);
+        values[11] = core.cfg.task.feet_on_box * feet_on_box(core) as f32 / core.nf as f32;
+    }
+
+    fn after_step(&mut self, core: &mut LeggedCore<BoxParams>) {
+        self.held = if on_box(core) { self.held + core.policy_dt } else { 0.0 };
+        if self.held >= core.cfg.task.hold_s {
+            self.succeeded = true;
+        }
+        self.update_command(core);
+    }
+
+    fn level_change(&self, _core: &LeggedCore<BoxParams>) -> LevelChange {
+        if self.succeeded { LevelChange::Up } else { LevelChange::Down }
+    }
+}
+
+/// Success at one box height.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BoxHeightResult {
+    /// Box height, m.
+    pub height: f32,
+    pub episodes: usize,
+    /// Share of episodes that stood on the box for `hold_s` without a fall.
+    pub success_rate: f64,
+    /// Share that fell.
+    pub fall_rate: f64,
+}
+
+/// Evaluation figures of the box task (`eval.json`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BoxEval {
+    /// Highest box climbed with ≥ 80 % success (0 when none).
+    pub max_height_80: f32,
+    /// Per box height, lowest first.
+    pub per_height: Vec<BoxHeightResult>,
+}
+
+/// Runs `episodes` episodes per box height (every row of the config's terrain) with
+/// randomization, noise and pushes off.
+pub fn evaluate(cfg: &BoxConfig, episodes: usize, seed: u64, mut policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>) -> Result<BoxEval> {
+    let mut cfg = cfg.clone();
+    cfg.randomization.enabled = false;
+    cfg.observation_noise = false;
+    cfg.curriculum.enabled = false;
+    let map = cfg.sim.terrain.build()?;
+    let mut out = BoxEval::default();
+    let hold = cfg.task.hold_s;
+    for row in 0..map.rows() {
+        let mut envs = Vec::with_capacity(episodes);
+        let mut obs = Vec::new();
+        for i in 0..episodes {
+            let mut e = BoxEnv::with_index(cfg.clone(), 0)?;
+            e.set_level(row);
+            obs.extend(e.reset(Some(derive_seed(seed, (row * episodes + i) as u64))));
+            envs.push(e);
+        }
+        let height = match map.tile(row, 0).map(|t| &t.geometry) {
+            Some(TileGeometry::Box { height, .. }) => *height,
+            _ => f32::NAN,
+        };
+        let res = run_episodes(&mut envs, obs, &mut policy, |_, e| e.task().held() >= hold)?;
+        let n = episodes.max(1) as f64;
+        let r = BoxHeightResult {
+            height,
+            episodes,
+            success_rate: res.iter().filter(|o| o.stopped).count() as f64 / n,
+            fall_rate: res.iter().filter(|o| o.fell).count() as f64 / n,
+        };
+        if r.success_rate >= 0.8 {
+            out.max_height_80 = out.max_height_80.max(height);
+        }
+        out.per_height.push(r);
+    }
+    Ok(out)
+}
