@@ -30,7 +30,7 @@ pub use actuator::{MotorModel, Pd};
 pub use camera::{Camera, Hit, HitKind, Scene, depth_image};
 pub use robot::{JointInfo, Robot, RobotConfig};
 pub use sensors::{SensorNoise, SensorReadings};
-pub use terrain::{Terrain, TerrainMap};
+pub use terrain::{Terrain, TerrainGrid, TerrainMap, Tile, TileGeometry, TileKind, TileSpec};
 pub use world::{BaseState, QuadrupedSim};
 
 /// Number of actuated joints of a quadruped (4 legs × hip, thigh, calf).
