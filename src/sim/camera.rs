@@ -3,15 +3,19 @@
 //! distance, the surface normal and what was hit ([`Hit`]); [`depth_image`] keeps only the
 //! distances, for policies that see depth (beam, parkour).
 //!
-//! Speed: a robot has ~15 primitive colliders, so a BVH buys nothing. Every ray is tested
-//! against each collider's world bounding sphere first (a few multiply-adds) and only the
-//! survivors go to parry's exact `cast_ray_and_get_normal`; half-spaces (flat ground) are
-//! intersected analytically. Rows are split over rayon's pool; each pixel is computed alone,
-//! so the image is the same whatever the thread count.
+//! Speed: a robot has ~15 primitive colliders, so those are tested one by one: each ray
+//! against each collider's world bounding sphere first (a few multiply-adds), and only the
+//! survivors go to parry's exact `cast_ray_and_get_normal`; half-spaces (flat ground, the
+//! safety floor) are intersected analytically. Terrain tiles bring hundreds of cuboids and
+//! heightfields: [`Scene::new`] puts the terrain's non-half-space colliders in a parry
+//! [`Bvh`] (built once per scene, best-first ray traversal). Rows are split over rayon's pool;
+//! each pixel is computed alone, so the image is the same whatever the thread count.
 //!
 //! Pixel convention: pixel `(u, v)` with `u` to the right and `v` downwards, row-major
 //! (`index = v·width + u`); the ray goes through the pixel's centre `(u + ½, v + ½)`.
 
+use rapier3d::parry::bounding_volume::Aabb;
+use rapier3d::parry::partitioning::{Bvh, BvhBuildStrategy};
 use rapier3d::parry::query::Ray;
 use rapier3d::parry::shape::Shape;
 use rapier3d::prelude::{Pose, Vector};
@@ -144,23 +148,48 @@ struct Object<'a> {
 }
 
 /// A frozen view of a simulation's geometry (borrowed; build one per frame). Ray queries on
-/// it are read-only and thread-safe. `Scene::default()` is empty; [`Scene::push`] adds shapes.
+/// it are read-only and thread-safe. `Scene::default()` is empty; [`Scene::push`] adds shapes
+/// (tested one by one), [`Scene::push_static`] many static shapes behind a BVH.
 #[derive(Default)]
 pub struct Scene<'a> {
     objects: Vec<Object<'a>>,
+    /// Shapes behind `bvh` (leaf `i` = `indexed[i]`).
+    indexed: Vec<Object<'a>>,
+    indexed_aabbs: Vec<Aabb>,
+    bvh: Option<Bvh>,
 }
 
 impl<'a> Scene<'a> {
     /// The terrain and every robot collider of `sim` at their current poses.
     pub fn new(sim: &'a QuadrupedSim) -> Self {
-        let mut scene = Scene { objects: Vec::new() };
-        for c in sim.ground_colliders() {
-            scene.push(c.shape(), *c.position(), HitKind::Ground);
-        }
+        let mut scene = Scene::default();
+        scene.push_static(sim.ground_colliders().map(|c| (c.shape(), *c.position(), HitKind::Ground)));
         for (c, pose, link, leg) in sim.robot_colliders() {
             scene.push(c.shape(), pose, HitKind::Robot { link, leg });
         }
         scene
+    }
+
+    /// Adds many static shapes (terrain): half-spaces are tested directly, the others go into a
+    /// BVH, rebuilt over all static shapes by this call (so add them in one call).
+    pub fn push_static(&mut self, shapes: impl IntoIterator<Item = (&'a dyn Shape, Pose, HitKind)>) {
+        for (shape, pose, kind) in shapes {
+            if shape.as_halfspace().is_some() {
+                self.push(shape, pose, kind);
+            } else {
+                let bs = shape.compute_bounding_sphere(&pose);
+                self.indexed_aabbs.push(shape.compute_aabb(&pose));
+                self.indexed.push(Object { geometry: Geometry::Shape { shape, pose, center: bs.center, radius: bs.radius }, kind });
+            }
+        }
+        self.bvh = (!self.indexed.is_empty()).then(|| Bvh::from_leaves(BvhBuildStrategy::Binned, &self.indexed_aabbs));
+    }
+
+    /// The nearest hit among the BVH's shapes: `(leaf, distance)`.
+    fn cast_indexed(&self, ray: &Ray, max_dist: f32) -> Option<(usize, f32)> {
+        let bvh = self.bvh.as_ref()?;
+        bvh.cast_ray(ray, max_dist, |i, best| intersect(&self.indexed[i as usize].geometry, ray, best).map(|(t, _)| t))
+            .map(|(i, t)| (i as usize, t))
     }
 
     /// Adds a shape at `pose` (world frame) that reports `kind` when hit.
@@ -190,12 +219,19 @@ impl<'a> Scene<'a> {
                 }
             }
         }
+        if let Some((i, t)) = self.cast_indexed(ray, limit) {
+            let o = &self.indexed[i];
+            // the same query again, for the normal (same shape and ray: the same distance)
+            if let Some((t2, n)) = intersect(&o.geometry, ray, max_dist) {
+                best = Hit { distance: t2.min(t), normal: n, kind: o.kind };
+            }
+        }
         best
     }
 
     /// Whether anything lies on `ray` closer than `max_dist` (shadow rays).
     pub fn occluded(&self, ray: &Ray, max_dist: f32) -> bool {
-        self.objects.iter().any(|o| intersect(&o.geometry, ray, max_dist).is_some())
+        self.objects.iter().any(|o| intersect(&o.geometry, ray, max_dist).is_some()) || self.cast_indexed(ray, max_dist).is_some()
     }
 
     /// One [`Hit`] per pixel of `camera` within `max_dist`, row-major.

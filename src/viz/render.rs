@@ -191,10 +191,23 @@ fn shade(scene: &Scene<'_>, cfg: &RenderConfig, light: Vector, ray: &Ray, hit: &
     let albedo = match hit.kind {
         HitKind::Nothing => return to_rgb(sky(ray.dir)),
         HitKind::Ground => {
-            let p = ray.origin + ray.dir * hit.distance;
+            // the checkerboard lies in the plane the surface mostly faces (step tops, risers and
+            // box sides all get squares); the point is nudged into the surface so that faces
+            // lying on a checker line do not flicker
+            let n = hit.normal;
+            let p = ray.origin + ray.dir * hit.distance - n * 1e-3;
             let s = cfg.checker.max(1e-3);
-            let odd = ((p.x / s).floor() as i64 + (p.y / s).floor() as i64) & 1 == 1;
-            if odd { [150.0, 146.0, 136.0] } else { [196.0, 192.0, 180.0] }
+            let (a, b) = if n.z.abs() >= n.x.abs().max(n.y.abs()) {
+                (p.x, p.y)
+            } else if n.x.abs() >= n.y.abs() {
+                (p.y, p.z)
+            } else {
+                (p.x, p.z)
+            };
+            let odd = ((a / s).floor() as i64 + (b / s).floor() as i64) & 1 == 1;
+            let c = if odd { [150.0, 146.0, 136.0] } else { [196.0, 192.0, 180.0] };
+            // vertical faces a little warmer, so that risers read apart from treads
+            if n.z.abs() < 0.5 { [c[0] * 0.95, c[1] * 0.88, c[2] * 0.8] } else { c }
         }
         HitKind::Robot { leg: Some(l), .. } => to_f(LEG_COLORS[l % NUM_FEET]),
         HitKind::Robot { leg: None, .. } => to_f(TRUNK_COLOR),

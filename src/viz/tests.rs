@@ -137,3 +137,43 @@ fn malformed_metrics_is_an_error_naming_the_line() {
     // plot_run on a missing file is an I/O error naming it, not a panic
     assert!(matches!(plot_run("/nonexistent/legged_rl_run"), Err(Error::Io { .. })));
 }
+
+/// The robot standing at the bottom (the centre platform) of a StairsUp tile, seen by the follow
+/// camera: the frame shows treads and risers (ground pixels with up and with horizontal
+/// normals), the robot, and stays fast with the terrain's hundreds of cuboids behind the BVH.
+#[test]
+fn stairs_frame_shows_treads_risers_and_robot() {
+    use crate::sim::camera::{HitKind, Scene};
+    use crate::sim::terrain::{TerrainGrid, TileKind, TileSpec};
+    use crate::sim::{BaseState, NUM_JOINTS, QuadrupedSim, SimConfig, Terrain};
+    use rapier3d::prelude::Vector;
+    let grid = TerrainGrid {
+        rows: 5,
+        cols: 1,
+        column: Some(0),
+        tiles: vec![TileSpec { kind: TileKind::StairsUp { riser: (0.05, 0.23), tread: 0.3, platform: 3.0 }, proportion: 1.0 }],
+        ..TerrainGrid::default()
+    };
+    let cfg = SimConfig { terrain: Terrain::Grid(grid), ..SimConfig::default() };
+    let mut sim = QuadrupedSim::new(cfg, 0).unwrap();
+    let q0 = sim.default_pose();
+    let tile = sim.terrain().tile(3, 0).unwrap().clone();
+    // standing_height is measured against the ground at (0, 0), the grid corner at height 0
+    let z = sim.standing_height(&q0) - sim.terrain().height(0.0, 0.0) + tile.origin.z;
+    sim.reset(BaseState::at(Vector::new(tile.origin.x, tile.origin.y, z)), &q0, &[0.0; NUM_JOINTS]);
+    let cfg = RenderConfig { contacts: false, velocity_arrows: false, ..RenderConfig::default() };
+    let mut r = Renderer::new(cfg);
+    let cam = r.camera(&sim);
+    let t0 = std::time::Instant::now();
+    let im = super::render::render_frame(&sim, &cam, &r.config, &Overlay::default());
+    let ms = t0.elapsed().as_secs_f64() * 1e3;
+    eprintln!("stairs frame 320x240 with shadows: {ms:.1} ms ({} terrain colliders)", sim.terrain_colliders().len());
+    let hits = Scene::new(&sim).hits(&cam, 60.0);
+    let treads = hits.iter().filter(|h| h.kind == HitKind::Ground && h.normal.z > 0.99).count();
+    let risers = hits.iter().filter(|h| h.kind == HitKind::Ground && h.normal.z.abs() < 0.01).count();
+    let robot = hits.iter().filter(|h| matches!(h.kind, HitKind::Robot { .. })).count();
+    assert!(treads > 5000 && risers > 1000 && robot > 1000, "treads {treads}, risers {risers}, robot {robot}");
+    let path = std::env::var("LEGGED_RL_SAVE_FRAME").map(PathBuf::from).unwrap_or_else(|_| temp_dir("stairs").join("stairs.png"));
+    im.save_png(&path).unwrap();
+    eprintln!("wrote {}", path.display());
+}
