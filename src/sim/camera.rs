@@ -15,7 +15,7 @@
 //! (`index = v·width + u`); the ray goes through the pixel's centre `(u + ½, v + ½)`.
 
 use rapier3d::parry::bounding_volume::Aabb;
-use rapier3d::parry::partitioning::{Bvh, BvhBuildStrategy};
+use rapier3d::parry::partitioning::{Bvh, BvhBuildStrategy, TraversalAction};
 use rapier3d::parry::query::Ray;
 use rapier3d::parry::shape::Shape;
 use rapier3d::prelude::{Pose, Vector};
@@ -185,6 +185,25 @@ impl<'a> Scene<'a> {
         self.bvh = (!self.indexed.is_empty()).then(|| Bvh::from_leaves(BvhBuildStrategy::Binned, &self.indexed_aabbs));
     }
 
+    /// Whether any of the BVH's shapes lies on `ray` before `max_dist` (stops at the first).
+    fn any_indexed(&self, ray: &Ray, max_dist: f32) -> bool {
+        let Some(bvh) = self.bvh.as_ref() else { return false };
+        let mut hit = false;
+        bvh.traverse(|node| {
+            if node.cast_ray(ray, max_dist) >= max_dist {
+                return TraversalAction::Prune;
+            }
+            if let Some(i) = node.leaf_data() {
+                if intersect(&self.indexed[i as usize].geometry, ray, max_dist).is_some() {
+                    hit = true;
+                    return TraversalAction::EarlyExit;
+                }
+            }
+            TraversalAction::Continue
+        });
+        hit
+    }
+
     /// The nearest hit among the BVH's shapes: `(leaf, distance)`.
     fn cast_indexed(&self, ray: &Ray, max_dist: f32) -> Option<(usize, f32)> {
         let bvh = self.bvh.as_ref()?;
@@ -231,7 +250,7 @@ impl<'a> Scene<'a> {
 
     /// Whether anything lies on `ray` closer than `max_dist` (shadow rays).
     pub fn occluded(&self, ray: &Ray, max_dist: f32) -> bool {
-        self.objects.iter().any(|o| intersect(&o.geometry, ray, max_dist).is_some()) || self.cast_indexed(ray, max_dist).is_some()
+        self.objects.iter().any(|o| intersect(&o.geometry, ray, max_dist).is_some()) || self.any_indexed(ray, max_dist)
     }
 
     /// One [`Hit`] per pixel of `camera` within `max_dist`, row-major.

@@ -164,10 +164,24 @@ fn stairs_frame_shows_treads_risers_and_robot() {
     let cfg = RenderConfig { contacts: false, velocity_arrows: false, ..RenderConfig::default() };
     let mut r = Renderer::new(cfg);
     let cam = r.camera(&sim);
-    let t0 = std::time::Instant::now();
     let im = super::render::render_frame(&sim, &cam, &r.config, &Overlay::default());
-    let ms = t0.elapsed().as_secs_f64() * 1e3;
-    eprintln!("stairs frame 320x240 with shadows: {ms:.1} ms ({} terrain colliders)", sim.terrain_colliders().len());
+    let time = |sim: &QuadrupedSim, cam| {
+        (0..5)
+            .map(|_| {
+                let t0 = std::time::Instant::now();
+                super::render::render_frame(sim, cam, &r.config, &Overlay::default());
+                t0.elapsed().as_secs_f64() * 1e3
+            })
+            .fold(f64::MAX, f64::min)
+    };
+    let flat = crate::sim::camera::tests::standing();
+    let flat_cam = Renderer::new(r.config.clone()).camera(&flat);
+    eprintln!(
+        "320x240 frame with shadows: stairs {:.1} ms ({} terrain colliders), flat {:.1} ms",
+        time(&sim, &cam),
+        sim.terrain_colliders().len(),
+        time(&flat, &flat_cam)
+    );
     let hits = Scene::new(&sim).hits(&cam, 60.0);
     let treads = hits.iter().filter(|h| h.kind == HitKind::Ground && h.normal.z > 0.99).count();
     let risers = hits.iter().filter(|h| h.kind == HitKind::Ground && h.normal.z.abs() < 0.01).count();
