@@ -193,11 +193,11 @@ impl<'a> Scene<'a> {
             if node.cast_ray(ray, max_dist) >= max_dist {
                 return TraversalAction::Prune;
             }
-            if let Some(i) = node.leaf_data() {
-                if intersect(&self.indexed[i as usize].geometry, ray, max_dist).is_some() {
-                    hit = true;
-                    return TraversalAction::EarlyExit;
-                }
+            if let Some(i) = node.leaf_data()
+                && intersect(&self.indexed[i as usize].geometry, ray, max_dist).is_some()
+            {
+                hit = true;
+                return TraversalAction::EarlyExit;
             }
             TraversalAction::Continue
         });
@@ -231,11 +231,11 @@ impl<'a> Scene<'a> {
         let mut best = Hit::NONE;
         let mut limit = max_dist;
         for o in &self.objects {
-            if let Some((t, n)) = intersect(&o.geometry, ray, limit) {
-                if t < limit {
-                    limit = t;
-                    best = Hit { distance: t, normal: n, kind: o.kind };
-                }
+            if let Some((t, n)) = intersect(&o.geometry, ray, limit)
+                && t < limit
+            {
+                limit = t;
+                best = Hit { distance: t, normal: n, kind: o.kind };
             }
         }
         if let Some((i, t)) = self.cast_indexed(ray, limit) {

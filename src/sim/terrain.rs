@@ -556,10 +556,10 @@ impl GridMap {
         if !(total > 0.0 && total.is_finite()) {
             return Err(cfg_err("terrain.tiles", "proportions must sum to > 0"));
         }
-        if let Some(c) = g.column {
-            if c >= g.cols {
-                return Err(cfg_err("terrain.column", format!("column {c} is not below cols = {}", g.cols)));
-            }
+        if let Some(c) = g.column
+            && c >= g.cols
+        {
+            return Err(cfg_err("terrain.column", format!("column {c} is not below cols = {}", g.cols)));
         }
         // legged_gym: column c takes the first type whose cumulative share exceeds c/cols + 0.001
         let last = g.tiles.iter().rposition(|t| t.proportion > 0.0).unwrap_or(0);

@@ -259,11 +259,9 @@ fn draw_overlay(im: &mut Image, sim: &QuadrupedSim, camera: &Camera, cfg: &Rende
     if cfg.contacts {
         let feet = sim.feet_pos_world();
         for (p, on) in feet.iter().zip(sim.foot_contacts()) {
-            if on {
-                if let Some((x, y)) = camera.project(*p) {
-                    im.disc(x, y, 3.5, [20, 20, 20]);
-                    im.disc(x, y, 2.5, [255, 255, 255]);
-                }
+            if on && let Some((x, y)) = camera.project(*p) {
+                im.disc(x, y, 3.5, [20, 20, 20]);
+                im.disc(x, y, 2.5, [255, 255, 255]);
             }
         }
     }

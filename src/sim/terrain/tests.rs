@@ -219,10 +219,10 @@ fn heightfield_orientation() {
     assert!((m.height(t.origin.x - 0.3, t.origin.y - 3.0) - 0.3).abs() < 1e-5);
     // a single-bump rough tile checks the triangle split: one interior vertex raised
     let mut m = built(vec![TileKind::Rough { noise: (0.0, 0.0), step: 0.0 }], 1);
-    if let Some(g) = &mut m.grid {
-        if let Surface::Field { nx, ref mut h, .. } = g.tiles[0].surface {
-            h[3 + 5 * (nx + 1)] = 1.0; // vertex x = 0.3, y = 0.5
-        }
+    if let Some(g) = &mut m.grid
+        && let Surface::Field { nx, ref mut h, .. } = g.tiles[0].surface
+    {
+        h[3 + 5 * (nx + 1)] = 1.0; // vertex x = 0.3, y = 0.5
     }
     let colliders: Vec<Collider> = m.colliders().into_iter().map(|b| b.build()).collect();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -300,7 +300,8 @@ fn generation_is_deterministic() {
 #[test]
 fn malformed_configs_name_the_field() {
     let base = || grid(every_kind(), 3);
-    let cases: Vec<(Box<dyn Fn(&mut TerrainGrid)>, &str)> = vec![
+    type Edit = Box<dyn Fn(&mut TerrainGrid)>;
+    let cases: Vec<(Edit, &str)> = vec![
         (Box::new(|g| g.rows = 0), "terrain.rows"),
         (Box::new(|g| g.cols = 0), "terrain.cols"),
         (Box::new(|g| g.tile_length = -1.0), "terrain.tile_length"),
