@@ -184,12 +184,20 @@ fn main() {
         }
     }
     if wanted(&args, "env_steps") {
-        for threads in [1, 2] {
-            let v = walk_env_steps_per_s(ENVS, threads, 6.0);
+        use legged_rl::envs::tasks::{BoxClimb, Stairs, StandUp, Walk};
+        let walk = [1, 2].map(|threads| env_steps_per_s::<Walk>(ENVS, threads, 6.0));
+        let line = |task: &str, threads: usize, v: f64| {
+            let rel = if task == "walk" { String::new() } else { format!(", \"vs_walk\": {:.3}", v / walk[threads - 1]) };
             println!(
-                "{{\"bench\": \"env_steps_per_s\", \"value\": {v:.0}, \"unit\": \"policy steps/s\", \"task\": \"walk\", \"envs\": {ENVS}, \"threads\": {threads}, \"actions\": \"uniform(-1, 1)\"}}"
+                "{{\"bench\": \"env_steps_per_s\", \"value\": {v:.0}, \"unit\": \"policy steps/s\", \"task\": \"{task}\", \"envs\": {ENVS}, \"threads\": {threads}, \"actions\": \"uniform(-1, 1)\"{rel}}}"
             );
+        };
+        for (t, &v) in walk.iter().enumerate() {
+            line("walk", t + 1, v);
         }
+        line("stairs", 2, env_steps_per_s::<Stairs>(ENVS, 2, 6.0));
+        line("box", 2, env_steps_per_s::<BoxClimb>(ENVS, 2, 6.0));
+        line("stand_up", 2, env_steps_per_s::<StandUp>(ENVS, 2, 6.0));
     }
     if wanted(&args, "train") {
         let (v, iters) = walk_train_steps_per_s(256, 2, 40.0);
@@ -207,16 +215,17 @@ fn wanted(args: &[String], group: &str) -> bool {
     names.is_empty() || names.iter().any(|n| group.contains(n.as_str()))
 }
 
-/// Policy steps per second of a walk VecEnv under random actions (resets included).
-fn walk_env_steps_per_s(n: usize, threads: usize, seconds: f64) -> f64 {
+/// Policy steps per second of a VecEnv of task `T` (its default config, env `i` built with
+/// index `i` so terrain tasks spread over their columns) under random actions, resets included.
+fn env_steps_per_s<T: legged_rl::envs::legged::Task>(n: usize, threads: usize, seconds: f64) -> f64 {
     use legged_rl::envs::VecEnv;
-    use legged_rl::envs::tasks::{WalkConfig, WalkEnv};
+    use legged_rl::envs::legged::LeggedEnv;
     use rand::{Rng, SeedableRng};
-    let envs: Vec<WalkEnv> = (0..n).map(|_| WalkEnv::new(WalkConfig::default()).unwrap()).collect();
+    let envs: Vec<LeggedEnv<T>> = (0..n).map(|i| LeggedEnv::with_index(T::default_config(), i).unwrap()).collect();
     let mut v = VecEnv::new(envs, 0, threads).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut actions = vec![0.0f32; n * 12];
-    let mut step = |v: &mut VecEnv<WalkEnv>| {
+    let mut step = |v: &mut VecEnv<LeggedEnv<T>>| {
         actions.iter_mut().for_each(|a| *a = rng.random_range(-1.0..1.0));
         v.step(&actions).unwrap();
     };

@@ -145,7 +145,7 @@ fn malformed_metrics_is_an_error_naming_the_line() {
 fn stairs_frame_shows_treads_risers_and_robot() {
     use crate::sim::camera::{HitKind, Scene};
     use crate::sim::terrain::{TerrainGrid, TileKind, TileSpec};
-    use crate::sim::{BaseState, NUM_JOINTS, QuadrupedSim, SimConfig, Terrain};
+    use crate::sim::{BaseState, QuadrupedSim, SimConfig, Terrain};
     use rapier3d::prelude::Vector;
     let grid = TerrainGrid {
         rows: 5,
@@ -160,7 +160,7 @@ fn stairs_frame_shows_treads_risers_and_robot() {
     let tile = sim.terrain().tile(3, 0).unwrap().clone();
     // standing_height is measured against the ground at (0, 0), the grid corner at height 0
     let z = sim.standing_height(&q0) - sim.terrain().height(0.0, 0.0) + tile.origin.z;
-    sim.reset(BaseState::at(Vector::new(tile.origin.x, tile.origin.y, z)), &q0, &[0.0; NUM_JOINTS]);
+    sim.reset(BaseState::at(Vector::new(tile.origin.x, tile.origin.y, z)), &q0, &[]);
     let cfg = RenderConfig { contacts: false, velocity_arrows: false, ..RenderConfig::default() };
     let mut r = Renderer::new(cfg);
     let cam = r.camera(&sim);
