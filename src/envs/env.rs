@@ -229,7 +229,8 @@ pub trait Env: Send {
     fn metrics_into(&self, _out: &mut [f32]) {}
 
     /// State that survives resets and a learner needs to continue exactly from a checkpoint
-    /// (a curriculum level, say). Empty for envs without such state.
+    /// (a curriculum level, say). Empty for envs without such state. `reset(Some(seed))` is
+    /// reproducible given the same persistent state.
     fn persistent_state(&self) -> Vec<f64> {
         Vec::new()
     }

@@ -37,7 +37,7 @@ mod tests;
 pub use config::{Commands, Curriculum, HeightScan, LeggedConfig, NoParams, Noise, Randomization, RewardWeights};
 pub(crate) use config::check_ranges;
 pub use eval::{EpisodeOutcome, run_episodes};
-pub use rewards::STANDARD_TERMS;
+pub use rewards::{STANDARD_TERMS, near_step_edge};
 pub use stats::EpisodeStats;
 
 use crate::envs::{Env, Space, Step};
@@ -287,7 +287,7 @@ impl<P> LeggedCore<P> {
 
     /// Base height at which the robot in its default pose stands at `(x, y)` with yaw `yaw`:
     /// its feet 1 cm above the highest terrain point under any foot or the base.
-    fn spawn_height(&self, x: f32, y: f32, yaw: f32) -> f32 {
+    pub fn spawn_height(&self, x: f32, y: f32, yaw: f32) -> f32 {
         let (s, c) = yaw.sin_cos();
         let mut top = self.sim.terrain().height(x, y);
         for f in self.sim.robot().feet_positions(&self.default_pose) {
@@ -295,6 +295,27 @@ impl<P> LeggedCore<P> {
             top = top.max(self.sim.terrain().height(fx, fy));
         }
         top + (self.stand_height - self.sim.terrain().height(0.0, 0.0)) + 0.01
+    }
+
+    /// Puts the robot at `base` in its default pose, joints at rest, without starting a new
+    /// episode (scripted states for tests and demonstrations); the per-step state (contacts,
+    /// velocities, gravity) is read afresh.
+    pub fn place(&mut self, base: BaseState) {
+        let q0 = self.default_pose.clone();
+        self.sim.reset(base, &q0, &[]);
+        self.refresh();
+    }
+
+    /// Reads contacts, forces, base velocities and gravity from the sim.
+    fn refresh(&mut self) {
+        self.sim.foot_forces_into(&mut self.forces);
+        let thr = self.cfg.sim.contact_threshold;
+        for (k, &f) in self.contacts.iter_mut().zip(&self.forces) {
+            *k = f > thr;
+        }
+        self.lin_vel = self.sim.base_lin_vel();
+        self.ang_vel = self.sim.base_ang_vel();
+        self.gravity = self.sim.projected_gravity();
     }
 
     /// Writes the noise-free actor observation (see the module docs for the layout), except
@@ -581,14 +602,7 @@ impl<T: Task> Env for LeggedEnv<T> {
         c.feet_in_contact.fill(true);
         c.first_contact.fill(false);
         c.touchdown_air_time.fill(0.0);
-        c.sim.foot_forces_into(&mut c.forces);
-        let thr = c.cfg.sim.contact_threshold;
-        for (k, &f) in c.contacts.iter_mut().zip(&c.forces) {
-            *k = f > thr;
-        }
-        c.lin_vel = c.sim.base_lin_vel();
-        c.ang_vel = c.sim.base_ang_vel();
-        c.gravity = c.sim.projected_gravity();
+        c.refresh();
         c.stats = EpisodeStats::default();
         self.task.resample_command(c);
         c.schedule_push();

@@ -3,6 +3,7 @@
 //! lists (the env then multiplies by dt).
 
 use super::{LeggedCore, RewardWeights};
+use crate::sim::TerrainMap;
 
 /// The standard locomotion terms in the order [`LeggedCore::standard_terms`] writes them
 /// (the walk task's terms).
@@ -79,28 +80,24 @@ impl<P> LeggedCore<P> {
         if self.command[0].hypot(self.command[1]) <= 0.1 { 0.0 } else { air }
     }
 
-    /// Number of feet that touched down this step within `distance` (m) of a step edge: a
-    /// place where the terrain height changes by more than 3 cm within that distance.
+    /// Number of feet that touched down this step within `distance` (m) of a step edge (see
+    /// [`near_step_edge`]).
     pub fn feet_step_edge(&self, distance: f32) -> f32 {
         if !self.first_contact.iter().any(|&b| b) {
             return 0.0;
         }
         let feet = self.sim.feet_pos_world();
         let t = self.sim.terrain();
-        let mut n = 0.0;
-        for (f, p) in feet.iter().enumerate() {
-            if !self.first_contact[f] {
-                continue;
-            }
-            let h0 = t.height(p.x, p.y);
-            let d = distance;
-            let near = [(d, 0.0), (-d, 0.0), (0.0, d), (0.0, -d), (0.7 * d, 0.7 * d), (-0.7 * d, 0.7 * d), (0.7 * d, -0.7 * d), (-0.7 * d, -0.7 * d)]
-                .iter()
-                .any(|&(dx, dy)| (t.height(p.x + dx, p.y + dy) - h0).abs() > 0.03);
-            if near {
-                n += 1.0;
-            }
-        }
-        n
+        feet.iter().zip(&self.first_contact).filter(|(p, first)| **first && near_step_edge(t, p.x, p.y, distance)).count() as f32
     }
+}
+
+/// Whether `(x, y)` lies within `distance` (m) of a step edge: a height change of more than
+/// 3 cm between the point and one of eight points at that distance around it.
+pub fn near_step_edge(t: &TerrainMap, x: f32, y: f32, distance: f32) -> bool {
+    let h0 = t.height(x, y);
+    let (d, e) = (distance, distance * std::f32::consts::FRAC_1_SQRT_2);
+    [(d, 0.0), (-d, 0.0), (0.0, d), (0.0, -d), (e, e), (-e, e), (e, -e), (-e, -e)]
+        .iter()
+        .any(|&(dx, dy)| (t.height(x + dx, y + dy) - h0).abs() > 0.03)
 }

@@ -81,12 +81,17 @@ fn every_tile_spawns_the_robot_above_the_surface_and_it_stands() {
 fn stairs_and_box_pass_check_env_and_are_reproducible_on_one_and_two_threads() {
     use crate::envs::{VecEnv, check_env};
     use rand::{Rng, SeedableRng};
+    // the curriculum level is persistent state that a reset does not restore (check_env's
+    // determinism check replays a session from the same seed): check with it held fixed
     let mut s: StairsConfig = Stairs::default_config();
     s.episode_length_s = 1.0;
+    s.curriculum.enabled = false;
     check_env(&mut StairsEnv::new(s.clone()).unwrap()).unwrap();
     let mut b: BoxConfig = BoxClimb::default_config();
     b.episode_length_s = 1.0;
+    b.curriculum.enabled = false;
     check_env(&mut BoxEnv::new(b).unwrap()).unwrap();
+    s.curriculum.enabled = true;
     let trace = |threads: usize| {
         let envs: Vec<StairsEnv> = (0..4).map(|i| StairsEnv::with_index(s.clone(), i).unwrap()).collect();
         let mut v = VecEnv::new(envs, 3, threads).unwrap();
@@ -101,4 +106,114 @@ fn stairs_and_box_pass_check_env_and_are_reproducible_on_one_and_two_threads() {
         out
     };
     assert!(trace(1) == trace(2), "1- and 2-thread stairs rollouts differ");
+}
+
+use crate::envs::legged::{LevelChange, near_step_edge};
+use crate::sim::BaseState;
+use rapier3d::prelude::{Rotation, Vector};
+
+fn stairs_env(curriculum: bool) -> StairsEnv {
+    let mut c = Stairs::default_config();
+    c.randomization.enabled = false;
+    c.observation_noise = false;
+    c.curriculum.enabled = curriculum;
+    StairsEnv::with_index(c, 0).unwrap()
+}
+
+#[test]
+fn height_scan_equals_the_terrain_height_at_the_scan_points() {
+    let mut env = stairs_env(false);
+    env.set_level(6);
+    env.reset(Some(1));
+    let (cx, cy) = env.core().tile_centre();
+    let yaw = 0.4f32;
+    let (x, y) = (cx + 2.2, cy + 0.3); // on the stairs, the grid crosses several risers
+    let z = env.core().spawn_height(x, y, yaw);
+    env.core_mut().place(BaseState { position: Vector::new(x, y, z), orientation: Rotation::from_rotation_z(yaw), ..BaseState::at(Vector::ZERO) });
+    let obs = env.privileged_obs().unwrap();
+    let hs = env.config().height_scan.clone();
+    let scan = &obs[obs.len() - 2 * 4 - 3 - hs.len()..obs.len() - 2 * 4 - 3]; // the actor's scan ends the actor part
+    let p = env.sim().base_state().position;
+    let (s, c) = yaw.sin_cos();
+    let mut distinct = std::collections::BTreeSet::new();
+    for i in 0..hs.nx {
+        for j in 0..hs.ny {
+            let (lx, ly) = ((i as f32 - 8.0) * 0.1, (j as f32 - 5.0) * 0.1);
+            let h = env.sim().terrain().height(p.x + c * lx - s * ly, p.y + s * lx + c * ly);
+            let want = (p.z - 0.5 - h).clamp(-1.0, 1.0) * 5.0;
+            assert!((scan[i * hs.ny + j] - want).abs() < 1e-4, "point ({i}, {j}): {} vs {want}", scan[i * hs.ny + j]);
+            distinct.insert((h * 1000.0).round() as i64);
+        }
+    }
+    assert!(distinct.len() >= 4, "the scan should cross several steps: {distinct:?}");
+}
+
+/// Pretends an episode ended with the base `moved` metres from its start after `seconds` at a
+/// commanded speed of `speed`, then resets: returns the new level.
+fn level_after(env: &mut StairsEnv, moved: f32, speed: f64, seconds: f64) -> usize {
+    let c = env.core_mut();
+    let o = c.origin;
+    let z = c.spawn_height(o.x + moved, o.y, 0.0);
+    c.place(BaseState::at(Vector::new(o.x + moved, o.y, z)));
+    c.stats.time = seconds;
+    c.stats.commanded_distance = speed * seconds;
+    c.episode_ended = true;
+    env.reset(None);
+    env.core().level.unwrap()
+}
+
+#[test]
+fn curriculum_promotes_far_walkers_and_demotes_short_ones() {
+    let mut env = stairs_env(true);
+    env.set_level(3);
+    env.reset(Some(0));
+    assert_eq!(level_after(&mut env, 4.5, 0.5, 20.0), 4, "walked past half a tile: up");
+    assert_eq!(level_after(&mut env, 1.0, 0.5, 20.0), 3, "1 m of the 10 m asked: down");
+    assert_eq!(level_after(&mut env, 1.0, 0.5, 20.0), 2, "1 m of the 10 m asked: down");
+    assert_eq!(level_after(&mut env, 3.5, 0.3, 20.0), 2, "3.5 m of 6 m asked, less than half a tile: stay");
+    // a fall after 2 s at 0.5 m/s is judged against the full episode (10 m asked)
+    assert_eq!(level_after(&mut env, 0.5, 0.5, 2.0), 1, "fell early: down");
+    env.set_level(0);
+    env.reset(None);
+    assert_eq!(level_after(&mut env, 0.0, 1.0, 20.0), 0, "floored at 0");
+    // passing the top level sends the robot to a random level
+    env.set_level(8);
+    env.reset(None);
+    let l = level_after(&mut env, 4.5, 0.5, 20.0);
+    assert!(l < 9, "level {l}");
+    // a reset in mid-episode (not ended) changes nothing
+    env.set_level(5);
+    env.reset(None);
+    let c = env.core_mut();
+    c.stats.time = 20.0;
+    c.stats.commanded_distance = 10.0;
+    env.reset(None);
+    assert_eq!(env.core().level, Some(5));
+    assert_eq!(env.core().distance_level_change(), LevelChange::Stay, "nothing asked, nothing walked");
+}
+
+#[test]
+fn step_edges_are_found_within_the_distance_and_not_mid_tread() {
+    let env = stairs_env(false);
+    let t = env.sim().terrain();
+    let tile = t.tile(4, 0).unwrap().clone();
+    let (cx, cy) = (tile.origin.x, tile.origin.y);
+    // first riser of a stairs-up tile at 1.5 m (platform 3 m) from the centre, treads 0.3 m
+    assert!(near_step_edge(t, cx + 1.5 - 0.03, cy, 0.05));
+    assert!(near_step_edge(t, cx + 1.5 + 0.03, cy, 0.05));
+    assert!(!near_step_edge(t, cx + 1.5 + 0.15, cy, 0.05), "mid-tread");
+    assert!(!near_step_edge(t, cx, cy, 0.05), "centre platform");
+}
+
+#[test]
+fn levels_survive_a_checkpoint_through_the_env_state() {
+    let mut env = stairs_env(true);
+    env.set_level(7);
+    let st = env.persistent_state();
+    let mut other = stairs_env(true);
+    other.set_persistent_state(&st).unwrap();
+    assert_eq!(other.core().level, Some(7));
+    assert!(other.set_persistent_state(&[42.0]).is_err(), "a level beyond the rows is an error");
+    let mut walk = WalkEnv::new(WalkConfig::default()).unwrap();
+    assert!(walk.persistent_state().is_empty() && walk.set_persistent_state(&[]).is_ok());
 }

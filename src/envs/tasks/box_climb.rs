@@ -254,3 +254,79 @@ pub fn evaluate(cfg: &BoxConfig, episodes: usize, seed: u64, mut policy: impl Fn
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::BaseState;
+    use rapier3d::prelude::{Rotation, Vector};
+
+    fn env_at_level(level: usize) -> BoxEnv {
+        let mut c = BoxClimb::default_config();
+        c.randomization.enabled = false;
+        c.observation_noise = false;
+        c.curriculum.enabled = false;
+        let mut e = BoxEnv::new(c).unwrap();
+        e.set_level(level);
+        e.reset(Some(0));
+        e
+    }
+
+    /// Places the robot at `(dx, dy)` from the box centre and holds the default pose for
+    /// `steps` policy steps; returns the env.
+    fn stand_at(level: usize, dx: f32, dy: f32, steps: usize) -> BoxEnv {
+        let mut e = env_at_level(level);
+        let (cx, cy) = e.core().tile_centre();
+        let z = e.core().spawn_height(cx + dx, cy + dy, 0.0);
+        e.core_mut().place(BaseState { orientation: Rotation::IDENTITY, ..BaseState::at(Vector::new(cx + dx, cy + dy, z)) });
+        e.set_fixed_command(Some([0.0; 3]));
+        let q = vec![0.0; 12];
+        for _ in 0..steps {
+            let st = e.step(&q);
+            assert!(!st.terminated, "the robot fell");
+        }
+        e
+    }
+
+    #[test]
+    fn a_robot_on_the_box_top_succeeds_and_one_beside_it_does_not() {
+        let on = stand_at(5, 0.0, 0.0, 60);
+        assert_eq!(feet_on_box(on.core()), 4);
+        assert!(on.task().held() >= 1.0 && on.task().succeeded(), "held {}", on.task().held());
+        let beside = stand_at(5, 1.1, 0.0, 60);
+        assert_eq!(feet_on_box(beside.core()), 0);
+        assert!(!beside.task().succeeded());
+        // half on: the front feet on the edge of the box, the rear ones on the ground
+        let half = stand_at(5, -0.75, 0.0, 1);
+        assert!(feet_on_box(half.core()) < 4);
+    }
+
+    #[test]
+    fn the_command_points_at_the_box_and_vanishes_on_top() {
+        let mut e = env_at_level(2);
+        let (cx, cy) = e.core().tile_centre();
+        // 1.5 m behind the box (−x), facing +x: forward at the approach speed, no yaw
+        let z = e.core().spawn_height(cx - 1.5, cy, 0.0);
+        e.core_mut().place(BaseState::at(Vector::new(cx - 1.5, cy, z)));
+        e.step(&[0.0; 12]);
+        let c = e.command();
+        assert!((c[0] - 0.8).abs() < 0.05 && c[1].abs() < 0.05 && c[2].abs() < 0.05, "{c:?}");
+        let on = stand_at(2, 0.0, 0.0, 2);
+        assert_eq!(on.command(), [0.0; 3]);
+    }
+
+    #[test]
+    fn box_heights_follow_the_rows_and_bad_params_name_the_field() {
+        let e = env_at_level(0);
+        let t = e.sim().terrain();
+        for (row, want) in [(0, 0.05), (9, 0.40)] {
+            let tile = t.tile(row, 0).unwrap();
+            assert!(matches!(tile.geometry, TileGeometry::Box { height, .. } if (height - want).abs() < 1e-6));
+            assert!((t.height(tile.origin.x, tile.origin.y) - want).abs() < 1e-6);
+        }
+        let mut c = BoxClimb::default_config();
+        c.task.spawn_distance = (2.0, 1.0);
+        let err = BoxEnv::new(c).err().expect("inverted range").to_string();
+        assert!(err.contains("task.spawn_distance"), "{err}");
+    }
+}

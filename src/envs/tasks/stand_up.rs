@@ -215,3 +215,57 @@ pub fn evaluate(cfg: &StandUpConfig, episodes: usize, seed: u64, policy: impl Fn
         fall_rate: out.iter().filter(|o| o.fell).count() as f64 / n,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::envs::check_env;
+    use crate::sim::BaseState;
+    use rapier3d::prelude::{Rotation, Vector};
+
+    fn env() -> StandUpEnv {
+        let mut c = StandUp::default_config();
+        c.randomization.enabled = false;
+        c.observation_noise = false;
+        StandUpEnv::new(c).unwrap()
+    }
+
+    #[test]
+    fn stand_up_passes_check_env_and_rejects_bad_params() {
+        let mut c = StandUp::default_config();
+        c.episode_length_s = 1.0;
+        check_env(&mut StandUpEnv::new(c.clone()).unwrap()).unwrap();
+        c.task.target_height = -1.0;
+        let e = StandUpEnv::new(c).err().expect("negative height").to_string();
+        assert!(e.contains("task.target_height"), "{e}");
+    }
+
+    #[test]
+    fn a_reared_robot_is_up_and_a_standing_one_is_not() {
+        let mut e = env();
+        e.reset(Some(0));
+        assert!(!e.task().is_up(e.core()), "standing on four feet");
+        // nose up by 60°, rear feet near the ground: the front feet are high in the air
+        let pitch = Rotation::from_rotation_y(-60f32.to_radians());
+        e.core_mut().place(BaseState { orientation: pitch, ..BaseState::at(Vector::new(0.0, 0.0, 0.45)) });
+        let h = e.task().front_feet_heights(e.core());
+        assert!(h.iter().all(|&z| z > 0.3), "front feet at {h:?}");
+        assert!(e.task().is_up(e.core()));
+    }
+
+    #[test]
+    fn the_hold_timer_counts_up_while_up_and_restarts_when_down() {
+        let mut e = env();
+        e.reset(Some(0));
+        let a = [0.0f32; 12];
+        e.step(&a);
+        assert_eq!(e.task().held(), 0.0);
+        let pitch = Rotation::from_rotation_y(-60f32.to_radians());
+        e.core_mut().place(BaseState { orientation: pitch, ..BaseState::at(Vector::new(0.0, 0.0, 0.45)) });
+        // the timer runs from the pose the step ends in: give it one step while the pose lasts
+        e.step(&a);
+        let up = e.task().is_up(e.core());
+        assert_eq!(e.task().held() > 0.0, up);
+        assert!(e.task().best_hold() >= e.task().held());
+    }
+}
