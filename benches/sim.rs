@@ -147,10 +147,10 @@ fn main() {
         println!("|---|---|---|---|---|---|---|---|---|");
         let filter = args.iter().position(|a| a == "--only").map(|i| args[i + 1].clone());
         for (name, cfg) in configs() {
-            if let Some(f) = &filter {
-                if !f.split('|').any(|p| name.contains(p)) {
-                    continue;
-                }
+            if let Some(f) = &filter
+                && !f.split('|').any(|p| name.contains(p))
+            {
+                continue;
             }
             let (sps, _, _) = throughput(&cfg, true, 10.0);
             let (spr, fails, jerr) = throughput(&cfg, false, 10.0);

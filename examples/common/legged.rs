@@ -40,8 +40,13 @@ pub fn task_config<T: Task>(c: &TrainConfig) -> Result<LeggedConfig<T::Params>> 
     c.env.clone().try_into().map_err(|e: toml::de::Error| Error::Config { field: "env".into(), msg: e.to_string() })
 }
 
+/// A one-env runner and the task config it was trained with.
+pub type Restored<T> = (Runner<LeggedEnv<T>>, LeggedConfig<<T as Task>::Params>);
+/// A batched policy: `(obs [n × obs_dim], actions [n × act_dim])`.
+pub type Policy<'a> = &'a mut dyn FnMut(&[f32], &mut [f32]) -> Result<()>;
+
 /// A one-env runner holding the policy of `ck`, and the task config it was trained with.
-pub fn restore<T: Task>(ck: &Checkpoint) -> Result<(Runner<LeggedEnv<T>>, LeggedConfig<T::Params>)> {
+pub fn restore<T: Task>(ck: &Checkpoint) -> Result<Restored<T>> {
     let mut cfg = TrainConfig::from_checkpoint(ck)?;
     cfg.runner.num_envs = 1;
     cfg.runner.threads = 1;
@@ -63,7 +68,7 @@ pub struct TaskExample<T: Task, R> {
     /// Train defaults for the flags.
     pub defaults: Defaults,
     /// Evaluates the deterministic policy: `(config, seed, policy) → figures`.
-    pub evaluate: fn(&LeggedConfig<T::Params>, u64, &mut dyn FnMut(&[f32], &mut [f32]) -> Result<()>) -> Result<R>,
+    pub evaluate: fn(&LeggedConfig<T::Params>, u64, Policy<'_>) -> Result<R>,
     /// Prints the figures on one or a few lines.
     pub print: fn(&R),
     /// The rollout: what to film (the command, length).
@@ -109,7 +114,8 @@ impl<T: Task, R: Serialize> TaskExample<T, R> {
         vcfg.observation_noise = false;
         let mut env = LeggedEnv::<T>::new(vcfg)?;
         (self.prepare)(&mut env);
-        let video = RolloutVideo { seed: seed + 2_000, still: Some((self.video.seconds / 2.0, dir.join("rollout.png"))), ..self.video.clone() };
+        let video =
+            RolloutVideo { seed: seed + 2_000, still: Some((self.video.seconds / 2.0, dir.join("rollout.png"))), ..self.video.clone() };
         match video.command {
             Some([vx, vy, wz]) => println!("rollout: {} s at command vx {vx} m/s, vy {vy} m/s, yaw rate {wz} rad/s", video.seconds),
             None => println!("rollout: {} s", video.seconds),

@@ -1,6 +1,6 @@
 //! An arena tape for reverse-mode automatic differentiation.
 //!
-//! Every op appends one node holding its output value and an [`Op`] that names its inputs.
+//! Every op appends one node holding its output value and an `Op` (the enum of every operation) that names its inputs.
 //! [`Tape::backward`] walks the nodes in reverse with each op's numeric backward (fused
 //! kernels, nothing recorded). [`Tape::grad_graph`] instead records the backward pass as new
 //! nodes made of differentiable ops, so that a loss built from a gradient (AMP's gradient
@@ -119,7 +119,7 @@ impl<T: Real> Tape<T> {
     pub fn constant(&mut self, t: Tensor<T>) -> Var {
         self.push_node(t, Op::Leaf, false, None, false)
     }
-    /// A value whose gradient [`Tape::backward`] reports (see [`Grads::leaf`]).
+    /// A value whose gradient [`Tape::backward`] reports (read it with [`Grads::leaf_index`]).
     pub fn leaf(&mut self, t: Tensor<T>) -> Var {
         self.push_node(t, Op::Leaf, true, None, true)
     }
@@ -213,7 +213,7 @@ impl<T: Real> Tape<T> {
             }
         }
         let mut grads: Vec<Option<Var>> = vec![None; y.0 + 1];
-        grads[y.0] = Some(self.constant(Tensor::full(&self.shape(y).to_vec(), T::ONE)));
+        grads[y.0] = Some(self.constant(Tensor::full(self.shape(y), T::ONE)));
         for i in (0..=y.0).rev() {
             if !reach[i] {
                 continue;

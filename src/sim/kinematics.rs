@@ -355,10 +355,10 @@ impl LegGeometry {
             }
             reach_err = Some("reachable, but no solution within the joint limits".into());
         }
-        if let (None, Some(e)) = (&best, &reach_err) {
-            if e.starts_with("thigh") {
-                return Err(fail(e.clone()));
-            }
+        if let (None, Some(e)) = (&best, &reach_err)
+            && e.starts_with("thigh")
+        {
+            return Err(fail(e.clone()));
         }
         best.ok_or_else(|| fail("reachable, but no solution within the joint limits".into()))
     }

@@ -33,7 +33,6 @@ pub use sensors::{SensorNoise, SensorReadings};
 pub use terrain::{Terrain, TerrainGrid, TerrainMap, Tile, TileGeometry, TileKind, TileSpec};
 pub use world::{BaseState, QuadrupedSim};
 
-
 /// How rapier represents the robot's joints.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum JointModel {

@@ -347,14 +347,39 @@ impl TerrainMap {
 #[derive(Clone, Debug)]
 enum Surface {
     Flat,
-    Stairs { half_platform: f32, tread: f32, steps: usize, riser: f32, up: bool },
-    Box { half: f32, height: f32 },
-    Gap { inner: f32, outer: f32, depth: f32 },
+    Stairs {
+        half_platform: f32,
+        tread: f32,
+        steps: usize,
+        riser: f32,
+        up: bool,
+    },
+    Box {
+        half: f32,
+        height: f32,
+    },
+    Gap {
+        inner: f32,
+        outer: f32,
+        depth: f32,
+    },
     /// Vertex heights `h[i + j·(nx+1)]` (x index i, y index j), interpolated on parry's
     /// triangles; a heightfield collider.
-    Field { nx: usize, ny: usize, cx: f32, cy: f32, h: Vec<f32> },
+    Field {
+        nx: usize,
+        ny: usize,
+        cx: f32,
+        cy: f32,
+        h: Vec<f32>,
+    },
     /// Cell heights `h[i + j·nx]` on top of the ground; cuboids by greedy merging.
-    Raster { nx: usize, ny: usize, cx: f32, cy: f32, h: Vec<f32> },
+    Raster {
+        nx: usize,
+        ny: usize,
+        cx: f32,
+        cy: f32,
+        h: Vec<f32>,
+    },
 }
 
 #[derive(Clone, Debug)]
@@ -506,7 +531,10 @@ fn validate_kind(p: &str, kind: &TileKind, length: f32, width: f32) -> Result<()
             check_range(&format!("{p}.width"), w, 0.0)?;
             check_len(&format!("{p}.platform"), platform, true, side)?;
             if 0.5 * platform + w.1 > half {
-                return Err(cfg_err(format!("{p}.width"), format!("platform/2 + width {} exceeds half the tile side {half}", 0.5 * platform + w.1)));
+                return Err(cfg_err(
+                    format!("{p}.width"),
+                    format!("platform/2 + width {} exceeds half the tile side {half}", 0.5 * platform + w.1),
+                ));
             }
         }
     }
@@ -713,7 +741,11 @@ fn build_tile(g: &TerrainGrid, r: usize, c: usize, d: f32, kind: &TileKind) -> B
         TileKind::Gap { width, platform } => {
             let width = lerp(width, d);
             let inner = 0.5 * platform;
-            (TileGeometry::Gap { width, platform, depth: GAP_DEPTH }, Surface::Gap { inner, outer: inner + width, depth: GAP_DEPTH }, -GAP_DEPTH)
+            (
+                TileGeometry::Gap { width, platform, depth: GAP_DEPTH },
+                Surface::Gap { inner, outer: inner + width, depth: GAP_DEPTH },
+                -GAP_DEPTH,
+            )
         }
         TileKind::Obstacles { height, count, size, platform } => {
             let height = lerp(height, d);
@@ -757,7 +789,11 @@ fn build_tile(g: &TerrainGrid, r: usize, c: usize, d: f32, kind: &TileKind) -> B
 fn block_minmax(out: &mut Vec<ColliderBuilder>, min: [f32; 2], max: [f32; 2], z0: f32, z1: f32) {
     let (hx, hy, hz) = (0.5 * (max[0] - min[0]), 0.5 * (max[1] - min[1]), 0.5 * (z1 - z0));
     if hx > 1e-6 && hy > 1e-6 && hz > 1e-6 {
-        out.push(ColliderBuilder::cuboid(hx, hy, hz).translation(Vector::new(0.5 * (min[0] + max[0]), 0.5 * (min[1] + max[1]), 0.5 * (z0 + z1))));
+        out.push(ColliderBuilder::cuboid(hx, hy, hz).translation(Vector::new(
+            0.5 * (min[0] + max[0]),
+            0.5 * (min[1] + max[1]),
+            0.5 * (z0 + z1),
+        )));
     }
 }
 
@@ -796,7 +832,15 @@ fn tile_colliders(out: &mut Vec<ColliderBuilder>, t: &BuiltTile, l: f32, w: f32)
                 block(out, cx, cy, hx, hy, bottom, 0.0);
                 for j in 1..=steps {
                     let a = hp + (steps - j) as f32 * tread;
-                    block(out, cx, cy, a, a, stair_height(steps - j + 1, steps, riser, false), stair_height(steps - j, steps, riser, false));
+                    block(
+                        out,
+                        cx,
+                        cy,
+                        a,
+                        a,
+                        stair_height(steps - j + 1, steps, riser, false),
+                        stair_height(steps - j, steps, riser, false),
+                    );
                 }
             }
         }

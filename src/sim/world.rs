@@ -47,6 +47,11 @@ pub(crate) struct PhysState {
     pub ccd: CCDSolver,
 }
 
+/// A URDF link as inserted: its body and colliders.
+type InsertedLink = (RigidBodyHandle, Vec<ColliderHandle>);
+/// A URDF joint as inserted: impulse or multibody handle, parent and child bodies.
+type InsertedJoint = (Option<ImpulseJointHandle>, Option<MultibodyJointHandle>, RigidBodyHandle, RigidBodyHandle);
+
 /// One actuated joint as the simulator sees it.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct SimJoint {
@@ -154,10 +159,7 @@ impl QuadrupedSim {
         let link_index: Vec<usize> = urdf_robot.links.iter().map(|l| l.urdf_link_index).collect();
         let joint_index: Vec<usize> = urdf_robot.joints.iter().map(|j| j.urdf_joint_index).collect();
         let joint_data: Vec<GenericJoint> = urdf_robot.joints.iter().map(|j| j.joint).collect();
-        let (links, rjoints): (
-            Vec<(RigidBodyHandle, Vec<ColliderHandle>)>,
-            Vec<(Option<ImpulseJointHandle>, Option<MultibodyJointHandle>, RigidBodyHandle, RigidBodyHandle)>,
-        ) = match cfg.joint_model {
+        let (links, rjoints): (Vec<InsertedLink>, Vec<InsertedJoint>) = match cfg.joint_model {
             JointModel::Impulse => {
                 let h = urdf_robot.insert_using_impulse_joints(&mut state.bodies, &mut state.colliders, &mut state.impulse_joints);
                 (
@@ -247,12 +249,14 @@ impl QuadrupedSim {
             kd: robot.joints.iter().map(|j| j.kd).collect(),
             tau_max: robot.joints.iter().map(|j| j.torque_limit).collect(),
         };
-        let mut params = IntegrationParameters::default();
-        params.dt = cfg.dt;
-        params.num_solver_iterations = cfg.solver_iterations;
-        params.num_internal_pgs_iterations = cfg.pgs_iterations.max(1);
-        params.warmstart_joints = cfg.warmstart_joints;
-        params.contact_recycling = cfg.contact_recycling;
+        let params = IntegrationParameters {
+            dt: cfg.dt,
+            num_solver_iterations: cfg.solver_iterations,
+            num_internal_pgs_iterations: cfg.pgs_iterations.max(1),
+            warmstart_joints: cfg.warmstart_joints,
+            contact_recycling: cfg.contact_recycling,
+            ..IntegrationParameters::default()
+        };
         // The URDF inertial of the base, as the loader attached it (colliders have density 0).
         let base_mprops = match state.bodies[base].mass_properties().additional_local_mprops.as_deref() {
             Some(RigidBodyAdditionalMassProps::MassProps(mp)) => *mp,
@@ -316,17 +320,16 @@ impl QuadrupedSim {
                     d.set_motor_position(JointAxis::AngX, 0.0, kp, kd);
                 }
             };
-            if let Some(h) = j.impulse {
-                if let Some(ij) = self.state.impulse_joints.get_mut(h, false) {
-                    setup(&mut ij.data);
-                }
+            if let Some(h) = j.impulse
+                && let Some(ij) = self.state.impulse_joints.get_mut(h, false)
+            {
+                setup(&mut ij.data);
             }
-            if let Some(h) = j.multibody {
-                if let Some((mb, l)) = self.state.multibody_joints.get_mut(h) {
-                    if let Some(link) = mb.link_mut(l) {
-                        setup(&mut link.joint.data);
-                    }
-                }
+            if let Some(h) = j.multibody
+                && let Some((mb, l)) = self.state.multibody_joints.get_mut(h)
+                && let Some(link) = mb.link_mut(l)
+            {
+                setup(&mut link.joint.data);
             }
         }
     }
@@ -473,17 +476,16 @@ impl QuadrupedSim {
         }
         for (i, j) in self.joints.iter().enumerate() {
             let (t, kp, kd) = (self.targets[i], self.pd.kp[i], self.pd.kd[i]);
-            if let Some(h) = j.impulse {
-                if let Some(ij) = self.state.impulse_joints.get_mut(h, false) {
-                    ij.data.set_motor_position(JointAxis::AngX, t, kp, kd);
-                }
+            if let Some(h) = j.impulse
+                && let Some(ij) = self.state.impulse_joints.get_mut(h, false)
+            {
+                ij.data.set_motor_position(JointAxis::AngX, t, kp, kd);
             }
-            if let Some(h) = j.multibody {
-                if let Some((mb, l)) = self.state.multibody_joints.get_mut(h) {
-                    if let Some(link) = mb.link_mut(l) {
-                        link.joint.data.set_motor_position(JointAxis::AngX, t, kp, kd);
-                    }
-                }
+            if let Some(h) = j.multibody
+                && let Some((mb, l)) = self.state.multibody_joints.get_mut(h)
+                && let Some(link) = mb.link_mut(l)
+            {
+                link.joint.data.set_motor_position(JointAxis::AngX, t, kp, kd);
             }
         }
     }

@@ -91,6 +91,7 @@ impl Image {
     }
 
     /// An arrow from `(x0, y0)` to `(x1, y1)` with a head of `head` pixels.
+    #[allow(clippy::too_many_arguments)] // two points, two sizes and a colour: a drawing primitive
     pub fn arrow(&mut self, x0: f32, y0: f32, x1: f32, y1: f32, thickness: f32, head: f32, c: Rgb) {
         self.line(x0, y0, x1, y1, thickness, c);
         let (dx, dy) = (x1 - x0, y1 - y0);
@@ -185,7 +186,7 @@ mod tests {
     fn text_draws_ink_and_png_decodes() {
         let mut im = Image::new(40, 12, [255; 3]);
         im.text(1, 1, "Ab1", 1, [0; 3]);
-        assert!(im.rgb.iter().any(|&b| b == 0));
+        assert!(im.rgb.contains(&0));
         let bytes = im.png_bytes().unwrap();
         let dec = png::Decoder::new(std::io::Cursor::new(bytes));
         let reader = dec.read_info().unwrap();

@@ -130,7 +130,7 @@ pub fn format_tick(v: f64, step: f64) -> String {
         return "0".into();
     }
     let a = v.abs();
-    if a >= 1e5 || a < 1e-3 {
+    if !(1e-3..1e5).contains(&a) {
         let s = format!("{:.1e}", v);
         return s.replace(".0e", "e");
     }

@@ -11,8 +11,8 @@ use rapier3d::parry::query::Ray;
 use rapier3d::prelude::Vector;
 
 use super::image::{Image, Rgb};
-use crate::sim::camera::{Camera, Hit, HitKind, Scene};
 use crate::sim::QuadrupedSim;
+use crate::sim::camera::{Camera, Hit, HitKind, Scene};
 
 /// Leg colours in leg order FR, FL, RR, RL (red, green, blue, orange).
 pub const LEG_COLORS: [Rgb; 4] = [[214, 56, 48], [60, 170, 70], [52, 100, 214], [238, 150, 30]];

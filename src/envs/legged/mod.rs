@@ -34,8 +34,8 @@ mod stats;
 #[cfg(test)]
 mod tests;
 
-pub use config::{Commands, Curriculum, HeightScan, LeggedConfig, NoParams, Noise, Randomization, RewardWeights};
 pub(crate) use config::check_ranges;
+pub use config::{Commands, Curriculum, HeightScan, LeggedConfig, NoParams, Noise, Randomization, RewardWeights};
 pub use eval::{EpisodeOutcome, run_episodes};
 pub use rewards::{STANDARD_TERMS, near_step_edge};
 pub use stats::EpisodeStats;

@@ -27,9 +27,9 @@ fn a_zero_action_history_is_an_error_naming_the_field() {
     assert!(e.contains("action_history"), "{e}");
 }
 
+use crate::envs::legged::Task;
 use crate::envs::tasks::box_climb::{BoxClimb, BoxConfig, BoxEnv};
 use crate::envs::tasks::stairs::{Stairs, StairsConfig, StairsEnv};
-use crate::envs::legged::Task;
 
 /// The lowest point of every robot collider's bounding box minus the terrain under it, m.
 fn clearance(sim: &crate::sim::QuadrupedSim) -> f32 {
@@ -129,7 +129,11 @@ fn height_scan_equals_the_terrain_height_at_the_scan_points() {
     let yaw = 0.4f32;
     let (x, y) = (cx + 2.2, cy + 0.3); // on the stairs, the grid crosses several risers
     let z = env.core().spawn_height(x, y, yaw);
-    env.core_mut().place(BaseState { position: Vector::new(x, y, z), orientation: Rotation::from_rotation_z(yaw), ..BaseState::at(Vector::ZERO) });
+    env.core_mut().place(BaseState {
+        position: Vector::new(x, y, z),
+        orientation: Rotation::from_rotation_z(yaw),
+        ..BaseState::at(Vector::ZERO)
+    });
     let obs = env.privileged_obs().unwrap();
     let hs = env.config().height_scan.clone();
     let scan = &obs[obs.len() - 2 * 4 - 3 - hs.len()..obs.len() - 2 * 4 - 3]; // the actor's scan ends the actor part

@@ -112,7 +112,12 @@ impl BoxClimb {
 
 /// The box terrain of the default config: `rows` box heights from `height.0` to `height.1`.
 pub fn box_terrain(rows: usize, height: (f32, f32)) -> TerrainGrid {
-    TerrainGrid { rows, cols: 1, tiles: vec![TileSpec { kind: TileKind::Box { height, size: 1.2 }, proportion: 1.0 }], ..TerrainGrid::default() }
+    TerrainGrid {
+        rows,
+        cols: 1,
+        tiles: vec![TileSpec { kind: TileKind::Box { height, size: 1.2 }, proportion: 1.0 }],
+        ..TerrainGrid::default()
+    }
 }
 
 impl Task for BoxClimb {
@@ -148,7 +153,9 @@ impl Task for BoxClimb {
             return bad("task.approach_speed", format!("must be ≥ 0, got {}", p.approach_speed));
         }
         match &core.cfg.sim.terrain {
-            Terrain::Grid(g) if g.tiles.iter().all(|t| matches!(t.kind, TileKind::Box { .. })) => Ok(BoxClimb { held: 0.0, succeeded: false }),
+            Terrain::Grid(g) if g.tiles.iter().all(|t| matches!(t.kind, TileKind::Box { .. })) => {
+                Ok(BoxClimb { held: 0.0, succeeded: false })
+            }
             _ => bad("sim.terrain", "the box task needs a Grid terrain of Box tiles".into()),
         }
     }

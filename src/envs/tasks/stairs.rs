@@ -133,7 +133,12 @@ pub fn on_top_landing(core: &LeggedCore<NoParams>) -> bool {
 /// Runs `episodes` episodes per riser height (every row of the config's terrain) from the
 /// bottom platform of a stairs-up tile, commanded forward at 0.6 m/s, with randomization, noise
 /// and pushes off; see the module docs for success.
-pub fn evaluate(cfg: &StairsConfig, episodes: usize, seed: u64, mut policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>) -> Result<StairsEval> {
+pub fn evaluate(
+    cfg: &StairsConfig,
+    episodes: usize,
+    seed: u64,
+    mut policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
+) -> Result<StairsEval> {
     let mut cfg = cfg.clone();
     cfg.randomization.enabled = false;
     cfg.observation_noise = false;
@@ -143,10 +148,9 @@ pub fn evaluate(cfg: &StairsConfig, episodes: usize, seed: u64, mut policy: impl
     };
     grid.column = None;
     let map = Terrain::Grid(grid.clone()).build()?;
-    let up_col = (0..map.cols()).find(|&c| matches!(map.column_kind(c), Some(TileKind::StairsUp { .. }))).ok_or_else(|| Error::Config {
-        field: "sim.terrain.tiles".into(),
-        msg: "no StairsUp column to evaluate on".into(),
-    })?;
+    let up_col = (0..map.cols())
+        .find(|&c| matches!(map.column_kind(c), Some(TileKind::StairsUp { .. })))
+        .ok_or_else(|| Error::Config { field: "sim.terrain.tiles".into(), msg: "no StairsUp column to evaluate on".into() })?;
     grid.column = Some(up_col);
     let rows = map.rows();
     let mut out = StairsEval::default();

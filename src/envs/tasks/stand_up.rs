@@ -127,7 +127,10 @@ impl Task for StandUp {
             return Err(Error::Config { field: "task.hold_s".into(), msg: format!("must be positive, got {}", p.hold_s) });
         }
         if core.nf != 4 {
-            return Err(Error::Config { field: "sim.robot.feet".into(), msg: format!("stand-up needs a quadruped (4 feet), got {}", core.nf) });
+            return Err(Error::Config {
+                field: "sim.robot.feet".into(),
+                msg: format!("stand-up needs a quadruped (4 feet), got {}", core.nf),
+            });
         }
         // feet in leg order FR, FL, RR, RL: the front pair first
         Ok(StandUp { held: 0.0, best_hold: 0.0, front: [0, 1], rear: [2, 3] })
@@ -194,7 +197,12 @@ pub struct StandUpEval {
 
 /// Runs `episodes` evaluation episodes (no randomization, no noise, no pushes) and reports
 /// success, hold time and falls. `policy` as in [`run_episodes`].
-pub fn evaluate(cfg: &StandUpConfig, episodes: usize, seed: u64, policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>) -> Result<StandUpEval> {
+pub fn evaluate(
+    cfg: &StandUpConfig,
+    episodes: usize,
+    seed: u64,
+    policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
+) -> Result<StandUpEval> {
     let mut cfg = cfg.clone();
     cfg.randomization.enabled = false;
     cfg.observation_noise = false;

@@ -121,10 +121,10 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
                 let d = mm(g.data(), rows, n, true, xv.data(), rows, k, false);
                 accumulate(grads, *w, Tensor::from_parts(wv.shape().to_vec(), d));
             }
-            if let Some(b) = b {
-                if need(*b) {
-                    accumulate(grads, *b, sum_to(g, val(*b).shape()));
-                }
+            if let Some(b) = b
+                && need(*b)
+            {
+                accumulate(grads, *b, sum_to(g, val(*b).shape()));
             }
         }
         Op::Binary { kind, a, b } => {
@@ -385,12 +385,12 @@ pub(crate) fn symbolic<T: Real>(tape: &mut Tape<T>, out: Var, g: Var, reach: &[b
                     let d = tape.matmul_t(g2, true, x2, false)?;
                     give!(w, d);
                 }
-                if let Some(b) = b {
-                    if r(b) {
-                        let bs = shape_of(tape, b);
-                        let d = tape.sum_to(g2, &bs)?;
-                        give!(b, d);
-                    }
+                if let Some(b) = b
+                    && r(b)
+                {
+                    let bs = shape_of(tape, b);
+                    let d = tape.sum_to(g2, &bs)?;
+                    give!(b, d);
                 }
             }
         }

@@ -118,16 +118,11 @@ pub(crate) fn conv2d_values<T: Real>(g: &ConvGeom, x: &[T], w: &[T], b: Option<&
     out
 }
 
+/// Gradients of a convolution: input, weight and bias, each when asked for.
+type ConvGrads<T> = (Option<Vec<T>>, Option<Vec<T>>, Option<Vec<T>>);
+
 /// Gradients of a conv2d with respect to `x`, `w`, `b` (each only when asked).
-pub(crate) fn conv2d_backward<T: Real>(
-    g: &ConvGeom,
-    x: &[T],
-    w: &[T],
-    gy: &[T],
-    want_x: bool,
-    want_w: bool,
-    want_b: bool,
-) -> (Option<Vec<T>>, Option<Vec<T>>, Option<Vec<T>>) {
+pub(crate) fn conv2d_backward<T: Real>(g: &ConvGeom, x: &[T], w: &[T], gy: &[T], want_x: bool, want_w: bool, want_b: bool) -> ConvGrads<T> {
     let (ck, sp, img) = (g.ck(), g.spatial(), g.c * g.h * g.w);
     let mut dx = want_x.then(|| vec![T::ZERO; g.n * img]);
     let mut dw = want_w.then(|| vec![T::ZERO; g.o * ck]);
@@ -168,10 +163,10 @@ impl<T: Real> Tape<T> {
     /// `oh = (H + 2·ph − kh)/sh + 1`.
     pub fn conv2d(&mut self, x: Var, w: Var, b: Option<Var>, stride: (usize, usize), pad: (usize, usize)) -> Result<Var> {
         let g = ConvGeom::new(self.shape(x), self.shape(w), stride, pad)?;
-        if let Some(b) = b {
-            if self.value(b).len() != g.o {
-                return Err(Error::shape("conv2d (bias vs weight)", self.shape(b), self.shape(w)));
-            }
+        if let Some(b) = b
+            && self.value(b).len() != g.o
+        {
+            return Err(Error::shape("conv2d (bias vs weight)", self.shape(b), self.shape(w)));
         }
         let out = conv2d_values(&g, self.value(x).data(), self.value(w).data(), b.map(|b| self.value(b).data()));
         let t = Tensor::from_parts(vec![g.n, g.o, g.oh, g.ow], out);

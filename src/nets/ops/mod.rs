@@ -1,5 +1,5 @@
 //! The ops a [`Tape`](super::Tape) records. Each op is one variant of the tape's `Op` enum;
-//! its forward lives in the file of its family, its backward in [`backward`].
+//! its forward lives in the file of its family, its backward in `backward.rs`.
 
 pub(crate) mod backward;
 pub mod conv;

@@ -90,7 +90,7 @@ impl<T: Real> Tape<T> {
     pub fn simnorm(&mut self, a: Var, group: usize) -> Result<Var> {
         let shape = self.shape(a).to_vec();
         let c = *shape.last().unwrap_or(&1);
-        if group == 0 || c % group != 0 {
+        if group == 0 || !c.is_multiple_of(group) {
             return Err(Error::invalid("simnorm", format!("last axis {c} of shape {shape:?} is not a multiple of group size {group}")));
         }
         let n = self.value(a).len();

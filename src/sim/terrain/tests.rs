@@ -313,11 +313,23 @@ fn malformed_configs_name_the_field() {
         (Box::new(|g| g.tiles[2].proportion = -1.0), "terrain.tiles[2].proportion"),
         (Box::new(|g| g.tiles[1].kind = TileKind::Slope { grade: (0.4, 0.1), platform: 2.0, down: false }), "terrain.tiles[1].kind.grade"),
         (Box::new(|g| g.tiles[3].kind = TileKind::Rough { noise: (0.0, f32::NAN), step: 0.0 }), "terrain.tiles[3].kind.noise"),
-        (Box::new(|g| g.tiles[4].kind = TileKind::StairsUp { riser: (-0.1, 0.2), tread: 0.3, platform: 3.0 }), "terrain.tiles[4].kind.riser"),
-        (Box::new(|g| g.tiles[4].kind = TileKind::StairsUp { riser: (0.1, 0.2), tread: 0.0, platform: 3.0 }), "terrain.tiles[4].kind.tread"),
-        (Box::new(|g| g.tiles[5].kind = TileKind::StairsDown { riser: (0.1, 0.2), tread: 0.3, platform: 7.8 }), "terrain.tiles[5].kind.tread"),
+        (
+            Box::new(|g| g.tiles[4].kind = TileKind::StairsUp { riser: (-0.1, 0.2), tread: 0.3, platform: 3.0 }),
+            "terrain.tiles[4].kind.riser",
+        ),
+        (
+            Box::new(|g| g.tiles[4].kind = TileKind::StairsUp { riser: (0.1, 0.2), tread: 0.0, platform: 3.0 }),
+            "terrain.tiles[4].kind.tread",
+        ),
+        (
+            Box::new(|g| g.tiles[5].kind = TileKind::StairsDown { riser: (0.1, 0.2), tread: 0.3, platform: 7.8 }),
+            "terrain.tiles[5].kind.tread",
+        ),
         (Box::new(|g| g.tiles[6].kind = TileKind::Box { height: (0.1, 0.2), size: 9.0 }), "terrain.tiles[6].kind.size"),
-        (Box::new(|g| g.tiles[7].kind = TileKind::Obstacles { height: (0.1, 0.2), count: 5, size: (0.0, 1.0), platform: 3.0 }), "terrain.tiles[7].kind.size"),
+        (
+            Box::new(|g| g.tiles[7].kind = TileKind::Obstacles { height: (0.1, 0.2), count: 5, size: (0.0, 1.0), platform: 3.0 }),
+            "terrain.tiles[7].kind.size",
+        ),
         (Box::new(|g| g.tiles[8].kind = TileKind::Gap { width: (0.1, 3.0), platform: 3.0 }), "terrain.tiles[8].kind.width"),
         (Box::new(|g| g.tiles[8].kind = TileKind::Gap { width: (0.1, 0.5), platform: -3.0 }), "terrain.tiles[8].kind.platform"),
     ];
