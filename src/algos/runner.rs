@@ -365,6 +365,7 @@ impl<E: Env> Runner<E> {
                 row.push_str(&format!(",{m}"));
             }
             writeln!(w, "{row}").map_err(|e| Error::io("metrics.csv", e))?;
+            w.flush().map_err(|e| Error::io("metrics.csv", e))?; // so that a running job can be followed
         }
         self.last_stats = Some(stats.clone());
         Ok(stats)

@@ -1,9 +1,12 @@
 //! Batched evaluation episodes: every task's evaluation runs one episode per env with the
-//! policy called once per step on the envs still running.
+//! policy called once per step on the envs still running ([`run_episodes`]); terrain tasks
+//! run them per difficulty level ([`evaluate_levels`]).
 
-use super::{EpisodeStats, LeggedEnv, Task};
-use crate::Result;
-use crate::envs::Env;
+use super::{EpisodeStats, LeggedConfig, LeggedEnv, Task};
+use crate::envs::{Env, derive_seed};
+use crate::sim::{Terrain, TileGeometry};
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
 
 /// How one evaluation episode ended.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -54,6 +57,78 @@ pub fn run_episodes<T: Task>(
             }
         }
         alive = still;
+    }
+    Ok(out)
+}
+
+/// Success figures of the evaluation episodes on one terrain level.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LevelResult {
+    /// Terrain row.
+    pub level: usize,
+    /// The level's characteristic height (riser, box height), m.
+    pub height: f32,
+    pub episodes: usize,
+    /// Share of episodes that ended by the task's success predicate.
+    pub success_rate: f64,
+    /// Share that fell.
+    pub fall_rate: f64,
+    /// Mean mechanical cost of transport of the episodes that moved more than 0.5 m (NaN when
+    /// none did).
+    pub cot: f64,
+}
+
+/// Highest `height` among the levels with a success rate of at least `rate` (0 when none).
+pub fn max_height_with_success(levels: &[LevelResult], rate: f64) -> f32 {
+    levels.iter().filter(|l| l.success_rate >= rate).map(|l| l.height).fold(0.0, f32::max)
+}
+
+/// Evaluates on every row of `cfg`'s grid terrain (column `column`), `episodes` episodes
+/// each, with randomization, observation noise and the curriculum off: `setup` prepares each
+/// env before its reset (a fixed command, say), `success(env)` ends an episode as a success,
+/// `height(tile)` names the level. Env `i` of row `r` resets with `derive_seed(seed, r·episodes + i)`.
+#[allow(clippy::too_many_arguments)] // what to run, where, how often, and three task hooks
+pub fn evaluate_levels<T: Task>(
+    cfg: &LeggedConfig<T::Params>,
+    column: usize,
+    episodes: usize,
+    seed: u64,
+    mut policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
+    setup: impl Fn(&mut LeggedEnv<T>),
+    success: impl Fn(&LeggedEnv<T>) -> bool,
+    height: impl Fn(&TileGeometry) -> f32,
+) -> Result<Vec<LevelResult>> {
+    let mut cfg = cfg.clone();
+    cfg.randomization.enabled = false;
+    cfg.observation_noise = false;
+    cfg.curriculum.enabled = false;
+    let Terrain::Grid(grid) = &mut cfg.sim.terrain else {
+        return Err(Error::Config { field: "sim.terrain".into(), msg: format!("{} is evaluated per level of a Grid terrain", T::NAME) });
+    };
+    grid.column = Some(column);
+    let map = cfg.sim.terrain.build()?;
+    let mut out = Vec::with_capacity(map.rows());
+    for row in 0..map.rows() {
+        let mut envs = Vec::with_capacity(episodes);
+        let mut obs = Vec::new();
+        for i in 0..episodes {
+            let mut e = LeggedEnv::<T>::with_index(cfg.clone(), i)?;
+            e.set_level(row);
+            setup(&mut e);
+            obs.extend(e.reset(Some(derive_seed(seed, (row * episodes + i) as u64))));
+            envs.push(e);
+        }
+        let res = run_episodes(&mut envs, obs, &mut policy, |_, e| success(e))?;
+        let n = episodes.max(1) as f64;
+        let cots: Vec<f64> = res.iter().filter(|o| o.stats.distance > 0.5).map(|o| o.stats.cost_of_transport(o.mass as f64)).collect();
+        out.push(LevelResult {
+            level: row,
+            height: map.tile(row, column).map_or(f32::NAN, |t| height(&t.geometry)),
+            episodes,
+            success_rate: res.iter().filter(|o| o.stopped).count() as f64 / n,
+            fall_rate: res.iter().filter(|o| o.fell).count() as f64 / n,
+            cot: if cots.is_empty() { f64::NAN } else { cots.iter().sum::<f64>() / cots.len() as f64 },
+        });
     }
     Ok(out)
 }

@@ -36,8 +36,8 @@ mod tests;
 
 pub(crate) use config::check_ranges;
 pub use config::{Commands, Curriculum, HeightScan, LeggedConfig, NoParams, Noise, Randomization, RewardWeights};
-pub use eval::{EpisodeOutcome, run_episodes};
-pub use rewards::{STANDARD_TERMS, near_step_edge};
+pub use eval::{EpisodeOutcome, LevelResult, evaluate_levels, max_height_with_success, run_episodes};
+pub use rewards::{STANDARD_TERMS, near_step_edge, standard_terms_and};
 pub use stats::EpisodeStats;
 
 use crate::envs::{Env, Space, Step};
@@ -173,6 +173,9 @@ pub struct LeggedCore<P> {
     pub origin: Vector,
     /// Whether the last step ended the episode (terminated or truncated).
     pub episode_ended: bool,
+    /// The scaled height scan of the current state (empty when no observation uses it),
+    /// computed once per step for both observations.
+    scan: Vec<f32>,
 }
 
 impl<P> LeggedCore<P> {
@@ -304,6 +307,20 @@ impl<P> LeggedCore<P> {
         let q0 = self.default_pose.clone();
         self.sim.reset(base, &q0, &[]);
         self.refresh();
+        self.update_scan();
+    }
+
+    /// Recomputes the scaled height scan of the current state (`clip(base_z − offset − h)·scale`).
+    fn update_scan(&mut self) {
+        if self.scan.is_empty() {
+            return;
+        }
+        let hs = &self.cfg.height_scan;
+        self.sim.height_scan_into(hs.nx, hs.ny, hs.step, &mut self.scan);
+        let z = self.sim.base_state().position.z;
+        for o in self.scan.iter_mut() {
+            *o = (z - hs.offset - *o).clamp(-hs.clip, hs.clip) * hs.scale;
+        }
     }
 
     /// Reads contacts, forces, base velocities and gravity from the sim.
@@ -343,19 +360,8 @@ impl<P> LeggedCore<P> {
         let h = 12 + 2 * nj;
         obs[h..h + self.history.len()].copy_from_slice(&self.history);
         if self.cfg.height_scan.actor {
-            let start = obs.len() - self.cfg.height_scan.len();
-            self.write_scan(start, obs);
-        }
-    }
-
-    /// The scaled height scan into `out[start..start + nx·ny]`.
-    fn write_scan(&self, start: usize, out: &mut [f32]) {
-        let hs = &self.cfg.height_scan;
-        let out = &mut out[start..start + hs.len()];
-        self.sim.height_scan_into(hs.nx, hs.ny, hs.step, out);
-        let z = self.sim.base_state().position.z;
-        for o in out.iter_mut() {
-            *o = (z - hs.offset - *o).clamp(-hs.clip, hs.clip) * hs.scale;
+            let start = obs.len() - self.scan.len();
+            obs[start..].copy_from_slice(&self.scan);
         }
     }
 }
@@ -435,6 +441,7 @@ impl<T: Task> LeggedEnv<T> {
             column,
             origin: Vector::ZERO,
             episode_ended: false,
+            scan: vec![0.0; scan_len],
             cfg,
         };
         let task = T::new(&core)?;
@@ -509,6 +516,7 @@ impl<T: Task> LeggedEnv<T> {
     /// The actor observation: clean, plus uniform noise of half-width `noise_scale`
     /// (raw-unit noise times the observation scale) when enabled.
     fn write_obs(&mut self, obs: &mut [f32]) {
+        self.core.update_scan();
         self.core.clean_obs(obs);
         self.task.write_obs(&self.core, &mut obs[self.task_range.clone()]);
         obs.iter_mut().for_each(|o| *o = o.clamp(-100.0, 100.0));
@@ -707,7 +715,7 @@ impl<T: Task> Env for LeggedEnv<T> {
         out[a + 2 * nf + 1] = c.added_mass;
         out[a + 2 * nf + 2] = c.base_height();
         if c.cfg.height_scan.critic && !c.cfg.height_scan.actor {
-            c.write_scan(a + 2 * nf + 3, out);
+            out[a + 2 * nf + 3..].copy_from_slice(&c.scan);
         }
     }
 }

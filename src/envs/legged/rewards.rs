@@ -20,6 +20,19 @@ pub const STANDARD_TERMS: [&str; 10] = [
     "undesired_contacts",
 ];
 
+/// [`STANDARD_TERMS`] followed by a task's own terms (`N` = 10 + `extra.len()`), for a
+/// task's term list: `const MY_TERMS: [&str; 11] = standard_terms_and(["my_term"]);`.
+pub const fn standard_terms_and<const M: usize, const N: usize>(extra: [&'static str; M]) -> [&'static str; N] {
+    assert!(N == STANDARD_TERMS.len() + M, "N must be 10 + the number of extra terms");
+    let mut out = [""; N];
+    let mut i = 0;
+    while i < N {
+        out[i] = if i < STANDARD_TERMS.len() { STANDARD_TERMS[i] } else { extra[i - STANDARD_TERMS.len()] };
+        i += 1;
+    }
+    out
+}
+
 impl<P> LeggedCore<P> {
     /// `weight · value` of the ten [`STANDARD_TERMS`] into `out[..10]`.
     pub fn standard_terms(&self, r: &RewardWeights, out: &mut [f32]) {

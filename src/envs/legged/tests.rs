@@ -221,3 +221,26 @@ fn levels_survive_a_checkpoint_through_the_env_state() {
     let mut walk = WalkEnv::new(WalkConfig::default()).unwrap();
     assert!(walk.persistent_state().is_empty() && walk.set_persistent_state(&[]).is_ok());
 }
+
+#[test]
+fn a_runner_checkpoint_carries_the_terrain_levels() {
+    use crate::algos::{Runner, TrainConfig};
+    let mut c = TrainConfig::default();
+    c.runner.num_envs = 3;
+    c.runner.progress = false;
+    c.ppo.num_steps_per_env = 4;
+    c.ppo.actor_hidden_dims = vec![8];
+    c.ppo.critic_hidden_dims = vec![8];
+    let mut cfg = Stairs::default_config();
+    cfg.curriculum.max_init_level = 8;
+    let make = |i| StairsEnv::with_index(cfg.clone(), i).unwrap();
+    let mut a = Runner::new(c.clone(), make).unwrap();
+    for (i, l) in [(0, 6), (1, 2), (2, 8)] {
+        a.env.env_mut(i).unwrap().set_level(l);
+    }
+    let ck = a.checkpoint();
+    let mut b = Runner::new(c, make).unwrap();
+    b.restore(&ck).unwrap();
+    let levels: Vec<Option<usize>> = (0..3).map(|i| b.env.env(i).unwrap().core().level).collect();
+    assert_eq!(levels, vec![Some(6), Some(2), Some(8)]);
+}

@@ -11,9 +11,9 @@
 //! moves a robot up a row after a success, down after an episode without one.
 
 use crate::envs::legged::{
-    Commands, Curriculum, LeggedConfig, LeggedCore, LeggedEnv, LevelChange, RewardWeights, STANDARD_TERMS, Spawn, Task, run_episodes,
+    Commands, Curriculum, LeggedConfig, LeggedCore, LeggedEnv, LevelChange, LevelResult, RewardWeights, Spawn, Task, evaluate_levels,
+    max_height_with_success, standard_terms_and,
 };
-use crate::envs::{Env, derive_seed};
 use crate::sim::Terrain;
 use crate::sim::terrain::{TerrainGrid, TileGeometry, TileKind, TileSpec};
 use crate::{Error, Result};
@@ -54,20 +54,7 @@ pub type BoxEnv = LeggedEnv<BoxClimb>;
 pub type BoxConfig = LeggedConfig<BoxParams>;
 
 /// Reward terms: the ten standard ones, the step-edge penalty, then `feet_on_box`.
-pub const BOX_TERMS: [&str; 12] = [
-    STANDARD_TERMS[0],
-    STANDARD_TERMS[1],
-    STANDARD_TERMS[2],
-    STANDARD_TERMS[3],
-    STANDARD_TERMS[4],
-    STANDARD_TERMS[5],
-    STANDARD_TERMS[6],
-    STANDARD_TERMS[7],
-    STANDARD_TERMS[8],
-    STANDARD_TERMS[9],
-    "feet_step_edge",
-    "feet_on_box",
-];
+pub const BOX_TERMS: [&str; 12] = standard_terms_and(["feet_step_edge", "feet_on_box"]);
 
 /// Number of feet in contact with the top of the env's box.
 pub fn feet_on_box(core: &LeggedCore<BoxParams>) -> usize {
@@ -202,69 +189,28 @@ impl Task for BoxClimb {
     }
 }
 
-/// Success at one box height.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct BoxHeightResult {
-    /// Box height, m.
-    pub height: f32,
-    pub episodes: usize,
-    /// Share of episodes that stood on the box for `hold_s` without a fall.
-    pub success_rate: f64,
-    /// Share that fell.
-    pub fall_rate: f64,
-}
-
 /// Evaluation figures of the box task (`eval.json`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct BoxEval {
     /// Highest box climbed with ≥ 80 % success (0 when none).
     pub max_height_80: f32,
     /// Per box height, lowest first.
-    pub per_height: Vec<BoxHeightResult>,
+    pub per_height: Vec<LevelResult>,
 }
 
 /// Runs `episodes` episodes per box height (every row of the config's terrain) with
-/// randomization, noise and pushes off.
-pub fn evaluate(cfg: &BoxConfig, episodes: usize, seed: u64, mut policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>) -> Result<BoxEval> {
-    let mut cfg = cfg.clone();
-    cfg.randomization.enabled = false;
-    cfg.observation_noise = false;
-    cfg.curriculum.enabled = false;
-    let map = cfg.sim.terrain.build()?;
-    let mut out = BoxEval::default();
+/// randomization, noise and pushes off; success = standing on the box for `hold_s`.
+pub fn evaluate(cfg: &BoxConfig, episodes: usize, seed: u64, policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>) -> Result<BoxEval> {
     let hold = cfg.task.hold_s;
-    for row in 0..map.rows() {
-        let mut envs = Vec::with_capacity(episodes);
-        let mut obs = Vec::new();
-        for i in 0..episodes {
-            let mut e = BoxEnv::with_index(cfg.clone(), 0)?;
-            e.set_level(row);
-            obs.extend(e.reset(Some(derive_seed(seed, (row * episodes + i) as u64))));
-            envs.push(e);
-        }
-        let height = match map.tile(row, 0).map(|t| &t.geometry) {
-            Some(TileGeometry::Box { height, .. }) => *height,
-            _ => f32::NAN,
-        };
-        let res = run_episodes(&mut envs, obs, &mut policy, |_, e| e.task().held() >= hold)?;
-        let n = episodes.max(1) as f64;
-        let r = BoxHeightResult {
-            height,
-            episodes,
-            success_rate: res.iter().filter(|o| o.stopped).count() as f64 / n,
-            fall_rate: res.iter().filter(|o| o.fell).count() as f64 / n,
-        };
-        if r.success_rate >= 0.8 {
-            out.max_height_80 = out.max_height_80.max(height);
-        }
-        out.per_height.push(r);
-    }
-    Ok(out)
+    let height = |g: &TileGeometry| if let TileGeometry::Box { height, .. } = g { *height } else { f32::NAN };
+    let per_height = evaluate_levels::<BoxClimb>(cfg, 0, episodes, seed, policy, |_| {}, |e| e.task().held() >= hold, height)?;
+    Ok(BoxEval { max_height_80: max_height_with_success(&per_height, 0.8), per_height })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::envs::Env;
     use crate::sim::BaseState;
     use rapier3d::prelude::{Rotation, Vector};
 

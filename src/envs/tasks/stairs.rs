@@ -13,8 +13,9 @@
 //! stairs-up tile walking forward at 0.6 m/s; success = reaching the top landing (past the
 //! last riser) without a fall within the episode.
 
-use crate::envs::legged::{Commands, LeggedConfig, LeggedCore, LeggedEnv, NoParams, RewardWeights, STANDARD_TERMS, Task, run_episodes};
-use crate::envs::{Env, derive_seed};
+use crate::envs::legged::{
+    Commands, LeggedConfig, LeggedCore, LeggedEnv, LevelResult, NoParams, RewardWeights, Task, evaluate_levels, max_height_with_success, standard_terms_and,
+};
 use crate::sim::Terrain;
 use crate::sim::terrain::{TerrainGrid, TileGeometry, TileKind, TileSpec};
 use crate::{Error, Result};
@@ -29,19 +30,7 @@ pub type StairsEnv = LeggedEnv<Stairs>;
 pub type StairsConfig = LeggedConfig<NoParams>;
 
 /// Reward terms: the ten standard ones, then the step-edge penalty.
-pub const STAIRS_TERMS: [&str; 11] = [
-    STANDARD_TERMS[0],
-    STANDARD_TERMS[1],
-    STANDARD_TERMS[2],
-    STANDARD_TERMS[3],
-    STANDARD_TERMS[4],
-    STANDARD_TERMS[5],
-    STANDARD_TERMS[6],
-    STANDARD_TERMS[7],
-    STANDARD_TERMS[8],
-    STANDARD_TERMS[9],
-    "feet_step_edge",
-];
+pub const STAIRS_TERMS: [&str; 11] = standard_terms_and(["feet_step_edge"]);
 
 /// The stair terrain of the default config: `rows` riser heights from `riser.0` to `riser.1`.
 pub fn stairs_terrain(rows: usize, riser: (f32, f32)) -> TerrainGrid {
@@ -95,29 +84,15 @@ impl Task for Stairs {
     }
 }
 
-/// Success at one riser height.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct HeightResult {
-    /// Riser (step) height, m.
-    pub height: f32,
-    /// Steps in the flight.
-    pub steps: usize,
-    pub episodes: usize,
-    /// Share of episodes that reached the top landing without a fall.
-    pub success_rate: f64,
-    /// Share that fell.
-    pub fall_rate: f64,
-    /// Mean mechanical cost of transport of the episodes.
-    pub cot: f64,
-}
-
 /// Evaluation figures of the stairs task (`eval.json`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StairsEval {
     /// Highest riser height climbed with ≥ 80 % success (0 when none).
     pub max_height_80: f32,
-    /// Per riser height, lowest first.
-    pub per_height: Vec<HeightResult>,
+    /// Steps per flight (the same on every level).
+    pub steps: usize,
+    /// Per riser height (`height` = the riser), lowest first.
+    pub per_height: Vec<LevelResult>,
 }
 
 /// Whether the base stands on the top landing of the stairs-up tile it started on: past the
@@ -133,56 +108,31 @@ pub fn on_top_landing(core: &LeggedCore<NoParams>) -> bool {
 /// Runs `episodes` episodes per riser height (every row of the config's terrain) from the
 /// bottom platform of a stairs-up tile, commanded forward at 0.6 m/s, with randomization, noise
 /// and pushes off; see the module docs for success.
-pub fn evaluate(
-    cfg: &StairsConfig,
-    episodes: usize,
-    seed: u64,
-    mut policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
-) -> Result<StairsEval> {
-    let mut cfg = cfg.clone();
-    cfg.randomization.enabled = false;
-    cfg.observation_noise = false;
-    cfg.curriculum.enabled = false;
-    let Terrain::Grid(grid) = &mut cfg.sim.terrain else {
-        return Err(Error::Config { field: "sim.terrain".into(), msg: "the stairs task needs a Grid terrain".into() });
-    };
-    grid.column = None;
-    let map = Terrain::Grid(grid.clone()).build()?;
-    let up_col = (0..map.cols())
-        .find(|&c| matches!(map.column_kind(c), Some(TileKind::StairsUp { .. })))
-        .ok_or_else(|| Error::Config { field: "sim.terrain.tiles".into(), msg: "no StairsUp column to evaluate on".into() })?;
-    grid.column = Some(up_col);
-    let rows = map.rows();
-    let mut out = StairsEval::default();
-    for row in 0..rows {
-        let mut envs = Vec::with_capacity(episodes);
-        let mut obs = Vec::new();
-        for i in 0..episodes {
-            let mut e = StairsEnv::with_index(cfg.clone(), i)?;
-            e.set_level(row);
-            e.set_fixed_command(Some([0.6, 0.0, 0.0]));
-            obs.extend(e.reset(Some(derive_seed(seed, (row * episodes + i) as u64))));
-            envs.push(e);
-        }
-        let (height, steps) = match map.tile(row, up_col).map(|t| &t.geometry) {
-            Some(TileGeometry::Stairs { riser, steps, .. }) => (*riser, *steps),
-            _ => (f32::NAN, 0),
-        };
-        let res = run_episodes(&mut envs, obs, &mut policy, |_, e| on_top_landing(e.core()))?;
-        let n = episodes.max(1) as f64;
-        let cots: Vec<f64> = res.iter().filter(|o| o.stats.distance > 0.5).map(|o| o.stats.cost_of_transport(o.mass as f64)).collect();
-        let r = HeightResult {
-            height,
-            steps,
-            episodes,
-            success_rate: res.iter().filter(|o| o.stopped).count() as f64 / n,
-            fall_rate: res.iter().filter(|o| o.fell).count() as f64 / n,
-            cot: if cots.is_empty() { f64::NAN } else { cots.iter().sum::<f64>() / cots.len() as f64 },
-        };
-        if r.success_rate >= 0.8 && steps >= 5 {
-            out.max_height_80 = out.max_height_80.max(height);
-        }
-        out.per_height.push(r);
+pub fn evaluate(cfg: &StairsConfig, episodes: usize, seed: u64, policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>) -> Result<StairsEval> {
+    let mut all = cfg.sim.terrain.clone();
+    if let Terrain::Grid(g) = &mut all {
+        g.column = None;
     }
-    Ok(out)
+    let map = all.build()?;
+    let up_col = (0..map.cols()).find(|&c| matches!(map.column_kind(c), Some(TileKind::StairsUp { .. }))).ok_or_else(|| Error::Config {
+        field: "sim.terrain.tiles".into(),
+        msg: "no StairsUp column to evaluate on".into(),
+    })?;
+    let steps = match map.tile(0, up_col).map(|t| &t.geometry) {
+        Some(TileGeometry::Stairs { steps, .. }) => *steps,
+        _ => 0,
+    };
+    let riser = |g: &TileGeometry| if let TileGeometry::Stairs { riser, .. } = g { *riser } else { f32::NAN };
+    let per_height = evaluate_levels::<Stairs>(
+        cfg,
+        up_col,
+        episodes,
+        seed,
+        policy,
+        |e| e.set_fixed_command(Some([0.6, 0.0, 0.0])),
+        |e| on_top_landing(e.core()),
+        riser,
+    )?;
+    let max_height_80 = if steps >= 5 { max_height_with_success(&per_height, 0.8) } else { 0.0 };
+    Ok(StairsEval { max_height_80, steps, per_height })
 }
