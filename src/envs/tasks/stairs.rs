@@ -14,7 +14,8 @@
 //! last riser) without a fall within the episode.
 
 use crate::envs::legged::{
-    Commands, LeggedConfig, LeggedCore, LeggedEnv, LevelResult, NoParams, RewardWeights, Task, evaluate_levels, max_height_with_success, standard_terms_and,
+    Commands, LeggedConfig, LeggedCore, LeggedEnv, LevelResult, NoParams, RewardWeights, Task, evaluate_levels, max_height_with_success,
+    standard_terms_and,
 };
 use crate::sim::Terrain;
 use crate::sim::terrain::{TerrainGrid, TileGeometry, TileKind, TileSpec};
@@ -108,16 +109,20 @@ pub fn on_top_landing(core: &LeggedCore<NoParams>) -> bool {
 /// Runs `episodes` episodes per riser height (every row of the config's terrain) from the
 /// bottom platform of a stairs-up tile, commanded forward at 0.6 m/s, with randomization, noise
 /// and pushes off; see the module docs for success.
-pub fn evaluate(cfg: &StairsConfig, episodes: usize, seed: u64, policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>) -> Result<StairsEval> {
+pub fn evaluate(
+    cfg: &StairsConfig,
+    episodes: usize,
+    seed: u64,
+    policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
+) -> Result<StairsEval> {
     let mut all = cfg.sim.terrain.clone();
     if let Terrain::Grid(g) = &mut all {
         g.column = None;
     }
     let map = all.build()?;
-    let up_col = (0..map.cols()).find(|&c| matches!(map.column_kind(c), Some(TileKind::StairsUp { .. }))).ok_or_else(|| Error::Config {
-        field: "sim.terrain.tiles".into(),
-        msg: "no StairsUp column to evaluate on".into(),
-    })?;
+    let up_col = (0..map.cols())
+        .find(|&c| matches!(map.column_kind(c), Some(TileKind::StairsUp { .. })))
+        .ok_or_else(|| Error::Config { field: "sim.terrain.tiles".into(), msg: "no StairsUp column to evaluate on".into() })?;
     let steps = match map.tile(0, up_col).map(|t| &t.geometry) {
         Some(TileGeometry::Stairs { steps, .. }) => *steps,
         _ => 0,
