@@ -194,7 +194,8 @@ impl HeightScan {
 pub struct Curriculum {
     /// Master switch (ignored on flat terrain). Default true.
     pub enabled: bool,
-    /// Initial levels are uniform in `0..=max_init_level` (clamped to the rows). Default 4.
+    /// Initial levels are uniform in `0..=max_init_level` (clamped to the rows); with the
+    /// curriculum off every env stays at `max_init_level` unless set otherwise. Default 4.
     pub max_init_level: usize,
 }
 

@@ -54,16 +54,22 @@ use serde::de::DeserializeOwned;
 /// m) and heading (rad). The base height follows from the terrain under the feet.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Spawn {
+    /// World x of the base, m.
     pub x: f32,
+    /// World y of the base, m.
     pub y: f32,
+    /// Heading about world z, rad.
     pub yaw: f32,
 }
 
 /// How a finished episode moves the robot's terrain level.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum LevelChange {
+    /// One row harder (past the top: a random row).
     Up,
+    /// Keep the row.
     Stay,
+    /// One row easier (floored at 0).
     Down,
 }
 
