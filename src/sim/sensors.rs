@@ -131,18 +131,22 @@ impl QuadrupedSim {
     /// Foot positions in the world frame, m: centres of the foot spheres as simulated (the Go2
     /// sphere sits 2 mm behind the URDF foot frame).
     pub fn feet_pos_world(&self) -> Vec<Vector> {
+        let mut out = vec![Vector::ZERO; self.foot_colliders.len()];
+        self.feet_pos_world_into(&mut out);
+        out
+    }
+
+    /// [`Self::feet_pos_world`] into `out` ([`QuadrupedSim::num_feet`] entries), no allocation.
+    pub fn feet_pos_world_into(&self, out: &mut [Vector]) {
         // from the parent body's pose, which is right straight after a reset too (rapier
         // syncs collider positions only during a step)
-        self.foot_colliders
-            .iter()
-            .map(|&c| {
-                let col = &self.state.colliders[c];
-                match (col.parent(), col.position_wrt_parent()) {
-                    (Some(b), Some(local)) => self.state.bodies[b].position().transform_point(local.translation),
-                    _ => col.position().translation,
-                }
-            })
-            .collect()
+        for (o, &c) in out.iter_mut().zip(&self.foot_colliders) {
+            let col = &self.state.colliders[c];
+            *o = match (col.parent(), col.position_wrt_parent()) {
+                (Some(b), Some(local)) => self.state.bodies[b].position().transform_point(local.translation),
+                _ => col.position().translation,
+            };
+        }
     }
 
     /// Foot positions in the base frame, m (forward kinematics of the measured joint angles).

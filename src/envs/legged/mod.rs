@@ -160,6 +160,8 @@ pub struct LeggedCore<P> {
     pub contacts: Vec<bool>,
     /// Foot normal forces after this step, N.
     pub forces: Vec<f32>,
+    /// Foot (sphere centre) positions after this step, world frame, m.
+    pub feet_pos: Vec<Vector>,
     /// Base velocities (base frame) and projected gravity after this step.
     pub lin_vel: Vector,
     pub ang_vel: Vector,
@@ -339,6 +341,7 @@ impl<P> LeggedCore<P> {
         self.lin_vel = self.sim.base_lin_vel();
         self.ang_vel = self.sim.base_ang_vel();
         self.gravity = self.sim.projected_gravity();
+        self.sim.feet_pos_world_into(&mut self.feet_pos);
     }
 
     /// Writes the noise-free actor observation (see the module docs for the layout), except
@@ -435,6 +438,7 @@ impl<T: Task> LeggedEnv<T> {
             touchdown_air_time: vec![0.0; nf],
             contacts: vec![false; nf],
             forces: vec![0.0; nf],
+            feet_pos: vec![Vector::ZERO; nf],
             lin_vel: Vector::ZERO,
             ang_vel: Vector::ZERO,
             gravity: Vector::new(0.0, 0.0, -1.0),
@@ -656,6 +660,7 @@ impl<T: Task> Env for LeggedEnv<T> {
         c.stats.yaw_rate_error_sum += ((w.z - cmd[2]) as f64).abs();
         c.stats.commanded_distance += (cmd[0].hypot(cmd[1]) * dt) as f64;
         // contacts and feet air time (time since lift-off, read at the touchdown)
+        c.sim.feet_pos_world_into(&mut c.feet_pos);
         c.sim.foot_forces_into(&mut c.forces);
         let thr = c.cfg.sim.contact_threshold;
         for f in 0..c.nf {

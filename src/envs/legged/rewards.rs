@@ -99,9 +99,8 @@ impl<P> LeggedCore<P> {
         if !self.first_contact.iter().any(|&b| b) {
             return 0.0;
         }
-        let feet = self.sim.feet_pos_world();
         let t = self.sim.terrain();
-        feet.iter().zip(&self.first_contact).filter(|(p, first)| **first && near_step_edge(t, p.x, p.y, distance)).count() as f32
+        self.feet_pos.iter().zip(&self.first_contact).filter(|(p, first)| **first && near_step_edge(t, p.x, p.y, distance)).count() as f32
     }
 }
 

@@ -60,7 +60,7 @@ pub const BOX_TERMS: [&str; 12] = standard_terms_and(["feet_step_edge", "feet_on
 pub fn feet_on_box(core: &LeggedCore<BoxParams>) -> usize {
     let Some(TileGeometry::Box { height, .. }) = core.tile_geometry().cloned() else { return 0 };
     let t = core.sim.terrain();
-    core.sim.feet_pos_world().iter().zip(&core.contacts).filter(|(p, c)| **c && t.height(p.x, p.y) >= height - 1e-3).count()
+    core.feet_pos.iter().zip(&core.contacts).filter(|(p, c)| **c && t.height(p.x, p.y) >= height - 1e-3).count()
 }
 
 /// Whether the robot stands on its box: every foot on the top and the trunk upright (its up

@@ -81,7 +81,7 @@ pub const STAND_UP_TERMS: [&str; 9] = [
 impl StandUp {
     /// Heights of the two front feet above the terrain under them, m.
     pub fn front_feet_heights(&self, core: &LeggedCore<StandUpParams>) -> [f32; 2] {
-        let feet = core.sim.feet_pos_world();
+        let feet = &core.feet_pos;
         let t = core.sim.terrain();
         self.front.map(|f| feet[f].z - t.height(feet[f].x, feet[f].y))
     }
