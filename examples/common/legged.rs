@@ -112,6 +112,7 @@ impl<T: Task, R: Serialize> TaskExample<T, R> {
         let mut vcfg = tcfg;
         vcfg.randomization.enabled = false;
         vcfg.observation_noise = false;
+        vcfg.curriculum.enabled = false; // the filmed level stays the one `prepare` chose
         let mut env = LeggedEnv::<T>::new(vcfg)?;
         (self.prepare)(&mut env);
         let video =
