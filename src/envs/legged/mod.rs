@@ -276,10 +276,7 @@ impl<P> LeggedCore<P> {
     }
 
     fn num_terrain_rows(&self) -> usize {
-        match &self.cfg.sim.terrain {
-            Terrain::Grid(g) => g.rows,
-            _ => 0,
-        }
+        self.sim.terrain().rows()
     }
 
     fn move_level(&mut self, change: LevelChange) {
@@ -643,9 +640,7 @@ impl<T: Task> Env for LeggedEnv<T> {
             return Step { reward: 0.0, terminated: true, truncated: false, failed: true };
         }
         let dt = c.policy_dt;
-        c.lin_vel = c.sim.base_lin_vel();
-        c.ang_vel = c.sim.base_ang_vel();
-        c.gravity = c.sim.projected_gravity();
+        c.refresh(); // contacts, forces, feet, velocities, gravity after the step
         let (v, w, cmd) = (c.lin_vel, c.ang_vel, c.command);
         // mechanical work over the substeps, distance, tracking errors
         let sub_dt = c.cfg.sim.dt as f64;
@@ -659,13 +654,9 @@ impl<T: Task> Env for LeggedEnv<T> {
         c.stats.lin_vel_error_sum += ((v.x - cmd[0]) as f64).hypot((v.y - cmd[1]) as f64);
         c.stats.yaw_rate_error_sum += ((w.z - cmd[2]) as f64).abs();
         c.stats.commanded_distance += (cmd[0].hypot(cmd[1]) * dt) as f64;
-        // contacts and feet air time (time since lift-off, read at the touchdown)
-        c.sim.feet_pos_world_into(&mut c.feet_pos);
-        c.sim.foot_forces_into(&mut c.forces);
-        let thr = c.cfg.sim.contact_threshold;
+        // feet air time (time since lift-off, read at the touchdown)
         for f in 0..c.nf {
-            let on = c.forces[f] > thr;
-            c.contacts[f] = on;
+            let on = c.contacts[f];
             c.first_contact[f] = on && !c.feet_in_contact[f];
             if c.first_contact[f] {
                 c.touchdown_air_time[f] = c.feet_air_time[f];
