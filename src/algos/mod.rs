@@ -1,15 +1,17 @@
-//! Learning algorithms. [`Ppo`] (rsl_rl's PPO with recurrent and asymmetric actor–critics)
-//! and the [`Runner`] that owns the training loop: rollouts on a [`VecEnv`], updates,
+//! Learning algorithms. [`Ppo`] (rsl_rl's PPO with recurrent and asymmetric actor–critics),
+//! [`Amp`] (adversarial motion priors on top of it) and the [`Runner`] that owns the training loop: rollouts on a [`VecEnv`], updates,
 //! metrics, checkpoints, exact resume and the non-finite guard.
 //!
 //! [`VecEnv`]: crate::envs::VecEnv
 
+pub mod amp;
 mod loss;
 pub mod policy;
 pub mod ppo;
 pub mod rollout;
 pub mod runner;
 
+pub use amp::{Amp, AmpConfig, AmpStats, Discriminator};
 pub use policy::{ActionKind, ActorCritic, InferScratch};
 pub use ppo::{Ppo, PpoConfig, Schedule, TimeoutBootstrap, UpdateStats};
 pub use rollout::RolloutStorage;

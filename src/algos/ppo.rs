@@ -443,6 +443,13 @@ impl Ppo {
     /// `num_learning_epochs × num_mini_batches` gradient steps on the stored rollout, then
     /// the normalizer update (P4) and a cleared storage.
     pub fn update(&mut self) -> Result<UpdateStats> {
+        self.update_with(&mut |_| Ok(()))
+    }
+
+    /// [`Ppo::update`] that calls `after_step(lr)` after every minibatch's optimizer step,
+    /// with the learning rate that step used (AMP steps its discriminator there, so that the
+    /// adaptive schedule moves both).
+    pub fn update_with(&mut self, after_step: &mut dyn FnMut(f64) -> Result<()>) -> Result<UpdateStats> {
         let cfg = self.config.clone();
         let st = &self.storage;
         let (n, tsteps) = (st.num_envs, st.num_steps);
@@ -466,6 +473,7 @@ impl Ppo {
         let mut stats = UpdateStats::default();
         for (k, (rows, envs)) in batches.iter().enumerate() {
             let mb = self.minibatch_step(&cfg, rows, envs, &nobs, &ncobs, k)?;
+            after_step(self.learning_rate)?;
             if k == 0 {
                 stats.first_ratio_dev = mb.first_ratio_dev;
             }

@@ -22,12 +22,19 @@
 //! every `save_interval` iterations, which the value bootstrap of the rollout's last step
 //! makes harmless. A final checkpoint at another iteration resumes with a fresh env reset.
 //!
+//! With an [`AmpConfig`] and expert data ([`Runner::with_amp_expert`]) the loop trains an
+//! adversarial motion prior beside PPO ([`crate::algos::amp`]): rewards become the
+//! task/style mix, the discriminator steps after every PPO minibatch, `metrics.csv` gains
+//! the `AMP/*` columns, and checkpoints hold the discriminator, its optimizer and the AMP
+//! normalizer (the replay buffer is emptied at every checkpoint boundary instead).
+//!
 //! # Non-finite guard
 //! Every iteration checks the parameters, the actions, the observations, the rewards, the
 //! returns, the losses and (in the optimizer) the gradients; the first non-finite value
 //! stops training with [`Error::NonFinite`] naming it, the iteration and the last good
 //! checkpoint, which is left untouched.
 
+use super::amp::{AMP_METRIC_COLUMNS, Amp, AmpConfig, AmpStats};
 use super::policy::ActionKind;
 use super::ppo::{Ppo, PpoConfig, UpdateStats};
 use crate::envs::{Env, VecEnv, derive_seed};
@@ -91,6 +98,9 @@ impl Default for RunnerConfig {
 pub struct TrainConfig {
     pub runner: RunnerConfig,
     pub ppo: PpoConfig,
+    /// Adversarial motion prior (the `[amp]` table); absent: plain PPO. An AMP run also
+    /// needs expert transitions ([`Runner::with_amp_expert`]). Default none.
+    pub amp: Option<AmpConfig>,
     /// The task's own settings (the `[env]` table), kept verbatim so that `config.toml` and
     /// checkpoints hold the whole run; a task example deserializes it into its typed config
     /// (for example `WalkConfig`), which reports any bad field. Default empty.
@@ -137,6 +147,12 @@ pub struct Runner<E: Env> {
     pub total_steps: u64,
     /// Health metrics of the last iteration.
     pub last_stats: Option<UpdateStats>,
+    /// The motion prior, when `config.amp` is set and expert data was given.
+    pub amp: Option<Amp>,
+    /// Discriminator and style-reward averages of the last iteration (AMP runs).
+    pub last_amp_stats: Option<AmpStats>,
+    rewards: Vec<f32>,
+    valid: Vec<bool>,
     run_dir: Option<PathBuf>,
     metrics: Option<std::io::BufWriter<std::fs::File>>,
     last_checkpoint: Option<PathBuf>,
@@ -161,11 +177,31 @@ impl<E: Env> Runner<E> {
             iteration: 0,
             total_steps: 0,
             last_stats: None,
+            amp: None,
+            last_amp_stats: None,
+            rewards: Vec::new(),
+            valid: Vec::new(),
             run_dir: None,
             metrics: None,
             last_checkpoint: None,
             steps_this_call: 0,
         })
+    }
+
+    /// Turns on the motion prior configured by `config.amp` with expert transitions
+    /// `expert_pairs [M × 2·A]` (row = `s | s'`, one control period apart, in the env's AMP
+    /// observation layout; `motion::MotionLibrary::sample_amp_pairs` makes them). Errors when
+    /// `config.amp` is absent or the env has no AMP observation.
+    pub fn with_amp_expert(mut self, expert_pairs: Vec<f32>) -> Result<Self> {
+        let cfg = self.config.amp.clone().ok_or_else(|| Error::Config {
+            field: "amp".into(),
+            msg: "expert data given but the config has no [amp] table".into(),
+        })?;
+        let dt = self.env.control_dt().ok_or_else(|| Error::invalid("Runner::with_amp_expert", "the env has no control period"))?;
+        let p = &self.config.ppo;
+        let batch = self.env.num_envs() * p.num_steps_per_env / p.num_mini_batches.max(1);
+        self.amp = Some(Amp::new(cfg, self.env.amp_obs_dim(), dt, expert_pairs, batch, self.config.runner.seed)?);
+        Ok(self)
     }
 
     /// The run directory, once [`Runner::learn`] has created it.
@@ -210,6 +246,11 @@ impl<E: Env> Runner<E> {
         for m in self.env.metric_names() {
             header.push_str(&format!(",Env/{m}"));
         }
+        if self.amp.is_some() {
+            for c in AMP_METRIC_COLUMNS {
+                header.push_str(&format!(",{c}"));
+            }
+        }
         writeln!(w, "{header}").map_err(|e| Error::io(&mpath, e))?;
         self.metrics = Some(w);
         self.run_dir = Some(dir);
@@ -219,6 +260,12 @@ impl<E: Env> Runner<E> {
     /// Trains until a budget of the config is reached (iterations, steps, minutes, target
     /// return), then writes the final checkpoint and `summary.json`.
     pub fn learn(&mut self) -> Result<Summary> {
+        if self.config.amp.is_some() && self.amp.is_none() {
+            return Err(Error::Config {
+                field: "amp".into(),
+                msg: "the config has an [amp] table but no expert data was given (Runner::with_amp_expert)".into(),
+            });
+        }
         self.open_run_dir()?;
         let start = Instant::now();
         let target = self.target_iterations();
@@ -297,6 +344,9 @@ impl<E: Env> Runner<E> {
         if self.iteration.is_multiple_of(self.config.runner.save_interval) {
             self.env.reset(derive_seed(self.config.runner.seed, self.iteration as u64 + 1));
             self.ppo.reset_states();
+            if let Some(a) = &mut self.amp {
+                a.reset_at_boundary(self.iteration);
+            }
         }
         if let Some(p) = self.ppo.policy.first_non_finite_param() {
             return Err(Error::NonFinite { origin: format!("parameter `{p}`") });
@@ -311,7 +361,21 @@ impl<E: Env> Runner<E> {
             let actions = self.ppo.act(self.env.obs(), self.env.privileged())?;
             self.env.step(actions)?;
             let fin = if asym { self.env.final_privileged().unwrap_or(&[]) } else { self.env.final_obs() };
-            self.ppo.process_env_step(self.env.rewards(), self.env.terminated(), self.env.truncated(), fin)?;
+            let rewards = match &mut self.amp {
+                None => self.env.rewards(),
+                Some(amp) => {
+                    // task reward → mixed task/style reward; terminal transitions included
+                    self.rewards.clear();
+                    self.rewards.extend_from_slice(self.env.rewards());
+                    self.valid.clear();
+                    self.valid.extend(self.env.failed().iter().map(|f| !f));
+                    let (s, s_next) = self.env.amp_transitions();
+                    amp.rewards(s, s_next, &self.valid, &mut self.rewards)?;
+                    amp.record(s, s_next, &self.valid);
+                    &self.rewards
+                }
+            };
+            self.ppo.process_env_step(rewards, self.env.terminated(), self.env.truncated(), fin)?;
         }
         let last = if asym { self.env.privileged().unwrap_or(&[]) } else { self.env.obs() };
         self.ppo.compute_returns(last)
@@ -323,7 +387,12 @@ impl<E: Env> Runner<E> {
         let t0 = Instant::now();
         self.collect()?;
         let t1 = Instant::now();
-        let stats = self.ppo.update()?;
+        let amp = &mut self.amp;
+        let stats = self.ppo.update_with(&mut |lr| match amp {
+            Some(a) => a.update_minibatch(lr),
+            None => Ok(()),
+        })?;
+        let amp_stats = self.amp.as_mut().map(Amp::take_stats);
         let t2 = Instant::now();
         let n = (self.env.num_envs() * self.config.ppo.num_steps_per_env) as u64;
         self.iteration += 1;
@@ -364,10 +433,14 @@ impl<E: Env> Runner<E> {
             for m in self.env.mean_metrics() {
                 row.push_str(&format!(",{m}"));
             }
+            for v in amp_stats.iter().flat_map(|a| a.values()) {
+                row.push_str(&format!(",{v}"));
+            }
             writeln!(w, "{row}").map_err(|e| Error::io("metrics.csv", e))?;
             w.flush().map_err(|e| Error::io("metrics.csv", e))?; // so that a running job can be followed
         }
         self.last_stats = Some(stats.clone());
+        self.last_amp_stats = amp_stats;
         Ok(stats)
     }
 
@@ -389,6 +462,9 @@ impl<E: Env> Runner<E> {
         }
         if let Some(n) = &self.ppo.policy.critic_normalizer {
             n.save_state(&mut ck, "critic_normalizer");
+        }
+        if let Some(a) = &self.amp {
+            a.save(&mut ck);
         }
         let rng = &self.ppo.rng;
         ck.metadata = serde_json::json!({
@@ -449,6 +525,10 @@ impl<E: Env> Runner<E> {
             if states.len() == self.env.num_envs() {
                 self.env.set_persistent_states(&states)?;
             }
+        }
+        if let Some(a) = &mut self.amp {
+            a.load(ck)?;
+            a.reset_at_boundary(self.iteration);
         }
         let p = &mut self.ppo;
         p.storage.clear();

@@ -228,6 +228,24 @@ pub trait Env: Send {
     /// Writes the current values of [`Env::metric_names`] into `out`.
     fn metrics_into(&self, _out: &mut [f32]) {}
 
+    /// Width of the motion-prior observation written by [`Env::amp_obs_into`]; 0 (the
+    /// default) means the env has none and cannot be trained with AMP.
+    fn amp_obs_dim(&self) -> usize {
+        0
+    }
+
+    /// Writes the motion-prior (AMP) observation of the current state into `out`
+    /// (`[amp_obs_dim]`): the state an adversarial motion prior compares with expert motion
+    /// (legged envs: the layout of `motion::Frame::amp_obs_into`). Called only when
+    /// [`Env::amp_obs_dim`] is non-zero.
+    fn amp_obs_into(&self, _out: &mut [f32]) {}
+
+    /// Time between two actions (the control period), s; `None` for envs without physical
+    /// time. Expert transitions for AMP are sampled at this spacing.
+    fn control_dt(&self) -> Option<f64> {
+        None
+    }
+
     /// State that survives resets and a learner needs to continue exactly from a checkpoint
     /// (a curriculum level, say). Empty for envs without such state. `reset(Some(seed))` is
     /// reproducible given the same persistent state.

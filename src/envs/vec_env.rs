@@ -6,7 +6,7 @@
 //! 2. the observation, reward, flags and reward terms are written into row `i` of the flat
 //!    buffers;
 //! 3. a *failed* step — `Step::failed`, or a non-finite observation, privileged observation,
-//!    reward or term ([`Failure`] says which) — is turned into `terminated` with reward 0,
+//!    reward, term or AMP observation ([`Failure`] says which) — is turned into `terminated` with reward 0,
 //!    terms 0 and a final observation of zeros, and counted in [`VecEnv::num_failed`];
 //!    otherwise `truncated` is also set once the episode reaches the shared time limit,
 //!    whether or not the env reported it;
@@ -15,6 +15,10 @@
 //!    per-term sums go to the [`EpisodeLog`], and the env is reset with `reset(None)`, so
 //!    [`VecEnv::obs`] holds the first observation of the next episode (non-finite entries of
 //!    a reset observation are replaced by 0; `check_env` reports such envs).
+//! 5. for envs with an AMP observation ([`Env::amp_obs_dim`] > 0), the state before the step
+//!    and the state it reached (read before any reset; non-finite entries make the step
+//!    failed) are kept as [`VecEnv::amp_transitions`], so terminal transitions reach the
+//!    motion prior intact.
 //!
 //! Every env owns its RNG and its rows; workers never share mutable state and the log is
 //! filled in env order afterwards, so results are bit-identical for any thread count.
@@ -40,6 +44,8 @@ pub enum Failure {
     Privileged { index: usize, value: f32 },
     /// Reward term `index` was not finite.
     Term { index: usize, value: f32 },
+    /// AMP observation entry `index` was not finite.
+    Amp { index: usize, value: f32 },
 }
 
 impl std::fmt::Display for Failure {
@@ -50,6 +56,7 @@ impl std::fmt::Display for Failure {
             Failure::Observation { index, value } => write!(f, "observation[{index}] = {value}"),
             Failure::Privileged { index, value } => write!(f, "privileged[{index}] = {value}"),
             Failure::Term { index, value } => write!(f, "reward term {index} = {value}"),
+            Failure::Amp { index, value } => write!(f, "AMP observation element {index} = {value}"),
         }
     }
 }
@@ -71,6 +78,11 @@ pub struct VecEnv<E: Env> {
     privileged: Vec<f32>,
     final_obs: Vec<f32>,
     final_privileged: Vec<f32>,
+    amp_dim: usize,
+    control_dt: Option<f64>,
+    amp_obs: Vec<f32>,
+    amp_prev: Vec<f32>,
+    amp_next: Vec<f32>,
     rewards: Vec<f32>,
     terms: Vec<f32>,
     terminated: Vec<bool>,
@@ -97,6 +109,7 @@ impl<E: Env> VecEnv<E> {
         let priv_space = first.privileged_space();
         let term_names = first.reward_terms().to_vec();
         let limit = first.max_episode_steps();
+        let (amp_dim, control_dt) = (first.amp_obs_dim(), first.control_dt());
         for (name, sp) in
             [("observation", Some(&obs_space)), ("action", Some(&act_space))].into_iter().chain([("privileged", priv_space.as_ref())])
         {
@@ -110,8 +123,13 @@ impl<E: Env> VecEnv<E> {
                 || e.privileged_space() != priv_space
                 || e.reward_terms() != term_names.as_slice()
                 || e.max_episode_steps() != limit
+                || e.amp_obs_dim() != amp_dim
+                || e.control_dt() != control_dt
             {
-                return Err(Error::invalid(op, format!("env {i} differs from env 0 in spaces, reward terms or time limit")));
+                return Err(Error::invalid(
+                    op,
+                    format!("env {i} differs from env 0 in spaces, reward terms, time limit, AMP observation or control period"),
+                ));
             }
         }
         let threads = match threads {
@@ -161,6 +179,11 @@ impl<E: Env> VecEnv<E> {
             privileged: vec![0.0; n * pd],
             final_obs: vec![0.0; n * od],
             final_privileged: vec![0.0; n * pd],
+            amp_dim,
+            control_dt,
+            amp_obs: vec![0.0; n * amp_dim],
+            amp_prev: vec![0.0; n * amp_dim],
+            amp_next: vec![0.0; n * amp_dim],
             rewards: vec![0.0; n],
             terms: vec![0.0; n * nt],
             terminated: vec![false; n],
@@ -204,6 +227,7 @@ impl<E: Env> VecEnv<E> {
             act: self.act_space.dim(),
             privileged: self.priv_space.as_ref().map(Space::dim),
             terms: self.term_names.len(),
+            amp: self.amp_dim,
             limit: self.limit,
             clip: (clip && matches!(self.act_space, Space::Box { .. })).then_some(&self.act_space),
             seed: self.seed,
@@ -216,6 +240,9 @@ impl<E: Env> VecEnv<E> {
             privileged: &mut self.privileged,
             final_obs: &mut self.final_obs,
             final_privileged: &mut self.final_privileged,
+            amp_obs: &mut self.amp_obs,
+            amp_prev: &mut self.amp_prev,
+            amp_next: &mut self.amp_next,
             rewards: &mut self.rewards,
             terms: &mut self.terms,
             terminated: &mut self.terminated,
@@ -335,6 +362,25 @@ impl<E: Env> VecEnv<E> {
     /// Last privileged observations, like [`VecEnv::final_obs`].
     pub fn final_privileged(&self) -> Option<&[f32]> {
         self.priv_space.as_ref().map(|_| self.final_privileged.as_slice())
+    }
+    /// Width of the AMP observation (0: the envs have none).
+    pub fn amp_obs_dim(&self) -> usize {
+        self.amp_dim
+    }
+    /// Control period shared by the envs, s ([`Env::control_dt`]).
+    pub fn control_dt(&self) -> Option<f64> {
+        self.control_dt
+    }
+    /// Current AMP observations `[N × amp_dim]` (after a reset: of the new episode's first
+    /// state).
+    pub fn amp_obs(&self) -> &[f32] {
+        &self.amp_obs
+    }
+    /// The AMP transitions of the last step: `(s, s')`, each `[N × amp_dim]`. `s` is the state
+    /// the step started from; `s'` the state it reached, read **before** an auto-reset (the
+    /// terminal state of an episode that ended; zeros for a failed env).
+    pub fn amp_transitions(&self) -> (&[f32], &[f32]) {
+        (&self.amp_prev, &self.amp_next)
     }
     /// `[N]`: the env's episode ended in the last step and was reset (`terminated ||
     /// truncated`).

@@ -26,6 +26,8 @@ pub(crate) struct Ctx<'a> {
     pub(crate) act: usize,
     pub(crate) privileged: Option<usize>,
     pub(crate) terms: usize,
+    /// Width of the AMP observation (0: none).
+    pub(crate) amp: usize,
     pub(crate) limit: Option<usize>,
     pub(crate) clip: Option<&'a Space>,
     pub(crate) seed: u64,
@@ -40,6 +42,9 @@ pub(crate) struct Part<'a, E> {
     pub(crate) privileged: &'a mut [f32],
     pub(crate) final_obs: &'a mut [f32],
     pub(crate) final_privileged: &'a mut [f32],
+    pub(crate) amp_obs: &'a mut [f32],
+    pub(crate) amp_prev: &'a mut [f32],
+    pub(crate) amp_next: &'a mut [f32],
     pub(crate) rewards: &'a mut [f32],
     pub(crate) terms: &'a mut [f32],
     pub(crate) terminated: &'a mut [bool],
@@ -58,6 +63,9 @@ impl<'a, E> Part<'a, E> {
         let (p0, p1) = self.privileged.split_at_mut(k * p);
         let (fo0, fo1) = self.final_obs.split_at_mut(k * c.obs);
         let (fp0, fp1) = self.final_privileged.split_at_mut(k * p);
+        let (ao0, ao1) = self.amp_obs.split_at_mut(k * c.amp);
+        let (ap0, ap1) = self.amp_prev.split_at_mut(k * c.amp);
+        let (an0, an1) = self.amp_next.split_at_mut(k * c.amp);
         let (r0, r1) = self.rewards.split_at_mut(k);
         let (t0, t1) = self.terms.split_at_mut(k * c.terms);
         let (te0, te1) = self.terminated.split_at_mut(k);
@@ -72,6 +80,9 @@ impl<'a, E> Part<'a, E> {
             privileged: p0,
             final_obs: fo0,
             final_privileged: fp0,
+            amp_obs: ao0,
+            amp_prev: ap0,
+            amp_next: an0,
             rewards: r0,
             terms: t0,
             terminated: te0,
@@ -87,6 +98,9 @@ impl<'a, E> Part<'a, E> {
             privileged: p1,
             final_obs: fo1,
             final_privileged: fp1,
+            amp_obs: ao1,
+            amp_prev: ap1,
+            amp_next: an1,
             rewards: r1,
             terms: t1,
             terminated: te1,
@@ -134,6 +148,11 @@ pub(crate) fn reset_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
             slot.env.privileged_obs_into(row);
             sanitize(row);
         }
+        if c.amp > 0 {
+            let row = &mut p.amp_obs[i * c.amp..(i + 1) * c.amp];
+            slot.env.amp_obs_into(row);
+            sanitize(row);
+        }
         slot.ep_return = 0.0;
         slot.ep_len = 0;
         slot.ep_terms.fill(0.0);
@@ -170,6 +189,13 @@ pub(crate) fn step_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
         if c.privileged.is_some() {
             env.privileged_obs_into(privileged);
         }
+        let amp = c.amp;
+        let (amp_obs, amp_prev, amp_next) =
+            (&mut p.amp_obs[i * amp..(i + 1) * amp], &mut p.amp_prev[i * amp..(i + 1) * amp], &mut p.amp_next[i * amp..(i + 1) * amp]);
+        if amp > 0 {
+            amp_prev.copy_from_slice(amp_obs);
+            env.amp_obs_into(amp_next);
+        }
         slot.ep_len += 1;
 
         let bad = |x: &[f32]| x.iter().position(|v| !v.is_finite());
@@ -181,8 +207,10 @@ pub(crate) fn step_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
             Some(Failure::Observation { index: k, value: obs[k] })
         } else if let Some(k) = bad(privileged) {
             Some(Failure::Privileged { index: k, value: privileged[k] })
+        } else if let Some(k) = bad(terms) {
+            Some(Failure::Term { index: k, value: terms[k] })
         } else {
-            bad(terms).map(|k| Failure::Term { index: k, value: terms[k] })
+            bad(amp_next).map(|k| Failure::Amp { index: k, value: amp_next[k] })
         };
         let failed = slot.failure.is_some();
         let (reward, terminated, truncated) = if failed {
@@ -201,6 +229,10 @@ pub(crate) fn step_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
             *acc += t as f64;
         }
 
+        if failed {
+            amp_next.fill(0.0);
+        }
+        amp_obs.copy_from_slice(amp_next);
         let ended = terminated || truncated;
         p.has_final[i] = ended;
         if ended {
@@ -223,6 +255,10 @@ pub(crate) fn step_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
             if c.privileged.is_some() {
                 slot.env.privileged_obs_into(privileged);
                 sanitize(privileged);
+            }
+            if amp > 0 {
+                slot.env.amp_obs_into(amp_obs);
+                sanitize(amp_obs);
             }
         }
     }

@@ -149,6 +149,21 @@ impl QuadrupedSim {
         }
     }
 
+    /// Foot (sphere centre) velocities, world frame, m/s: the velocity of the point of the
+    /// foot's parent body where the foot sits.
+    pub fn feet_vel_world_into(&self, out: &mut [Vector]) {
+        for (o, &c) in out.iter_mut().zip(&self.foot_colliders) {
+            let col = &self.state.colliders[c];
+            *o = match (col.parent(), col.position_wrt_parent()) {
+                (Some(b), Some(local)) => {
+                    let body = &self.state.bodies[b];
+                    body.velocity_at_point(body.position().transform_point(local.translation))
+                }
+                _ => Vector::ZERO,
+            };
+        }
+    }
+
     /// Foot positions in the base frame, m (forward kinematics of the measured joint angles).
     pub fn feet_pos_base(&self) -> Vec<Vector> {
         self.robot.feet_positions(&self.q).into_iter().map(Vector::from_array).collect()

@@ -245,6 +245,90 @@ pub fn draw_chart(im: &mut Image, x0: i64, y0: i64, w: i64, h: i64, chart: &Char
     }
 }
 
+/// A bar chart: one bar per group at its mean, with a whisker over its range (the figure-4
+/// layout of a comparison: one panel per metric, one bar per variant, the range over seeds).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BarChart {
+    /// Title above the plot area (the metric and its unit).
+    pub title: String,
+    /// One bar per entry: `(label, values)`; the bar is the mean of the finite values, the
+    /// whisker spans their min–max; a group without finite values is drawn as "n/a".
+    pub bars: Vec<(String, Vec<f64>)>,
+}
+
+/// Draws `chart` into the `w × h` rectangle of `im` at `(x0, y0)`. The y axis starts at 0
+/// (or at the lowest value when one is negative).
+pub fn draw_bars(im: &mut Image, x0: i64, y0: i64, w: i64, h: i64, chart: &BarChart) {
+    im.fill_rect(x0, y0, w, h, [255, 255, 255]);
+    let tw = font::text_width(&chart.title, 1) as i64;
+    im.text(x0 + (w - tw).max(0) / 2, y0 + 4, &chart.title, 1, INK);
+    let (left, right, top, bottom) = (x0 + 50, x0 + w - 10, y0 + 18, y0 + h - 30);
+    if right - left < 10 || bottom - top < 10 || chart.bars.is_empty() {
+        return;
+    }
+    let finite = |v: &[f64]| v.iter().copied().filter(|x| x.is_finite()).collect::<Vec<f64>>();
+    let all: Vec<f64> = chart.bars.iter().flat_map(|(_, v)| finite(v)).collect();
+    let ylo = all.iter().copied().fold(0.0f64, f64::min);
+    let mut yhi = all.iter().copied().fold(0.0f64, f64::max);
+    if yhi <= ylo {
+        yhi = ylo + 1.0;
+    }
+    let yhi = yhi + 0.08 * (yhi - ylo);
+    let sy = |y: f64| bottom as f64 - (y - ylo) / (yhi - ylo) * (bottom - top) as f64;
+    let ystep = nice_step(yhi - ylo, 4.0);
+    let mut t = (ylo / ystep).ceil() * ystep;
+    while t <= yhi + 1e-9 * ystep {
+        let py = sy(t).round() as i64;
+        im.line(left as f32, py as f32, right as f32, py as f32, 1.0, GRID);
+        let label = format_tick(t, ystep);
+        let lw = font::text_width(&label, 1) as i64;
+        im.text(left - 5 - lw, py - 3, &label, 1, INK);
+        t += ystep;
+    }
+    let n = chart.bars.len() as i64;
+    let slot = (right - left) / n;
+    for (k, (label, values)) in chart.bars.iter().enumerate() {
+        let c = SERIES_COLORS[k % SERIES_COLORS.len()];
+        let cx = left + slot * k as i64 + slot / 2;
+        let v = finite(values);
+        let lw = font::text_width(label, 1) as i64;
+        im.text(cx - lw / 2, bottom + 5, label, 1, INK);
+        if v.is_empty() {
+            let nw = font::text_width("n/a", 1) as i64;
+            im.text(cx - nw / 2, bottom - 12, "n/a", 1, AXIS);
+            continue;
+        }
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+        let bw = (slot * 3 / 5).max(2);
+        let (ya, yb) = (sy(mean.max(0.0).max(ylo)).round() as i64, sy(mean.min(0.0).max(ylo)).round() as i64);
+        im.fill_rect(cx - bw / 2, ya, bw, (yb - ya).max(1), c);
+        if hi > lo {
+            let (py0, py1) = (sy(lo) as f32, sy(hi) as f32);
+            im.line(cx as f32, py0, cx as f32, py1, 1.5, INK);
+            im.line((cx - bw / 4) as f32, py0, (cx + bw / 4) as f32, py0, 1.5, INK);
+            im.line((cx - bw / 4) as f32, py1, (cx + bw / 4) as f32, py1, 1.5, INK);
+        }
+        let txt = format_tick(mean, ystep / 10.0);
+        let vw = font::text_width(&txt, 1) as i64;
+        im.text(cx - vw / 2, sy(hi.max(mean)).round() as i64 - 10, &txt, 1, INK);
+    }
+    im.line(left as f32, bottom as f32, right as f32, bottom as f32, 1.0, AXIS);
+    im.line(left as f32, top as f32, left as f32, bottom as f32, 1.0, AXIS);
+}
+
+/// Bar charts in a grid of `cols` columns, each `cell_w × cell_h`, on one image.
+pub fn draw_bar_grid(charts: &[BarChart], cols: usize, cell_w: usize, cell_h: usize) -> Image {
+    let cols = cols.max(1).min(charts.len().max(1));
+    let rows = charts.len().div_ceil(cols).max(1);
+    let mut im = Image::new(cols * cell_w, rows * cell_h, [245, 245, 245]);
+    for (i, c) in charts.iter().enumerate() {
+        let (x, y) = ((i % cols * cell_w) as i64, (i / cols * cell_h) as i64);
+        draw_bars(&mut im, x + 2, y + 2, cell_w as i64 - 4, cell_h as i64 - 4, c);
+    }
+    im
+}
+
 /// Charts in a grid of `cols` columns, each `cell_w × cell_h`, on one image.
 pub fn draw_grid(charts: &[Chart], cols: usize, cell_w: usize, cell_h: usize) -> Image {
     let cols = cols.max(1).min(charts.len().max(1));

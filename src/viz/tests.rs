@@ -191,3 +191,22 @@ fn stairs_frame_shows_treads_risers_and_robot() {
     im.save_png(&path).unwrap();
     eprintln!("wrote {}", path.display());
 }
+
+/// Bars stand at their means with their colours, taller for larger values; a group without
+/// finite values is left empty ("n/a"); the grid places one panel per chart.
+#[test]
+fn bar_chart_draws_one_bar_per_group_at_its_mean() {
+    use super::plot::{BarChart, SERIES_COLORS, draw_bar_grid};
+    let chart = BarChart {
+        title: "CoT".into(),
+        bars: vec![("a".into(), vec![1.0, 3.0]), ("b".into(), vec![4.0]), ("c".into(), vec![f64::NAN])],
+    };
+    let im = draw_bar_grid(&[chart.clone(), chart], 2, 300, 200);
+    assert_eq!((im.width, im.height), (600, 200));
+    // count the pixels of each bar colour in the first panel
+    let count = |c: [u8; 3]| (0..300).flat_map(|x| (0..200).map(move |y| (x, y))).filter(|&(x, y)| im.get(x, y) == Some(c)).count();
+    let (a, b, c) = (count(SERIES_COLORS[0]), count(SERIES_COLORS[1]), count(SERIES_COLORS[2]));
+    assert!(a > 100 && b > a, "bar b (mean 4) taller than bar a (mean 2): {a} vs {b}");
+    assert!(b < a * 3, "heights scale with the means: {a} vs {b}");
+    assert_eq!(c, 0, "no bar for a group without finite values");
+}

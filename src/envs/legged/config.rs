@@ -42,6 +42,21 @@ pub struct RewardWeights {
     pub step_edge_distance: f32,
     /// σ² of both tracking kernels. Default 0.25.
     pub tracking_sigma: f32,
+    /// `(h − h_target)²` of the base height above the terrain under it, m². Default 0 (the
+    /// regularizers from here on are the five the walk task adds to its ten standard terms
+    /// when any of them is non-zero: the "Complex Reward" baseline).
+    pub base_height_l2: f32,
+    /// Target of [`RewardWeights::base_height_l2`], m; `None`: the standing height of the
+    /// default pose. Default `None`.
+    pub base_height_target: Option<f32>,
+    /// `Σ` distance of the joint positions outside their URDF limits, rad. Default 0.
+    pub dof_pos_limits: f32,
+    /// `Σ q̇²`, rad²/s². Default 0.
+    pub dof_vel_l2: f32,
+    /// `Σ_feet in contact ‖v_foot,xy‖` (world frame), m/s. Default 0.
+    pub feet_slide: f32,
+    /// `Σ |q − q_default|`, rad. Default 0.
+    pub joint_deviation_l1: f32,
 }
 
 impl Default for RewardWeights {
@@ -61,6 +76,12 @@ impl Default for RewardWeights {
             feet_step_edge: 0.0,
             step_edge_distance: 0.05,
             tracking_sigma: 0.25,
+            base_height_l2: 0.0,
+            base_height_target: None,
+            dof_pos_limits: 0.0,
+            dof_vel_l2: 0.0,
+            feet_slide: 0.0,
+            joint_deviation_l1: 0.0,
         }
     }
 }

@@ -37,7 +37,7 @@ mod tests;
 pub(crate) use config::check_ranges;
 pub use config::{Commands, Curriculum, HeightScan, LeggedConfig, NoParams, Noise, Randomization, RewardWeights};
 pub use eval::{EpisodeOutcome, LevelResult, evaluate_levels, max_height_with_success, run_episodes};
-pub use rewards::{STANDARD_TERMS, near_step_edge, standard_terms_and};
+pub use rewards::{EXTRA_REGULARIZERS, STANDARD_TERMS, near_step_edge, standard_terms_and};
 pub use stats::EpisodeStats;
 
 use crate::envs::{Env, Space, Step};
@@ -328,6 +328,27 @@ impl<P> LeggedCore<P> {
         }
     }
 
+    /// The AMP observation of the current state (AMP_for_hardware's layout, `2·nj + 3·nf + 7`
+    /// values, 43 for the Go2): joint positions (rad) | feet positions in the base frame (m,
+    /// 3 per foot, leg order) | base linear velocity (base frame, m/s) | base angular velocity
+    /// (base frame, rad/s) | joint velocities (rad/s) | base height above the terrain under
+    /// the base (m). Noise-free; equals `motion::Frame::amp_obs_into` of the same state.
+    pub fn amp_obs_into(&self, out: &mut [f32]) {
+        let (nj, nf) = (self.nj, self.nf);
+        let base = self.sim.base_state();
+        let inv = base.orientation.inverse();
+        out[..nj].copy_from_slice(self.sim.joint_pos());
+        for (f, p) in self.feet_pos.iter().enumerate() {
+            let b = inv * (*p - base.position);
+            out[nj + 3 * f..nj + 3 * f + 3].copy_from_slice(&[b.x, b.y, b.z]);
+        }
+        let k = nj + 3 * nf;
+        out[k..k + 3].copy_from_slice(&[self.lin_vel.x, self.lin_vel.y, self.lin_vel.z]);
+        out[k + 3..k + 6].copy_from_slice(&[self.ang_vel.x, self.ang_vel.y, self.ang_vel.z]);
+        out[k + 6..k + 6 + nj].copy_from_slice(self.sim.joint_vel());
+        out[k + 6 + nj] = base.position.z - self.sim.terrain().height(base.position.x, base.position.y);
+    }
+
     /// Reads contacts, forces, base velocities and gravity from the sim.
     fn refresh(&mut self) {
         self.sim.foot_forces_into(&mut self.forces);
@@ -564,6 +585,15 @@ impl<T: Task> Env for LeggedEnv<T> {
     }
     fn persistent_state(&self) -> Vec<f64> {
         self.core.level.map(|l| vec![l as f64]).unwrap_or_default()
+    }
+    fn amp_obs_dim(&self) -> usize {
+        2 * self.core.nj + 3 * self.core.nf + 7
+    }
+    fn amp_obs_into(&self, out: &mut [f32]) {
+        self.core.amp_obs_into(out);
+    }
+    fn control_dt(&self) -> Option<f64> {
+        Some(self.core.policy_dt as f64)
     }
     fn set_persistent_state(&mut self, state: &[f64]) -> Result<()> {
         match (self.core.level, state) {

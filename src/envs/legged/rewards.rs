@@ -4,6 +4,7 @@
 
 use super::{LeggedCore, RewardWeights};
 use crate::sim::TerrainMap;
+use rapier3d::prelude::Vector;
 
 /// The standard locomotion terms in the order [`LeggedCore::standard_terms`] writes them
 /// (the walk task's terms).
@@ -19,6 +20,11 @@ pub const STANDARD_TERMS: [&str; 10] = [
     "flat_orientation_l2",
     "undesired_contacts",
 ];
+
+/// The five regularizers [`LeggedCore::extra_regularizers`] writes, in order. With the eight
+/// regularizers of [`STANDARD_TERMS`] they make the thirteen of the "Complex Reward"
+/// baseline (paper video-to-locomotion-amp.md).
+pub const EXTRA_REGULARIZERS: [&str; 5] = ["base_height_l2", "dof_pos_limits", "dof_vel_l2", "feet_slide", "joint_deviation_l1"];
 
 /// [`STANDARD_TERMS`] followed by a task's own terms (`N` = 10 + `extra.len()`), for a
 /// task's term list: `const MY_TERMS: [&str; 11] = standard_terms_and(["my_term"]);`.
@@ -49,6 +55,35 @@ impl<P> LeggedCore<P> {
             r.undesired_contacts * if self.sim.leg_contact() { 1.0 } else { 0.0 },
         ];
         out[..values.len()].copy_from_slice(&values);
+    }
+
+    /// `weight · value` of the five [`EXTRA_REGULARIZERS`] into `out[..5]`.
+    pub fn extra_regularizers(&self, r: &RewardWeights, out: &mut [f32]) {
+        let base = self.sim.base_state().position;
+        let target = r.base_height_target.unwrap_or(self.stand_height - self.sim.terrain().height(0.0, 0.0));
+        let h = base.z - self.sim.terrain().height(base.x, base.y) - target;
+        let q = self.sim.joint_pos();
+        let limits: f32 = q
+            .iter()
+            .zip(&self.sim.robot().joints)
+            .map(|(&q, j)| (j.limits[0] - q).max(0.0) + (q - j.limits[1]).max(0.0))
+            .sum();
+        let qd2: f32 = self.sim.joint_vel().iter().map(|v| v * v).sum();
+        let slide = if r.feet_slide != 0.0 {
+            let mut v = vec![Vector::ZERO; self.nf];
+            self.sim.feet_vel_world_into(&mut v);
+            v.iter().zip(&self.contacts).filter(|(_, c)| **c).map(|(v, _)| v.x.hypot(v.y)).sum::<f32>()
+        } else {
+            0.0
+        };
+        let dev: f32 = q.iter().zip(&self.default_pose).map(|(a, b)| (a - b).abs()).sum();
+        let values = [r.base_height_l2 * h * h, r.dof_pos_limits * limits, r.dof_vel_l2 * qd2, r.feet_slide * slide, r.joint_deviation_l1 * dev];
+        out[..values.len()].copy_from_slice(&values);
+    }
+
+    /// Whether any of the [`EXTRA_REGULARIZERS`] has a non-zero weight.
+    pub fn uses_extra_regularizers(r: &RewardWeights) -> bool {
+        [r.base_height_l2, r.dof_pos_limits, r.dof_vel_l2, r.feet_slide, r.joint_deviation_l1].iter().any(|w| *w != 0.0)
     }
 
     /// `exp(−‖cmd_xy − v_xy‖²/σ²)` (base frame).

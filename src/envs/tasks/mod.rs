@@ -9,4 +9,4 @@ pub mod walk;
 pub use box_climb::{BoxClimb, BoxConfig, BoxEnv};
 pub use stairs::{Stairs, StairsConfig, StairsEnv};
 pub use stand_up::{StandUp, StandUpConfig, StandUpEnv};
-pub use walk::{Walk, WalkConfig, WalkEnv};
+pub use walk::{RewardPreset, Walk, WalkConfig, WalkEnv};
