@@ -1,7 +1,8 @@
 //! `cargo bench --bench ppo`: end-to-end PPO speed, one JSON object per line.
 //! `cargo bench --bench ppo -- NAME` runs only the figures whose name contains NAME.
 
-use legged_rl::algos::{ActionKind, Ppo, PpoConfig, Runner, TrainConfig};
+use legged_rl::algos::{ActionKind, AmpConfig, Ppo, PpoConfig, Runner, TimeoutBootstrap, TrainConfig};
+use legged_rl::envs::tasks::walk::{WalkConfig, WalkEnv};
 use legged_rl::envs::classic::Pendulum;
 use legged_rl::nets::Activation;
 use rand::{Rng, SeedableRng};
@@ -37,7 +38,68 @@ fn pendulum_config(threads: usize) -> TrainConfig {
     c
 }
 
+/// Median wall time of an iteration (collection + update) of the walk recipe, 256 envs × 24
+/// steps on 2 threads, with an optional AMP discriminator of the given widths.
+fn walk_iteration_s(disc: Option<Vec<usize>>) -> (f64, f64, f64) {
+    let mut c = TrainConfig::default();
+    c.runner.progress = false;
+    c.runner.num_envs = 256;
+    c.runner.threads = 2;
+    c.runner.save_interval = 1000;
+    c.ppo.update_threads = 2;
+    c.ppo.num_steps_per_env = 24;
+    c.ppo.actor_hidden_dims = vec![128, 128, 128];
+    c.ppo.critic_hidden_dims = vec![128, 128, 128];
+    c.ppo.activation = Activation::Elu;
+    c.ppo.timeout_bootstrap = TimeoutBootstrap::FinalObs;
+    let amp = disc.is_some();
+    c.amp = disc.map(|h| AmpConfig { disc_hidden: h, num_preload_transitions: 20_000, ..AmpConfig::default() });
+    let mut r = Runner::new(c, |i| WalkEnv::with_index(WalkConfig::default(), i).unwrap()).unwrap();
+    if amp {
+        // any finite pairs do for timing: the cost does not depend on the values
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let w = 2 * r.env.amp_obs_dim();
+        r = r.with_amp_expert((0..20_000 * w).map(|_| rng.random::<f32>() - 0.5).collect()).unwrap();
+    }
+    r.iterate(Instant::now()).unwrap(); // warm-up: buffers, replay buffer filled once
+    let mut coll = Vec::new();
+    let mut upd = Vec::new();
+    for _ in 0..3 {
+        let t0 = Instant::now();
+        r.collect().unwrap();
+        let t1 = Instant::now();
+        let amp = &mut r.amp;
+        r.ppo
+            .update_with(&mut |lr| match amp {
+                Some(a) => a.update_minibatch(lr),
+                None => Ok(()),
+            })
+            .unwrap();
+        r.iteration += 1;
+        coll.push((t1 - t0).as_secs_f64());
+        upd.push(t1.elapsed().as_secs_f64());
+    }
+    coll.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    upd.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    (coll[1] + upd[1], coll[1], upd[1])
+}
+
 fn main() {
+    if wanted("amp_iteration_overhead") {
+        let (base, bc, bu) = walk_iteration_s(None);
+        line("walk_iteration_s", base, "s", &format!(", \"collection_s\": {bc:.3}, \"update_s\": {bu:.3}, \"envs\": 256, \"threads\": 2"));
+        for disc in [vec![1024, 512], vec![256, 128]] {
+            let (t, c, u) = walk_iteration_s(Some(disc.clone()));
+            line(
+                "amp_iteration_overhead",
+                (t - base) / base,
+                "fraction",
+                &format!(
+                    ", \"disc_hidden\": \"{disc:?}\", \"iteration_s\": {t:.3}, \"collection_s\": {c:.3}, \"update_s\": {u:.3}, \"ppo_iteration_s\": {base:.3}, \"goal\": 0.3"
+                ),
+            );
+        }
+    }
     if wanted("pendulum_steps_per_s") {
         for threads in [1, 2] {
             let mut c = pendulum_config(threads);

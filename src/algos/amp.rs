@@ -52,7 +52,10 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AmpConfig {
-    /// Discriminator hidden widths. Default `[1024, 512]`.
+    /// Discriminator hidden widths. Default `[256, 128]`, not AMP_for_hardware's
+    /// `[1024, 512]`: on two CPU cores the larger one makes a walk iteration (256 envs × 24
+    /// steps, 20 discriminator steps of 1536 pairs) 4.5× slower, the smaller one 1.3×
+    /// (`cargo bench --bench ppo -- amp_iteration_overhead`; docs/results.md).
     pub disc_hidden: Vec<usize>,
     /// Activation of the discriminator trunk. Default LeakyReLU (slope 0.01).
     pub disc_activation: Activation,
@@ -86,7 +89,7 @@ pub struct AmpConfig {
 impl Default for AmpConfig {
     fn default() -> Self {
         AmpConfig {
-            disc_hidden: vec![1024, 512],
+            disc_hidden: vec![256, 128],
             disc_activation: Activation::LeakyRelu,
             reward_coef: 2.0,
             task_reward_lerp: 0.3,
