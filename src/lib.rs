@@ -16,6 +16,7 @@
 
 pub mod algos;
 pub mod envs;
+pub mod motion;
 pub mod error;
 pub mod nets;
 pub mod sim;
