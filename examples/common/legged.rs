@@ -4,7 +4,13 @@
 
 use super::{Args, Defaults, maybe_resume, print_summary};
 use legged_rl::algos::{InferScratch, Runner, TimeoutBootstrap, TrainConfig};
+use legged_rl::envs::derive_seed;
 use legged_rl::envs::legged::{LeggedConfig, LeggedEnv, Task};
+use legged_rl::motion::{MotionClip, MotionLibrary, load_mocap_go2, manual_library};
+use legged_rl::sim::Robot;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
 use legged_rl::nets::{Activation, Checkpoint};
 use legged_rl::viz::{RolloutVideo, record_rollout};
 use legged_rl::{Error, Result};
@@ -38,6 +44,55 @@ pub fn recipe<T: Task>() -> TrainConfig {
 /// the examples always start from the task's full default table).
 pub fn task_config<T: Task>(c: &TrainConfig) -> Result<LeggedConfig<T::Params>> {
     c.env.clone().try_into().map_err(|e: toml::de::Error| Error::Config { field: "env".into(), msg: e.to_string() })
+}
+
+/// The expert motions named by `source` (see `--motions`) for the robot of `tcfg`.
+pub fn load_motions<P>(source: &str, tcfg: &LeggedConfig<P>) -> Result<MotionLibrary> {
+    let robot = Robot::load(&tcfg.sim.robot)?;
+    match source {
+        "mocap" => load_mocap_go2(&robot),
+        "manual" => manual_library(&robot),
+        path => {
+            let p = Path::new(path);
+            if p.is_dir() { MotionLibrary::load_dir(p) } else { MotionLibrary::new(vec![MotionClip::read_amp_json(p)?]) }
+        }
+    }
+}
+
+/// With an `[amp]` table in the runner's config: loads the expert motions (`source`, default
+/// `mocap`), preloads `num_preload_transitions` expert pairs at the env's control period
+/// (seeded from the run seed) and, when `reference_state_init > 0`, lets every env start
+/// episodes from expert frames. Without `[amp]` the runner is returned unchanged.
+pub fn with_motion_prior<T: Task>(
+    runner: Runner<LeggedEnv<T>>,
+    tcfg: &LeggedConfig<T::Params>,
+    source: Option<&str>,
+) -> Result<Runner<LeggedEnv<T>>> {
+    let Some(amp) = runner.config.amp.clone() else { return Ok(runner) };
+    let source = source.unwrap_or("mocap");
+    let lib = load_motions(source, tcfg)?;
+    let dt = runner.env.control_dt().unwrap_or(0.0); // Amp::new rejects a missing period
+    let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(runner.config.runner.seed, 0x4D07));
+    let mut pairs = Vec::new();
+    lib.sample_amp_pairs(amp.num_preload_transitions, dt, &mut rng, &mut pairs);
+    println!(
+        "AMP: {} expert pairs from {} clips ({source}, {:.1} s of motion), discriminator {:?}",
+        amp.num_preload_transitions,
+        lib.clips().len(),
+        lib.clips().iter().map(|c| c.duration()).sum::<f64>(),
+        amp.disc_hidden
+    );
+    let mut runner = runner.with_amp_expert(pairs)?;
+    if amp.reference_state_init > 0.0 {
+        let lib = Arc::new(lib);
+        for i in 0..runner.env.num_envs() {
+            if let Some(e) = runner.env.env_mut(i) {
+                e.set_reference_motion(lib.clone(), amp.reference_state_init as f32)?;
+            }
+        }
+        // the runner resets every env at iteration 0 (a checkpoint boundary), now with RSI
+    }
+    Ok(runner)
 }
 
 /// A one-env runner and the task config it was trained with.
@@ -88,7 +143,8 @@ impl<T: Task, R: Serialize> TaskExample<T, R> {
         let cfg = args.train_config(recipe::<T>(), Defaults { ..self.defaults })?;
         let tcfg = task_config::<T>(&cfg)?;
         LeggedEnv::<T>::new(tcfg.clone())?; // fail early, with the config error, before spawning envs
-        let mut runner = Runner::new(cfg, |i| LeggedEnv::<T>::with_index(tcfg.clone(), i).expect("checked above"))?;
+        let runner = Runner::new(cfg, |i| LeggedEnv::<T>::with_index(tcfg.clone(), i).expect("checked above"))?;
+        let mut runner = with_motion_prior(runner, &tcfg, args.motions.as_deref())?;
         maybe_resume(&args, &mut runner)?;
         let s = runner.learn()?;
         print_summary(&s);

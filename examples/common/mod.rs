@@ -39,6 +39,12 @@ pub struct Args {
     /// Evaluate this checkpoint instead of training.
     #[arg(long)]
     pub eval: Option<PathBuf>,
+    /// Train with an adversarial motion prior (AMP) on these expert motions: `mocap` (the
+    /// shipped dog motion capture, retargeted to the Go2), `manual` (hand-designed gaits), or
+    /// a motion file / folder of AMP JSON files. Turns on the `[amp]` defaults when the config
+    /// has no `[amp]` table; an `[amp]` table without this flag uses `mocap`.
+    #[arg(long)]
+    pub motions: Option<String>,
     /// Continue training from this checkpoint (weights, optimizer, normalizers, RNG,
     /// iteration and lr); the step budget counts from the start of the original run, the
     /// minute budget from now.
@@ -89,6 +95,9 @@ impl Args {
         cfg.runner.threads = threads;
         cfg.ppo.update_threads = threads;
         cfg.runner.out_dir = Some(self.out.clone());
+        if self.motions.is_some() && cfg.amp.is_none() {
+            cfg.amp = Some(legged_rl::algos::AmpConfig::default());
+        }
         Ok(cfg)
     }
 }

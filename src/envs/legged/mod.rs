@@ -41,6 +41,8 @@ pub use rewards::{EXTRA_REGULARIZERS, STANDARD_TERMS, near_step_edge, standard_t
 pub use stats::EpisodeStats;
 
 use crate::envs::{Env, Space, Step};
+use crate::motion::MotionLibrary;
+use std::sync::Arc;
 use crate::sim::terrain::TileGeometry;
 use crate::sim::{BaseState, QuadrupedSim, SimStatus, Terrain};
 use crate::{Error, Result};
@@ -184,6 +186,9 @@ pub struct LeggedCore<P> {
     /// The scaled height scan of the current state (empty when no observation uses it),
     /// computed once per step for both observations.
     scan: Vec<f32>,
+    /// Reference state initialization: the motions and the probability that a reset starts
+    /// from one of their frames.
+    reference: Option<(Arc<MotionLibrary>, f32)>,
 }
 
 impl<P> LeggedCore<P> {
@@ -468,6 +473,7 @@ impl<T: Task> LeggedEnv<T> {
             level,
             column,
             origin: Vector::ZERO,
+            reference: None,
             episode_ended: false,
             scan: vec![0.0; scan_len],
             cfg,
@@ -516,6 +522,27 @@ impl<T: Task> LeggedEnv<T> {
     /// The current command `(vx, vy, yaw rate)`.
     pub fn command(&self) -> [f32; 3] {
         self.core.command
+    }
+    /// Reference state initialization (AMP): with probability `probability` a reset starts
+    /// from a random frame of `motions` — its joint positions and velocities, its base height
+    /// above the terrain, roll and pitch, and its base velocities (base frame) — at the task's
+    /// spawn point and heading; otherwise from the default pose at rest. Errors when the
+    /// motions' joint or foot counts differ from the robot's or the probability is outside
+    /// [0, 1].
+    pub fn set_reference_motion(&mut self, motions: Arc<MotionLibrary>, probability: f32) -> Result<()> {
+        let c = &self.core;
+        let clip = motions.clips().first().ok_or_else(|| Error::invalid("set_reference_motion", "no clips"))?;
+        if clip.num_joints() != c.nj || clip.num_feet() != c.nf {
+            return Err(Error::invalid(
+                "set_reference_motion",
+                format!("motions have {} joints and {} feet, the robot {} and {}", clip.num_joints(), clip.num_feet(), c.nj, c.nf),
+            ));
+        }
+        if !(0.0..=1.0).contains(&probability) {
+            return Err(Error::Config { field: "amp.reference_state_init".into(), msg: format!("must lie in [0, 1], got {probability}") });
+        }
+        self.core.reference = (probability > 0.0).then_some((motions, probability));
+        Ok(())
     }
     /// Holds the command fixed (evaluation sweeps); `None` returns to the task's sampling.
     pub fn set_fixed_command(&mut self, cmd: Option<[f32; 3]>) {
@@ -637,12 +664,40 @@ impl<T: Task> Env for LeggedEnv<T> {
             ang_vel: Vector::ZERO,
         };
         c.origin = base.position;
-        let q0 = c.default_pose.clone();
-        c.sim.reset(base, &q0, &[]);
+        let reference = match &c.reference {
+            Some((lib, p)) if c.rng.random::<f32>() < *p => Some(lib.sample_frame(&mut c.rng)),
+            _ => None,
+        };
+        match reference {
+            None => {
+                let q0 = c.default_pose.clone();
+                c.sim.reset(base, &q0, &[]);
+            }
+            Some(f) => {
+                // the frame's roll and pitch under the spawn heading
+                let [x, y, z, w] = f.base_quat;
+                let q = Rotation::from_xyzw(x, y, z, w).normalize();
+                let fwd = q * Vector::X;
+                let frame_yaw = fwd.y.atan2(fwd.x);
+                let rot = Rotation::from_rotation_z(spawn.yaw - frame_yaw) * q;
+                let ground = c.sim.terrain().height(spawn.x, spawn.y);
+                let lin = Vector::from(f.base_lin_vel);
+                let ang = Vector::from(f.base_ang_vel);
+                let b = BaseState {
+                    position: Vector::new(spawn.x, spawn.y, ground + f.base_pos[2]),
+                    orientation: rot,
+                    lin_vel: rot * lin,
+                    ang_vel: rot * ang,
+                };
+                c.origin = b.position;
+                c.sim.reset(b, &f.joint_pos, &f.joint_vel);
+            }
+        }
         c.step_count = 0;
         c.action.fill(0.0);
         c.history.fill(0.0);
-        c.last_qd.fill(0.0);
+        let qd = c.sim.joint_vel().to_vec();
+        c.last_qd.copy_from_slice(&qd);
         c.feet_air_time.fill(0.0);
         c.feet_in_contact.fill(true);
         c.first_contact.fill(false);
