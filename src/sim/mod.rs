@@ -19,10 +19,13 @@ pub mod kinematics;
 pub mod robot;
 pub mod sensors;
 pub mod terrain;
+pub mod urdf;
 pub mod world;
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod urdf_tests;
 
 use serde::{Deserialize, Serialize};
 
@@ -30,6 +33,7 @@ pub use actuator::{MotorModel, Pd};
 pub use camera::{Camera, Hit, HitKind, Scene, depth_image};
 pub use robot::{JointInfo, Robot, RobotConfig};
 pub use sensors::{SensorNoise, SensorReadings};
+pub use urdf::{MassProps, PhysicsModel};
 pub use terrain::{Terrain, TerrainGrid, TerrainMap, Tile, TileGeometry, TileKind, TileSpec};
 pub use world::{BaseState, QuadrupedSim};
 

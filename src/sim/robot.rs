@@ -11,6 +11,7 @@ use rapier3d_urdf::urdf_rs;
 use serde::{Deserialize, Serialize};
 
 use super::kinematics::{Frame, JointKind, KinematicTree, LegGeometry};
+use super::urdf::{PhysicsModel, resolve_mesh, sanitize};
 use crate::error::{Error, Result};
 
 /// Which URDF elements make up the robot and how its joints are driven.
@@ -32,6 +33,11 @@ pub struct RobotConfig {
     pub kd: Vec<f32>,
     /// Torque limit per joint, N·m; empty → the URDF `limit.effort` of each joint.
     pub torque_limits: Vec<f32>,
+    /// Where `package://NAME/...` mesh paths are looked up (as `ROOT/NAME/...`, then
+    /// `ROOT/...`); unset → the directories above the URDF file. Relative mesh paths are read
+    /// against the URDF's directory.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub package_root: Option<PathBuf>,
 }
 
 /// Go2 leg names, in leg order.
@@ -57,7 +63,41 @@ impl Default for RobotConfig {
             kp: vec![25.0],
             kd: vec![0.5],
             torque_limits: Vec::new(),
+            package_root: None,
         }
+    }
+}
+
+impl RobotConfig {
+    /// The configuration for a URDF file alone: joints and feet detected from the
+    /// FR/FL/RR/RL naming (see [`Robot::from_urdf_str`]), the Go2 default pose and gains,
+    /// torque limits from the URDF.
+    pub fn for_urdf(urdf: impl Into<PathBuf>) -> RobotConfig {
+        RobotConfig { urdf: urdf.into(), joints: Vec::new(), feet: Vec::new(), ..RobotConfig::default() }
+    }
+
+    /// Reads a robot TOML (the fields of [`RobotConfig`]; missing ones keep the defaults), or
+    /// with a `.urdf` path, [`RobotConfig::for_urdf`]. The TOML's `urdf` and `package_root`
+    /// are read relative to the TOML's directory when they exist there.
+    pub fn from_file(path: &Path) -> Result<RobotConfig> {
+        if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("urdf")) {
+            return Ok(RobotConfig::for_urdf(resolve_path(path)));
+        }
+        let p = resolve_path(path);
+        let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
+        let mut cfg: RobotConfig =
+            toml::from_str(&text).map_err(|e| Error::Format { path: p.clone(), location: "TOML".into(), msg: e.to_string() })?;
+        let dir = p.parent().unwrap_or(Path::new("."));
+        if cfg.urdf.is_relative() && dir.join(&cfg.urdf).exists() {
+            cfg.urdf = dir.join(&cfg.urdf);
+        }
+        if let Some(root) = &cfg.package_root
+            && root.is_relative()
+            && dir.join(root).exists()
+        {
+            cfg.package_root = Some(dir.join(root));
+        }
+        Ok(cfg)
     }
 }
 
@@ -87,8 +127,13 @@ pub struct JointInfo {
 pub struct Robot {
     /// The file it came from (resolved).
     pub path: PathBuf,
-    /// The parsed URDF (as the rapier loader sees it).
+    /// The parsed URDF, every link and joint (after [`super::urdf::sanitize`]).
     pub urdf: urdf_rs::Robot,
+    /// What the physics simulates: fixed-joint chains merged into one body per group, mesh
+    /// paths resolved.
+    pub physics: PhysicsModel,
+    /// What the loader tolerated (extra XML elements, missing visual meshes), one line each.
+    pub warnings: Vec<String>,
     /// The link/joint tree used for kinematics.
     pub tree: KinematicTree,
     /// Actuated joints, in sim order.
@@ -120,21 +165,23 @@ impl Robot {
     }
 
     /// Parses URDF `text` (reported as coming from `path`) and builds the joint table.
+    ///
+    /// What exported files add beyond the spec is tolerated and listed in
+    /// [`Robot::warnings`] (see [`super::urdf::sanitize`]); a missing *visual* mesh is a
+    /// warning too. Fixed-joint chains are merged into their parent body ([`PhysicsModel`]).
+    /// Empty [`RobotConfig::joints`] / [`RobotConfig::feet`] are detected from the
+    /// FR/FL/RR/RL naming: per leg the moving joints named `<LEG>_…hip…`, `<LEG>_…thigh…`,
+    /// `<LEG>_…calf…` (or `…knee…`), and the link `<LEG>_foot`.
+    ///
     /// Errors name the file and the element at fault: XML that does not parse, missing or
-    /// duplicate links and joints, unsupported geometry (meshes) or joint types, a configured
-    /// joint or foot that the URDF lacks, gain vectors of the wrong length.
+    /// duplicate links and joints, a collision mesh that is missing or of an unsupported
+    /// format, a massless body on a moving joint, unsupported joint types, a configured (or
+    /// undetectable) joint or foot, gain vectors of the wrong length.
     pub fn from_urdf_str(text: &str, path: &Path, cfg: &RobotConfig) -> Result<Robot> {
         let fmt = |location: String, msg: String| Error::Format { path: path.to_path_buf(), location, msg };
-        let urdf = urdf_rs::read_from_string(text).map_err(|e| fmt("XML".into(), format!("not a valid URDF: {e}")))?;
+        let (clean, mut warnings) = sanitize(text);
+        let urdf = urdf_rs::read_from_string(&clean).map_err(|e| fmt("XML".into(), format!("not a valid URDF: {e}")))?;
         for link in &urdf.links {
-            for (k, c) in link.collision.iter().enumerate() {
-                if let urdf_rs::Geometry::Mesh { filename, .. } = &c.geometry {
-                    return Err(fmt(
-                        format!("link `{}`, collision {k}", link.name),
-                        format!("mesh geometry `{filename}` is not supported; use box, cylinder, capsule or sphere"),
-                    ));
-                }
-            }
             let i = &link.inertial;
             let m = i.mass.value;
             if !(m.is_finite() && m >= 0.0) {
@@ -142,6 +189,55 @@ impl Robot {
             }
         }
         let tree = KinematicTree::from_urdf(&urdf, path)?;
+        let mut physics = PhysicsModel::merge(&urdf, &tree);
+        let urdf_dir = path.parent().unwrap_or(Path::new("."));
+        let root = cfg.package_root.as_deref();
+        for link in &mut physics.robot.links {
+            for (k, c) in link.collision.iter_mut().enumerate() {
+                if let urdf_rs::Geometry::Mesh { filename, .. } = &mut c.geometry {
+                    let at = || format!("link `{}`, collision {k}", link.name);
+                    let ext = Path::new(filename.as_str()).extension().map(|e| e.to_string_lossy().to_lowercase()).unwrap_or_default();
+                    if !matches!(ext.as_str(), "stl" | "obj" | "dae") {
+                        return Err(fmt(at(), format!("collision mesh `{filename}`: unsupported format (use .stl, .obj or .dae)")));
+                    }
+                    let found = resolve_mesh(filename, urdf_dir, root).ok_or_else(|| {
+                        fmt(at(), format!("collision mesh `{filename}` not found (package root: {root:?}, URDF dir {})", urdf_dir.display()))
+                    })?;
+                    *filename = found.to_string_lossy().into_owned();
+                }
+            }
+            for v in &mut link.visual {
+                if let urdf_rs::Geometry::Mesh { filename, .. } = &mut v.geometry {
+                    match resolve_mesh(filename, urdf_dir, root) {
+                        Some(found) => *filename = found.to_string_lossy().into_owned(),
+                        None => warnings.push(format!("link `{}`: visual mesh `{filename}` not found (drawn without it)", link.name)),
+                    }
+                }
+            }
+        }
+        for (k, &ji) in physics.body_joints.iter().enumerate() {
+            let body = &physics.robot.links[physics.link_body[tree.joints[ji].child]];
+            if !(body.inertial.mass.value > 0.0) {
+                return Err(fmt(
+                    format!("link `{}`", body.name),
+                    format!("massless link moved by joint `{}`: give it an <inertial> mass", physics.robot.joints[k].name),
+                ));
+            }
+        }
+        let detected;
+        let cfg = if cfg.joints.is_empty() || cfg.feet.is_empty() {
+            let mut c = cfg.clone();
+            if c.joints.is_empty() {
+                c.joints = detect_joints(&tree).map_err(|m| fmt("joints".into(), m))?;
+            }
+            if c.feet.is_empty() {
+                c.feet = detect_feet(&tree).map_err(|m| fmt("feet".into(), m))?;
+            }
+            detected = c;
+            &detected
+        } else {
+            cfg
+        };
         let n = cfg.joints.len();
         let per_joint = |v: &[f32], field: &str| -> Result<Vec<f32>> {
             match v.len() {
@@ -192,26 +288,29 @@ impl Robot {
                 let js = [joints[3 * l].tree_index, joints[3 * l + 1].tree_index, joints[3 * l + 2].tree_index];
                 match LegGeometry::from_tree(&tree, js, foot, path) {
                     Ok(g) => legs.push(g),
-                    Err(_) => return Ok(Robot::finish(path, urdf, tree, joints, feet, None)),
+                    Err(_) => return Ok(Robot::finish(path, urdf, physics, warnings, tree, joints, feet, None)),
                 }
             }
             Some(legs)
         } else {
             None
         };
-        Ok(Robot::finish(path, urdf, tree, joints, feet, legs))
+        Ok(Robot::finish(path, urdf, physics, warnings, tree, joints, feet, legs))
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn finish(
         path: &Path,
         urdf: urdf_rs::Robot,
+        physics: PhysicsModel,
+        warnings: Vec<String>,
         tree: KinematicTree,
         joints: Vec<JointInfo>,
         feet: Vec<usize>,
         legs: Option<Vec<LegGeometry>>,
     ) -> Robot {
         let total_mass = urdf.links.iter().map(|l| l.inertial.mass.value).sum();
-        Robot { path: path.to_path_buf(), urdf, tree, joints, feet, legs, total_mass }
+        Robot { path: path.to_path_buf(), urdf, physics, warnings, tree, joints, feet, legs, total_mass }
     }
 
     /// Number of actuated joints.
@@ -266,4 +365,47 @@ impl Robot {
         }
         Ok(q)
     }
+}
+
+/// The leg prefixes of the common quadruped naming, in leg order.
+const LEG_PREFIXES: [&str; 4] = ["FR", "FL", "RR", "RL"];
+
+/// The moving joints `<LEG>_…{hip,thigh,calf|knee}…` per leg, in leg order.
+fn detect_joints(tree: &KinematicTree) -> std::result::Result<Vec<String>, String> {
+    let mut out = Vec::new();
+    for leg in LEG_PREFIXES {
+        for parts in [&["hip"][..], &["thigh"], &["calf", "knee"]] {
+            let hits: Vec<&str> = tree
+                .joints
+                .iter()
+                .filter(|j| j.kind != JointKind::Fixed)
+                .map(|j| j.name.as_str())
+                .filter(|n| {
+                    let l = n.to_lowercase();
+                    l.starts_with(&leg.to_lowercase()) && parts.iter().any(|p| l.contains(p))
+                })
+                .collect();
+            match hits.as_slice() {
+                [one] => out.push(one.to_string()),
+                [] => return Err(format!("no moving joint named like `{leg}_{}_joint`; list `joints` in the robot TOML", parts[0])),
+                many => return Err(format!("several joints match `{leg}` {}: {many:?}; list `joints` in the robot TOML", parts[0])),
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The links `<LEG>_foot` (any case), in leg order.
+fn detect_feet(tree: &KinematicTree) -> std::result::Result<Vec<String>, String> {
+    LEG_PREFIXES
+        .iter()
+        .map(|leg| {
+            let want = format!("{leg}_foot").to_lowercase();
+            tree.links
+                .iter()
+                .find(|l| l.to_lowercase() == want)
+                .cloned()
+                .ok_or_else(|| format!("no link named `{leg}_foot`; list `feet` in the robot TOML"))
+        })
+        .collect()
 }

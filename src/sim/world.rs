@@ -152,12 +152,19 @@ impl QuadrupedSim {
                 robot_filter,
                 InteractionTestMode::And,
             )),
+            // Fixed joints are already merged (`Robot::physics`): one URDF link is one body.
+            squeeze_empty_fixed_links: false,
+            // Collision meshes (paths already resolved) become convex hulls.
+            mesh_converter: Some(MeshConverter::ConvexHull),
             ..Default::default()
         };
         let mesh_dir = robot.path.parent().map(|p| p.to_path_buf()).unwrap_or_default();
-        let urdf_robot = UrdfRobot::from_robot(&robot.urdf, options, &mesh_dir);
-        let link_index: Vec<usize> = urdf_robot.links.iter().map(|l| l.urdf_link_index).collect();
-        let joint_index: Vec<usize> = urdf_robot.joints.iter().map(|j| j.urdf_joint_index).collect();
+        let phys = &robot.physics;
+        let urdf_robot = UrdfRobot::from_robot(&phys.robot, options, &mesh_dir);
+        // Body k of the merged model heads tree link `body_links[k]`; joint k is tree joint
+        // `body_joints[k]`.
+        let link_index: Vec<usize> = urdf_robot.links.iter().map(|l| phys.body_links[l.urdf_link_index]).collect();
+        let joint_index: Vec<usize> = urdf_robot.joints.iter().map(|j| phys.body_joints[j.urdf_joint_index]).collect();
         let joint_data: Vec<GenericJoint> = urdf_robot.joints.iter().map(|j| j.joint).collect();
         let (links, rjoints): (Vec<InsertedLink>, Vec<InsertedJoint>) = match cfg.joint_model {
             JointModel::Impulse => {
