@@ -22,7 +22,13 @@ fn standing_sim(cfg: SimConfig) -> QuadrupedSim {
 #[test]
 #[cfg_attr(debug_assertions, ignore = "30 s of physics: run with --release")]
 fn stand_test_holds_default_pose_30s() {
-    let mut sim = standing_sim(SimConfig::default());
+    stand_30s(SimConfig::default(), "go2.urdf");
+}
+
+/// The 30 s stand test of [`stand_test_holds_default_pose_30s`] on any robot, `label` naming
+/// it in the printed figures.
+pub(super) fn stand_30s(cfg: SimConfig, label: &str) {
+    let mut sim = standing_sim(cfg);
     let q0 = sim.default_pose();
     let (mut z2, mut q5) = (0.0, q0.clone());
     let (mut dz, mut creep, mut min_up): (f32, f32, f32) = (0.0, 0.0, 1.0);
@@ -45,13 +51,14 @@ fn stand_test_holds_default_pose_30s() {
             }
         }
     }
-    println!("stand: z(2 s) {z2:.4} m, max |Δz| {:.2} mm, min up_z {min_up:.5}, joint creep {creep:.4} rad", dz * 1e3);
+    println!("stand {label}: mass {:.3} kg, z(2 s) {z2:.4} m, max |Δz| {:.2} mm, min up_z {min_up:.5}, joint creep {creep:.4} rad", sim.total_mass(), dz * 1e3);
     assert!(dz < 0.02, "height drift {dz} m");
     assert!(min_up > 0.95, "tilted/flipped: up_z {min_up}");
     assert!(creep < 0.05, "joint creep {creep} rad");
     assert!(z2 > 0.2, "collapsed: z {z2}");
     let weight = sim.total_mass() * 9.81;
     let f: f32 = sim.foot_forces().iter().sum();
+    println!("stand {label}: feet carry {f:.1} N of {weight:.1} N weight");
     assert!((f - weight).abs() < 0.05 * weight, "foot forces {f} N vs weight {weight} N");
     assert_eq!(sim.foot_contacts(), vec![true; 4]);
     assert!(!sim.base_contact() && !sim.leg_contact());
@@ -307,7 +314,7 @@ fn malformed_urdf_errors_name_file_and_problem() {
     assert!(e.contains("bad.urdf") && e.contains("parent link `nolink`"), "{e}");
     let e =
         bad(r#"<robot name="r"><link name="base"><collision><geometry><mesh filename="trunk.stl"/></geometry></collision></link></robot>"#);
-    assert!(e.contains("bad.urdf") && e.contains("link `base`") && e.contains("mesh"), "{e}");
+    assert!(e.contains("bad.urdf") && e.contains("link `base`") && e.contains("trunk.stl") && e.contains("not found"), "{e}");
     // A well-formed URDF that lacks a configured joint.
     let e = bad(&format!(r#"<robot name="r">{LINK}</robot>"#));
     assert!(e.contains("bad.urdf") && e.contains("FR_hip_joint"), "{e}");
