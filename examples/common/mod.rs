@@ -44,6 +44,10 @@ pub struct Args {
     /// minute budget from now.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// The robot (legged examples): a robot TOML (fields of `sim::RobotConfig`) or a `.urdf`
+    /// file (joints and feet detected from the FR/FL/RR/RL naming). Default: our Go2.
+    #[arg(long)]
+    pub robot: Option<PathBuf>,
 }
 
 /// Deep merge: every entry of `over` replaces the one of `base`, except tables, which merge.
@@ -81,6 +85,14 @@ impl Args {
             }
             None => default,
         };
+        if let Some(r) = &self.robot {
+            let robot = legged_rl::sim::RobotConfig::from_file(r)?;
+            let value = toml::Value::try_from(robot).map_err(|e| legged_rl::Error::Config { field: "robot".into(), msg: e.to_string() })?;
+            match cfg.env.get_mut("sim").and_then(|s| s.as_table_mut()) {
+                Some(sim) => drop(sim.insert("robot".into(), value)),
+                None => return Err(legged_rl::Error::Config { field: "robot".into(), msg: "--robot applies to the legged examples".into() }),
+            }
+        }
         let threads = self.threads.unwrap_or(d.threads);
         cfg.runner.seed = self.seed;
         cfg.runner.max_steps = Some(self.steps.unwrap_or(d.steps));
