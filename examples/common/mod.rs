@@ -90,7 +90,9 @@ impl Args {
             let value = toml::Value::try_from(robot).map_err(|e| legged_rl::Error::Config { field: "robot".into(), msg: e.to_string() })?;
             match cfg.env.get_mut("sim").and_then(|s| s.as_table_mut()) {
                 Some(sim) => drop(sim.insert("robot".into(), value)),
-                None => return Err(legged_rl::Error::Config { field: "robot".into(), msg: "--robot applies to the legged examples".into() }),
+                None => {
+                    return Err(legged_rl::Error::Config { field: "robot".into(), msg: "--robot applies to the legged examples".into() });
+                }
             }
         }
         let threads = self.threads.unwrap_or(d.threads);

@@ -33,8 +33,8 @@ pub use actuator::{MotorModel, Pd};
 pub use camera::{Camera, Hit, HitKind, Scene, depth_image};
 pub use robot::{JointInfo, Robot, RobotConfig};
 pub use sensors::{SensorNoise, SensorReadings};
-pub use urdf::{MassProps, PhysicsModel};
 pub use terrain::{Terrain, TerrainGrid, TerrainMap, Tile, TileGeometry, TileKind, TileSpec};
+pub use urdf::{MassProps, PhysicsModel};
 pub use world::{BaseState, QuadrupedSim};
 
 /// How rapier represents the robot's joints.

@@ -201,7 +201,10 @@ impl Robot {
                         return Err(fmt(at(), format!("collision mesh `{filename}`: unsupported format (use .stl, .obj or .dae)")));
                     }
                     let found = resolve_mesh(filename, urdf_dir, root).ok_or_else(|| {
-                        fmt(at(), format!("collision mesh `{filename}` not found (package root: {root:?}, URDF dir {})", urdf_dir.display()))
+                        fmt(
+                            at(),
+                            format!("collision mesh `{filename}` not found (package root: {root:?}, URDF dir {})", urdf_dir.display()),
+                        )
                     })?;
                     *filename = found.to_string_lossy().into_owned();
                 }

@@ -51,7 +51,11 @@ pub(super) fn stand_30s(cfg: SimConfig, label: &str) {
             }
         }
     }
-    println!("stand {label}: mass {:.3} kg, z(2 s) {z2:.4} m, max |Δz| {:.2} mm, min up_z {min_up:.5}, joint creep {creep:.4} rad", sim.total_mass(), dz * 1e3);
+    println!(
+        "stand {label}: mass {:.3} kg, z(2 s) {z2:.4} m, max |Δz| {:.2} mm, min up_z {min_up:.5}, joint creep {creep:.4} rad",
+        sim.total_mass(),
+        dz * 1e3
+    );
     assert!(dz < 0.02, "height drift {dz} m");
     assert!(min_up > 0.95, "tilted/flipped: up_z {min_up}");
     assert!(creep < 0.05, "joint creep {creep} rad");

@@ -6,7 +6,7 @@
 //! The merge is what Isaac Gym calls `collapse_fixed_joints` and MuJoCo `fusestatic`: every link
 //! hanging on a fixed joint joins its parent's body; masses add up, inertias are combined about
 //! the merged centre of mass (parallel-axis theorem), collision and visual shapes move to the
-//! body with their poses composed. The full link tree stays in [`super::KinematicTree`], so every
+//! body with their poses composed. The full link tree stays in [`KinematicTree`], so every
 //! named frame (feet, IMU, `dont_collapse` frames) remains addressable for kinematics and
 //! sensors; only the physics sees one body per group.
 
@@ -287,7 +287,11 @@ impl MassProps {
     /// centre of mass with the parallel-axis theorem `I += m·(|d|²·E − d·dᵀ)`.
     pub fn combine(parts: &[MassProps]) -> MassProps {
         let mass: f64 = parts.iter().map(|p| p.mass).sum();
-        let com = if mass > 0.0 { parts.iter().map(|p| p.com * p.mass).sum::<DVec3>() / mass } else { parts.first().map_or(DVec3::ZERO, |p| p.com) };
+        let com = if mass > 0.0 {
+            parts.iter().map(|p| p.com * p.mass).sum::<DVec3>() / mass
+        } else {
+            parts.first().map_or(DVec3::ZERO, |p| p.com)
+        };
         let mut inertia = [[0.0; 3]; 3];
         for p in parts {
             let d = (p.com - com).to_array();

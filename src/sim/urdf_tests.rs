@@ -20,12 +20,18 @@ fn link(name: &str, mass: f64, xyz: &str, extra: &str) -> String {
 
 fn joint(name: &str, kind: &str, parent: &str, child: &str, xyz: &str, rpy: &str) -> String {
     let moving = if kind == "fixed" { "" } else { r#"<axis xyz="0 1 0"/><limit lower="-2" upper="2" effort="10" velocity="10"/>"# };
-    format!(r#"<joint name="{name}" type="{kind}"><origin xyz="{xyz}" rpy="{rpy}"/><parent link="{parent}"/><child link="{child}"/>{moving}</joint>"#)
+    format!(
+        r#"<joint name="{name}" type="{kind}"><origin xyz="{xyz}" rpy="{rpy}"/><parent link="{parent}"/><child link="{child}"/>{moving}</joint>"#
+    )
 }
 
 /// A one-joint robot: `base` —revolute `j`→ `leg`, plus `extra` links and joints.
 fn robot(base: &str, extra: &str) -> String {
-    format!(r#"<robot name="t">{base}{}{}{extra}</robot>"#, link("leg", 0.5, "0 0 -0.1", ""), joint("j", "revolute", "base", "leg", "0 0 0", "0 0 0"))
+    format!(
+        r#"<robot name="t">{base}{}{}{extra}</robot>"#,
+        link("leg", 0.5, "0 0 -0.1", ""),
+        joint("j", "revolute", "base", "leg", "0 0 0", "0 0 0")
+    )
 }
 
 fn cfg1() -> RobotConfig {
@@ -146,7 +152,8 @@ fn dont_collapse_frames_stay_addressable_as_feet() {
     // The foot link (with mass and a sphere) on a dont_collapse fixed joint: physically merged
     // into the calf, still the named foot frame for FK and the foot collider for contacts.
     let foot = link("FR_foot", 0.04, "0 0 0", r#"<collision><geometry><sphere radius="0.02"/></geometry></collision>"#);
-    let j = joint("FR_foot_joint", "fixed", "leg", "FR_foot", "0 0 -0.2", "0 0 0").replace("type=\"fixed\"", "type=\"fixed\" dont_collapse=\"true\"");
+    let j = joint("FR_foot_joint", "fixed", "leg", "FR_foot", "0 0 -0.2", "0 0 0")
+        .replace("type=\"fixed\"", "type=\"fixed\" dont_collapse=\"true\"");
     let cfg = RobotConfig { feet: vec!["FR_foot".into()], ..cfg1() };
     let r = load(&robot(&link("base", 2.0, "0 0 0", ""), &(foot + &j)), &cfg).expect("loads");
     assert_eq!(r.feet_positions(&[0.0])[0], [0.0, 0.0, -0.2]);
@@ -166,7 +173,20 @@ fn missing_visual_mesh_warns_missing_collision_mesh_errors_naming_the_file() {
 /// A unit cube as ASCII STL.
 fn cube_stl() -> String {
     let v = |i: u32| [(i & 1) as f32 - 0.5, ((i >> 1) & 1) as f32 - 0.5, ((i >> 2) & 1) as f32 - 0.5];
-    let tris = [[0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4], [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5]];
+    let tris = [
+        [0, 2, 1],
+        [1, 2, 3],
+        [4, 5, 6],
+        [5, 7, 6],
+        [0, 1, 4],
+        [1, 5, 4],
+        [2, 6, 3],
+        [3, 6, 7],
+        [0, 4, 2],
+        [2, 4, 6],
+        [1, 3, 5],
+        [3, 7, 5],
+    ];
     let mut s = String::from("solid cube\n");
     for t in tris {
         s += "facet normal 0 0 0\nouter loop\n";
@@ -213,12 +233,42 @@ fn package_paths_resolve_and_collision_meshes_become_convex_hulls() {
 #[test]
 fn random_urdf_shaped_xml_never_panics() {
     const TAGS: [&str; 18] = [
-        "link", "joint", "visual", "collision", "inertial", "origin", "mass", "inertia", "geometry", "box", "sphere", "cylinder",
-        "mesh", "material", "color", "parent", "child", "limit",
+        "link",
+        "joint",
+        "visual",
+        "collision",
+        "inertial",
+        "origin",
+        "mass",
+        "inertia",
+        "geometry",
+        "box",
+        "sphere",
+        "cylinder",
+        "mesh",
+        "material",
+        "color",
+        "parent",
+        "child",
+        "limit",
     ];
     const ATTRS: [&str; 12] = ["name", "type", "xyz", "rpy", "value", "size", "radius", "length", "filename", "link", "lower", "effort"];
-    const VALUES: [&str; 14] =
-        ["", "base", "FR_hip_joint", "FR_foot", "fixed", "revolute", "continuous", "0 0 0", "1 nan 2", "-1", "1e308", "package://x/y.stl", "a b", "0.1 0.2 0.3"];
+    const VALUES: [&str; 14] = [
+        "",
+        "base",
+        "FR_hip_joint",
+        "FR_foot",
+        "fixed",
+        "revolute",
+        "continuous",
+        "0 0 0",
+        "1 nan 2",
+        "-1",
+        "1e308",
+        "package://x/y.stl",
+        "a b",
+        "0.1 0.2 0.3",
+    ];
     fn elem(rng: &mut ChaCha8Rng, depth: usize, out: &mut String) {
         let tag = TAGS[rng.random_range(0..TAGS.len())];
         out.push('<');
