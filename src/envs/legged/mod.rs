@@ -334,18 +334,19 @@ impl<P> LeggedCore<P> {
     }
 
     /// The AMP observation of the current state (AMP_for_hardware's layout, `2·nj + 3·nf + 7`
-    /// values, 43 for the Go2): joint positions (rad) | feet positions in the base frame (m,
-    /// 3 per foot, leg order) | base linear velocity (base frame, m/s) | base angular velocity
+    /// values, 43 for the Go2): joint positions (rad) | foot frames in the base frame by
+    /// forward kinematics (m, 3 per foot, leg order) | base linear velocity (base frame, m/s) | base angular velocity
     /// (base frame, rad/s) | joint velocities (rad/s) | base height above the terrain under
     /// the base (m). Noise-free; equals `motion::Frame::amp_obs_into` of the same state.
     pub fn amp_obs_into(&self, out: &mut [f32]) {
         let (nj, nf) = (self.nj, self.nf);
         let base = self.sim.base_state();
-        let inv = base.orientation.inverse();
-        out[..nj].copy_from_slice(self.sim.joint_pos());
-        for (f, p) in self.feet_pos.iter().enumerate() {
-            let b = inv * (*p - base.position);
-            out[nj + 3 * f..nj + 3 * f + 3].copy_from_slice(&[b.x, b.y, b.z]);
+        let q = self.sim.joint_pos();
+        out[..nj].copy_from_slice(q);
+        // the foot frames by forward kinematics, as the clips define them (the foot sphere
+        // of a URDF may sit a few mm off its frame)
+        for (f, p) in self.sim.robot().feet_positions(q).iter().enumerate() {
+            out[nj + 3 * f..nj + 3 * f + 3].copy_from_slice(p);
         }
         let k = nj + 3 * nf;
         out[k..k + 3].copy_from_slice(&[self.lin_vel.x, self.lin_vel.y, self.lin_vel.z]);

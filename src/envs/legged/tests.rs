@@ -244,3 +244,48 @@ fn a_runner_checkpoint_carries_the_terrain_levels() {
     let levels: Vec<Option<usize>> = (0..3).map(|i| b.env.env(i).unwrap().core().level).collect();
     assert_eq!(levels, vec![Some(6), Some(2), Some(8)]);
 }
+
+/// Reference state initialization puts the robot in an expert frame, and the env's AMP
+/// observation of that state equals the frame's own (`motion::Frame::amp_obs_into`): the
+/// discriminator compares like with like.
+#[test]
+fn reset_from_a_motion_frame_gives_that_frames_amp_observation() {
+    use crate::motion::{MotionClip, MotionLibrary, load_mocap_go2};
+    use crate::sim::Robot;
+    use rand::SeedableRng;
+    let cfg = WalkConfig { observation_noise: false, ..WalkConfig::default() };
+    let robot = Robot::load(&cfg.sim.robot).unwrap();
+    let lib = load_mocap_go2(&robot).unwrap();
+    // one frame as a two-frame clip, so that the sampled frame is known
+    let f = lib.clips()[0].frame_at(0.5);
+    let clip = MotionClip { name: "one".into(), frame_duration: 1.0, weight: 1.0, loop_mode: crate::motion::LoopMode::Clamp, frames: vec![f.clone(), f.clone()] };
+    let one = std::sync::Arc::new(MotionLibrary::new(vec![clip]).unwrap());
+    let mut env = WalkEnv::new(cfg).unwrap();
+    env.set_reference_motion(one, 1.0).unwrap();
+    env.reset(Some(3));
+    let mut got = vec![0.0; env.amp_obs_dim()];
+    env.amp_obs_into(&mut got);
+    let want = f.amp_obs();
+    assert_eq!(got.len(), want.len());
+    let (nj, nf) = (12, 4);
+    let max_diff = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    assert!(max_diff(&got[..nj], &want[..nj]) < 1e-5, "joint positions");
+    assert!(max_diff(&got[nj..nj + 3 * nf], &want[nj..nj + 3 * nf]) < 2e-3, "feet in the base frame: {:?} vs {:?}", &got[nj..nj + 12], &want[nj..nj + 12]);
+    let k = nj + 3 * nf;
+    assert!(max_diff(&got[k..k + 6], &want[k..k + 6]) < 1e-3, "base velocities (base frame): {:?} vs {:?}", &got[k..k + 6], &want[k..k + 6]);
+    assert!(max_diff(&got[k + 6..k + 6 + nj], &want[k + 6..k + 6 + nj]) < 1e-4, "joint velocities");
+    assert!((got[k + 6 + nj] - want[k + 6 + nj]).abs() < 1e-3, "base height {} vs {}", got[k + 6 + nj], want[k + 6 + nj]);
+    // and the motions must fit the robot
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let _ = lib.sample_frame(&mut rng);
+    let three_joints = MotionLibrary::new(vec![MotionClip {
+        name: "x".into(),
+        frame_duration: 1.0,
+        weight: 1.0,
+        loop_mode: crate::motion::LoopMode::Clamp,
+        frames: vec![crate::motion::Frame { joint_pos: vec![0.0; 3], joint_vel: vec![0.0; 3], ..f.clone() }; 2],
+    }]);
+    if let Ok(l) = three_joints {
+        assert!(env.set_reference_motion(std::sync::Arc::new(l), 1.0).is_err(), "a clip of another robot is rejected");
+    }
+}
