@@ -82,7 +82,9 @@ pub struct AmpConfig {
     /// Clip of the AMP normalizer's output. Default 10.
     pub normalizer_clip: f64,
     /// Probability that an episode starts from a random expert frame (reference state
-    /// initialization; the env applies it). Default 0.
+    /// initialization). The runner only carries it: the env applies it once given the
+    /// motions (`LeggedEnv::set_reference_motion`, which the examples call for every env).
+    /// Default 0.85 (AMP_for_hardware's A1 config).
     pub reference_state_init: f64,
 }
 
@@ -100,7 +102,7 @@ impl Default for AmpConfig {
             num_preload_transitions: 200_000,
             batch_size: None,
             normalizer_clip: 10.0,
-            reference_state_init: 0.0,
+            reference_state_init: 0.85,
         }
     }
 }
