@@ -86,9 +86,10 @@ impl Default for GaitParams {
 /// Task scenarios with a keyframe clip.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Scenario {
-    /// Crawl up three 10 cm risers (30 cm treads, first edge 0.34 m ahead) onto a landing.
+    /// Crawl (15 cm strides) up three 10 cm risers (30 cm treads, first edge 0.45 m ahead of
+    /// the base) onto the landing.
     Stairs,
-    /// Crawl onto a 20 cm box whose edge is 0.34 m ahead.
+    /// Crawl (15 cm strides) onto a 20 cm box whose edge is 0.45 m ahead of the base.
     Box,
     /// Rear up on the hind legs, front feet ≈ 0.5 m high for 2 s, and come back down.
     StandUp,
@@ -388,9 +389,9 @@ fn interpolate(keys: &[Key], fps: f32, clearance: f32) -> Vec<(Vec3, Quat, Vec<V
 
 /// A crawl (one foot at a time: RL, FL, RR, FR) over ground of height `h(x)`; every step
 /// moves a foot one `stride` forward; the base follows the feet (x the mean of the feet, z the
-/// mean foot height + `base_height`, pitch from the front and rear feet).
-fn crawl(robot: &Robot, name: &str, h: &dyn Fn(f32) -> f32, stride: f32, cycles: usize) -> Result<MotionClip> {
-    let (base_height, step_time, fps) = (0.29, 0.4, 50.0);
+/// mean foot height + `base_height` (m), pitch from the front and rear feet).
+fn crawl(robot: &Robot, name: &str, h: &dyn Fn(f32) -> f32, stride: f32, cycles: usize, base_height: f32) -> Result<MotionClip> {
+    let (step_time, fps) = (0.25, 50.0);
     let nominal = nominal_feet(robot, base_height);
     let r = foot_radius(robot);
     let mut feet: Vec<Vec3> = nominal.iter().map(|p| Vec3::new(p.x, p.y, h(p.x) + r)).collect();
@@ -423,12 +424,12 @@ fn crawl(robot: &Robot, name: &str, h: &dyn Fn(f32) -> f32, stride: f32, cycles:
 pub fn keyframe_clip(robot: &Robot, scenario: Scenario) -> Result<MotionClip> {
     match scenario {
         Scenario::Stairs => {
-            let h = |x: f32| if x < 0.34 { 0.0 } else { (((x - 0.34) / 0.30).floor() + 1.0).min(3.0) * 0.10 };
-            crawl(robot, "stairs", &h, 0.30, 5)
+            let h = |x: f32| if x < 0.45 { 0.0 } else { (((x - 0.45) / 0.30).floor() + 1.0).min(3.0) * 0.10 };
+            crawl(robot, "stairs", &h, 0.15, 9, 0.29)
         }
         Scenario::Box => {
-            let h = |x: f32| if x < 0.34 { 0.0 } else { 0.20 };
-            crawl(robot, "box", &h, 0.25, 4)
+            let h = |x: f32| if x < 0.45 { 0.0 } else { 0.20 };
+            crawl(robot, "box", &h, 0.15, 6, 0.26)
         }
         Scenario::StandUp => {
             let hb = 0.30;
@@ -445,9 +446,18 @@ pub fn keyframe_clip(robot: &Robot, scenario: Scenario) -> Result<MotionClip> {
             }
             let rear_up = Key { t: 1.6, base, pitch, feet: up.clone() };
             let hold = Key { t: 3.6, ..rear_up.clone() };
-            let down = Key { t: 4.6, ..crouch.clone() };
-            let end = Key { t: 5.2, ..stand.clone() };
-            let poses = interpolate(&[stand, crouch, rear_up, hold, down, end], 50.0, 0.0);
+            // coming down, the front feet reach forward under the hips before touching down
+            let (mid_base, mid_pitch) = (Vec3::new(-0.09, 0.0, 0.34), -0.4);
+            let qm = yaw_pitch_quat(0.0, mid_pitch);
+            let mut mid_feet = ground.clone();
+            for (l, f) in mid_feet.iter_mut().enumerate().take(2) {
+                let side = if l == 0 { -1.0 } else { 1.0 };
+                *f = mid_base + qm * Vec3::new(0.22, side * 0.14, -0.24);
+            }
+            let mid = Key { t: 4.3, base: mid_base, pitch: mid_pitch, feet: mid_feet };
+            let down = Key { t: 4.9, ..crouch.clone() };
+            let end = Key { t: 5.5, ..stand.clone() };
+            let poses = interpolate(&[stand, crouch, rear_up, hold, mid, down, end], 50.0, 0.0);
             clip_from_world(robot, "stand_up", 50.0, LoopMode::Clamp, &poses)
         }
     }

@@ -53,13 +53,16 @@ impl MotionLibrary {
         Ok(MotionLibrary { clips, cum, dt_guard: 0.0 })
     }
 
-    /// Every `*.txt` and `*.json` file of `dir` read as an AMP motion file, in name order.
+    /// Every `*.txt` and `*.json` file of `dir` read as an AMP motion file, in name order
+    /// (files whose names start with `LICENSE` or `README` are skipped).
     pub fn load_dir(dir: &Path) -> Result<Self> {
         let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
         let mut paths = Vec::new();
         for e in rd {
             let p = e.map_err(|e| Error::io(dir, e))?.path();
-            if p.is_file() && matches!(p.extension().and_then(|x| x.to_str()), Some("txt" | "json")) {
+            let stem = p.file_name().and_then(|x| x.to_str()).unwrap_or("").to_ascii_uppercase();
+            let skip = stem.starts_with("LICENSE") || stem.starts_with("README");
+            if p.is_file() && !skip && matches!(p.extension().and_then(|x| x.to_str()), Some("txt" | "json")) {
                 paths.push(p);
             }
         }
