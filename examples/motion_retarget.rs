@@ -41,6 +41,18 @@ fn main() -> Result<()> {
         limits += b.at_limit;
         n += a.frames;
     }
+    let (mut dq_sum, mut dq_max, mut dq_n) = (0.0f64, 0.0f64, 0usize);
+    for ((a, _), (b, _)) in ja.iter().zip(&ik) {
+        for (fa, fb) in a.frames.iter().zip(&b.frames) {
+            for (x, y) in fa.joint_pos.iter().zip(&fb.joint_pos) {
+                let d = (x - y).abs() as f64;
+                dq_sum += d;
+                dq_max = dq_max.max(d);
+                dq_n += 1;
+            }
+        }
+    }
+    println!("FootIk joint angles vs the files' joint angles: mean |dq| {:.4} rad, max {:.4} rad", dq_sum / dq_n as f64, dq_max);
     let jl: usize = ja.iter().map(|(_, r)| r.at_limit).sum();
     println!(
         "all          {n:>6} | {:>10.2} / {:>9.2} | {:>10.4} / {:>7.4}, {fails:>4}, {limits:>4}   (JointAngles at limit: {jl})",

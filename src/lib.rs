@@ -2,7 +2,8 @@
 //!
 //! Train legged robots on an ordinary CPU, in pure Rust: a hand-written tape autodiff
 //! ([`nets`]), environments behind one trait ([`envs`]), and the learning algorithms of the
-//! locomotion literature ([`algos`]), and pictures of what the robot does ([`viz`]).
+//! locomotion literature ([`algos`]), reference motions for imitation ([`motion`]), and pictures
+//! of what the robot does ([`viz`]).
 //!
 //! Guarantees that hold across the crate:
 //! - Library code never panics on user input; it returns [`Error`], whose message names the

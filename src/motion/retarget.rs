@@ -2,11 +2,14 @@
 //!
 //! Two methods ([`RetargetMethod`]): copy the joint angles and recompute the toes by the
 //! robot's forward kinematics, or solve the robot's leg IK for the clip's toe positions.
-//! [`load_mocap_go2`] uses **[`RetargetMethod::FootIk`]** by default: on the 13 shipped clips
-//! it reproduces the reference toe positions to a fraction of a millimetre, where the joint
-//! angles put the Go2's toes about 15 mm away on average (its hips sit 5 mm further forward
-//! and its thigh offset is 15 mm wider than the Go1's); the IK never fails and never reaches a joint limit on
-//! those clips (figures and the command in `docs/results.md`, "Motion data").
+//! [`load_mocap_go2`] uses **[`RetargetMethod::FootIk`]** by default, chosen by measurement
+//! (`cargo run --release --example motion_retarget`, figures in `docs/results.md`, "Motion
+//! data"): on the 13 shipped clips (1274 frames) the IK reproduces the reference toe positions
+//! to < 0.0001 mm with no IK failure and no joint within 0.01 rad of a limit, while copying the
+//! joint angles puts the Go2's toes 16.15 mm (max 16.19 mm) away — its hips sit 5 mm further
+//! forward and its thigh offset is 15.5 mm wider than the Go1's. The IK angles differ from the
+//! files' by 0.037 rad on average (max 0.171 rad). Thigh and calf are 0.213 m on both robots,
+//! so the targets are not scaled.
 //!
 //! The shipped files carry a defect: their toe positions are the Go1 forward kinematics of
 //! their joint angles with each leg's lateral hip offsets on the wrong side (fit to 0.01 mm).
