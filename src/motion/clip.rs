@@ -119,8 +119,8 @@ impl Frame {
     /// rates change sign (angular velocity is a pseudo-vector).
     pub fn mirrored(&self) -> Frame {
         let f = self.num_feet();
-        let per_leg = if f > 0 { self.num_joints() / f } else { 0 };
-        let swap = |l: usize| if f % 2 == 0 { l ^ 1 } else { l };
+        let per_leg = self.num_joints().checked_div(f).unwrap_or(0);
+        let swap = |l: usize| if f.is_multiple_of(2) { l ^ 1 } else { l };
         let mut jp = self.joint_pos.clone();
         let mut jv = self.joint_vel.clone();
         if per_leg * f == self.num_joints() && per_leg > 0 {
@@ -319,7 +319,7 @@ impl MotionClip {
         for (i, row) in rows.iter().enumerate() {
             let row = row.as_array().ok_or_else(|| err(format!("frame {i}"), "expected a list of numbers".into()))?;
             let w = *width.get_or_insert(row.len());
-            if row.len() != w || w < 25 || (w - 13) % 12 != 0 {
+            if row.len() != w || w < 25 || !(w - 13).is_multiple_of(12) {
                 return Err(err(
                     format!("frame {i}"),
                     if row.len() != w {

@@ -139,7 +139,7 @@ pub fn retarget_to_robot(clip: &MotionClip, robot: &Robot, method: RetargetMetho
 /// the lateral offsets on the other side (the defect of the shipped files).
 fn go1_leg(l: usize, swap_sides: bool) -> LegGeometry {
     let sx = if l < 2 { 1.0 } else { -1.0 };
-    let mut sy = if l % 2 == 0 { -1.0 } else { 1.0 };
+    let mut sy = if l.is_multiple_of(2) { -1.0 } else { 1.0 };
     if swap_sides {
         sy = -sy;
     }
