@@ -159,7 +159,8 @@ fn random_json(rng: &mut ChaCha8Rng, depth: usize) -> String {
         2 => format!("{}", rng.random_range(-3i64..100)),
         3 => "\"s\"".into(),
         4 | 5 => {
-            let n = rng.random_range(0..70);
+            // top-level object → `Frames` list (few rows) → rows (up to 70 values, 61 is valid)
+            let n = rng.random_range(0..[8, 6, 70][depth.min(2)]);
             let items: Vec<String> = (0..n).map(|_| random_json(rng, depth + 1)).collect();
             format!("[{}]", items.join(","))
         }
@@ -178,7 +179,7 @@ fn random_input_never_panics() {
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let p = Path::new("fuzz.txt");
     let good = toy_clip(3).to_amp_json();
-    for i in 0..400 {
+    for i in 0..1000 {
         // random bytes, random JSON, and a valid file with bytes mutated
         let bytes: Vec<u8> = (0..rng.random_range(0..200)).map(|_| rng.random()).collect();
         let _ = MotionClip::from_amp_json_str(&String::from_utf8_lossy(&bytes), p);
