@@ -356,8 +356,9 @@ struct Key {
 }
 
 /// Interpolates keyframes at `fps`: smoothstep in time between neighbours for the base and
-/// the feet; a foot that moves more than 1 cm along the ground rises to its target height in
-/// the first half of the segment and carries a `clearance` arc.
+/// the feet; a foot that moves more than 1 cm along the ground reaches a higher target height
+/// in the first half of the segment (a lower one only at its end) and carries a
+/// `clearance` arc.
 fn interpolate(keys: &[Key], fps: f32, clearance: f32) -> Vec<(Vec3, Quat, Vec<Vec3>)> {
     let end = keys.last().map_or(0.0, |k| k.t);
     let n = (end * fps).round() as usize + 1;
@@ -377,7 +378,10 @@ fn interpolate(keys: &[Key], fps: f32, clearance: f32) -> Vec<(Vec3, Quat, Vec<V
                 .map(|(p, q)| {
                     let mut w = *p + (*q - *p) * s;
                     if (q.truncate() - p.truncate()).length() > 0.01 {
-                        w.z = p.z + (q.z - p.z) * smooth(2.0 * u) + clearance * (std::f32::consts::PI * u).sin();
+                        // up: rise in the first half; down: along the straight line, so
+                        // the foot touches down only at the end (no sliding on the ground)
+                        let lift = if q.z >= p.z { smooth(2.0 * u) } else { s };
+                        w.z = p.z + (q.z - p.z) * lift + clearance * (std::f32::consts::PI * u).sin();
                     }
                     w
                 })

@@ -256,13 +256,14 @@ fn check_consistent(robot: &Robot, c: &MotionClip, slip_mm: f32) {
         if i + 1 < c.frames.len() {
             let (a, b) = (world_feet(f), world_feet(&c.frames[i + 1]));
             for l in 0..a.len() {
-                if a[l][2] < r + 5e-4 && b[l][2] < r + 5e-4 {
+                if a[l][2] < r + 1e-5 && b[l][2] < r + 1e-5 {
                     worst = worst.max((a[l][0] - b[l][0]).hypot(a[l][1] - b[l][1]));
                 }
             }
         }
     }
     assert!(worst * 1000.0 < slip_mm, "{}: stance slip {} mm", c.name, worst * 1000.0);
+    println!("{:<12} {:>4} frames, stance slip max {:.4} mm/frame", c.name, c.frames.len(), worst * 1000.0);
 }
 
 #[test]
@@ -271,7 +272,7 @@ fn generated_gaits_are_consistent() {
     let lib = manual_library(&robot).unwrap();
     assert_eq!(lib.clips().len(), 9);
     for c in lib.clips() {
-        check_consistent(&robot, c, 3.0);
+        check_consistent(&robot, c, 1.0);
     }
     // base velocity: forward speed, yaw rate
     let t = &lib.clips()[1];
@@ -296,13 +297,13 @@ fn keyframe_clips_reach_their_goals() {
     let robot = go2();
     for (s, top) in [(Scenario::Stairs, 0.30), (Scenario::Box, 0.20)] {
         let c = keyframe_clip(&robot, s).unwrap();
-        check_consistent(&robot, &c, 3.0);
+        check_consistent(&robot, &c, 1.0);
         let last = world_feet(c.frames.last().unwrap());
         let r = gaits::foot_radius(&robot);
         assert!(last.iter().all(|p| (p[2] - r - top).abs() < 1e-4), "{s:?}: {last:?}");
     }
     let c = keyframe_clip(&robot, Scenario::StandUp).unwrap();
-    check_consistent(&robot, &c, 3.0);
+    check_consistent(&robot, &c, 1.0);
     let held = c.frames.iter().filter(|f| world_feet(f)[..2].iter().all(|p| p[2] >= 0.3)).count();
     assert!(held as f64 * c.frame_duration >= 2.0, "front feet up for {held} frames");
 }
