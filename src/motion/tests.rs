@@ -370,6 +370,8 @@ fn amp_pairs_are_consistent_and_deterministic() {
 
 #[test]
 fn library_rejects_bad_clips() {
+    fn shareable<T: Clone + Send + Sync>() {}
+    shareable::<MotionLibrary>();
     assert!(MotionLibrary::new(vec![]).is_err());
     let mut z = toy_clip(3);
     z.weight = 0.0;
