@@ -274,7 +274,7 @@ fn run(a: CompareArgs) -> Result<()> {
     let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
     let dir = a.out.join("compare").join(format!("walk_{stamp}"));
     std::fs::create_dir_all(&dir).map_err(|e| Error::Io { path: dir.clone(), source: e })?;
-    let reference = load_motions("mocap", &WalkConfig::default())?;
+    let reference = load_motions::<Walk>("mocap", &WalkConfig::default())?;
     let mut rows = Vec::new();
     for seed in a.seed..a.seed + a.seeds {
         for v in &variants {

@@ -6,7 +6,7 @@ use super::{Args, Defaults, maybe_resume, print_summary};
 use legged_rl::algos::{InferScratch, Runner, TimeoutBootstrap, TrainConfig};
 use legged_rl::envs::derive_seed;
 use legged_rl::envs::legged::{LeggedConfig, LeggedEnv, Task};
-use legged_rl::motion::{MotionClip, MotionLibrary, load_mocap_go2, manual_library};
+use legged_rl::motion::{MotionClip, MotionLibrary, Scenario, keyframe_clip, load_mocap_go2, manual_library};
 use legged_rl::sim::Robot;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -46,12 +46,20 @@ pub fn task_config<T: Task>(c: &TrainConfig) -> Result<LeggedConfig<T::Params>> 
     c.env.clone().try_into().map_err(|e: toml::de::Error| Error::Config { field: "env".into(), msg: e.to_string() })
 }
 
-/// The expert motions named by `source` (see `--motions`) for the robot of `tcfg`.
-pub fn load_motions<P>(source: &str, tcfg: &LeggedConfig<P>) -> Result<MotionLibrary> {
+/// The expert motions named by `source` (see `--motions`) for task `T` and the robot of
+/// `tcfg`: `manual` is the task's hand-designed data (the walking set for walk, the keyframe
+/// clip of stairs, box and stand-up).
+pub fn load_motions<T: Task>(source: &str, tcfg: &LeggedConfig<T::Params>) -> Result<MotionLibrary> {
     let robot = Robot::load(&tcfg.sim.robot)?;
+    let keyframes = |s| MotionLibrary::new(vec![keyframe_clip(&robot, s)?]);
     match source {
         "mocap" => load_mocap_go2(&robot),
-        "manual" => manual_library(&robot),
+        "manual" => match T::NAME {
+            "stairs" => keyframes(Scenario::Stairs),
+            "box" => keyframes(Scenario::Box),
+            "stand_up" => keyframes(Scenario::StandUp),
+            _ => manual_library(&robot),
+        },
         path => {
             let p = Path::new(path);
             if p.is_dir() { MotionLibrary::load_dir(p) } else { MotionLibrary::new(vec![MotionClip::read_amp_json(p)?]) }
@@ -70,7 +78,7 @@ pub fn with_motion_prior<T: Task>(
 ) -> Result<Runner<LeggedEnv<T>>> {
     let Some(amp) = runner.config.amp.clone() else { return Ok(runner) };
     let source = source.unwrap_or("mocap");
-    let lib = load_motions(source, tcfg)?;
+    let lib = load_motions::<T>(source, tcfg)?;
     let dt = runner.env.control_dt().unwrap_or(0.0); // Amp::new rejects a missing period
     let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(runner.config.runner.seed, 0x4D07));
     let mut pairs = Vec::new();

@@ -284,6 +284,8 @@ pub struct Amp {
     rng: ChaCha8Rng,
     batch: usize,
     scratch: MlpScratch<f32>,
+    tapes: Vec<Tape<f32>>,
+    pool: Option<rayon::ThreadPool>,
     xbuf: Vec<f32>,
     dbuf: Vec<f32>,
     pol: Vec<f32>,
@@ -298,9 +300,20 @@ pub struct Amp {
 impl Amp {
     /// A learner for `amp_dim`-wide states at control period `dt` (s), with expert pairs
     /// `expert [M × 2A]` (row = `s | s'`, `dt` apart) and discriminator steps of `batch`
-    /// pairs (used when `config.batch_size` is `None`). Init and sampling derive from `seed`.
-    pub fn new(config: AmpConfig, amp_dim: usize, dt: f64, expert: Vec<f32>, batch: usize, seed: u64) -> Result<Self> {
+    /// pairs (used when `config.batch_size` is `None`), computed on `threads` threads (the
+    /// result does not depend on it). Init and sampling derive from `seed`.
+    pub fn new(config: AmpConfig, amp_dim: usize, dt: f64, expert: Vec<f32>, batch: usize, threads: usize, seed: u64) -> Result<Self> {
         config.validate()?;
+        let pool = match threads {
+            0 | 1 => None,
+            t => Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(t)
+                    .thread_name(|i| format!("amp-update-{i}"))
+                    .build()
+                    .map_err(|e| Error::invalid("Amp::new", format!("cannot build the update pool: {e}")))?,
+            ),
+        };
         if amp_dim == 0 {
             return Err(Error::invalid("Amp::new", "the env has no AMP observation (Env::amp_obs_dim is 0)"));
         }
@@ -337,6 +350,8 @@ impl Amp {
             rng: ChaCha8Rng::seed_from_u64(derive_seed(seed, 0xA3E)),
             batch,
             scratch: MlpScratch::default(),
+            tapes: Vec::new(),
+            pool,
             xbuf: Vec::new(),
             dbuf: Vec::new(),
             pol: Vec::new(),
@@ -454,53 +469,59 @@ impl Amp {
         result
     }
 
-    /// The discriminator step on raw policy and expert pairs (`[B × 2A]` each).
+    /// The discriminator step on raw policy and expert pairs (`[B × 2A]` each): the loss
+    /// in [`AMP_CHUNKS`] fixed row chunks (on the update pool when there is one; gradients
+    /// summed in chunk order, so one or two threads give the same bits), then one Adam step.
     fn step_on(&mut self, pol: &[f32], exp: &[f32], lr: f64) -> Result<()> {
         let (a, b) = (self.amp_dim, pol.len() / (2 * self.amp_dim));
-        let norm = |nz: &Normalizer, x: &[f32]| -> Result<Vec<f32>> {
-            let mut out = vec![0.0; x.len()];
-            nz.normalize_into(x, &mut out)?; // rows of A: each pair row is two state rows
-            Ok(out)
+        let w = 2 * a;
+        let mut np = vec![0.0; pol.len()];
+        let mut ne = vec![0.0; exp.len()];
+        // rows of A: each pair row is two state rows
+        self.normalizer.normalize_into(pol, &mut np)?;
+        self.normalizer.normalize_into(exp, &mut ne)?;
+        let k = AMP_CHUNKS.min(b);
+        let bounds: Vec<(usize, usize)> = (0..k).map(|c| (c * b / k, (c + 1) * b / k)).collect();
+        let lambda = self.config.grad_penalty as f32;
+        let disc = &self.disc;
+        let run = |(&(r0, r1), tape): (&(usize, usize), &mut Tape<f32>)| {
+            chunk_loss(disc, &np[r0 * w..r1 * w], &ne[r0 * w..r1 * w], w, (r1 - r0) as f32 / b as f32, lambda, tape)
         };
-        let (np, ne) = (norm(&self.normalizer, pol)?, norm(&self.normalizer, exp)?);
-        let mut tape = Tape::<f32>::new();
-        let xp = tape.constant(Tensor::new(&[b, 2 * a], np)?);
-        let xe = tape.leaf(Tensor::new(&[b, 2 * a], ne)?);
-        let dp = self.disc.forward(&mut tape, xp)?;
-        let de = self.disc.forward(&mut tape, xe)?;
-        let plus = tape.constant(Tensor::full(&[b, 1], 1.0));
-        let minus = tape.constant(Tensor::full(&[b, 1], -1.0));
-        let le = tape.mse(de, plus)?;
-        let lp = tape.mse(dp, minus)?;
-        let sum = tape.add(le, lp)?;
-        let lsgan = tape.mul_scalar(sum, 0.5);
-        // gradient penalty: λ·mean_rows ‖∂D/∂x‖² on the expert inputs
-        let sde = tape.sum(de);
-        let g = tape.grad_graph(sde, &[xe])?[0];
-        let g2 = tape.square(g);
-        let per_row = tape.sum_axis(g2, 1, false)?;
-        let gp_mean = tape.mean(per_row);
-        let gp = tape.mul_scalar(gp_mean, self.config.grad_penalty as f32);
-        let loss = tape.add(lsgan, gp)?;
-        let (lv, gv) = (tape.value(lsgan).data()[0] as f64, tape.value(gp).data()[0] as f64);
+        let mut tapes = std::mem::take(&mut self.tapes);
+        tapes.resize_with(k, Tape::new);
+        let outs: Vec<Result<ChunkOut>> = match &self.pool {
+            Some(pool) => {
+                use rayon::prelude::*;
+                pool.install(|| bounds.par_iter().zip(tapes.par_iter_mut()).map(run).collect())
+            }
+            None => bounds.iter().zip(tapes.iter_mut()).map(run).collect(),
+        };
+        self.tapes = tapes;
+        let (mut lv, mut gv, mut se, mut sp) = (0.0, 0.0, 0.0, 0.0);
+        let mut grads: Option<crate::nets::Grads<f32>> = None;
+        for o in outs {
+            let o = o?;
+            (lv, gv, se, sp) = (lv + o.lsgan, gv + o.gp, se + o.d_exp_sum, sp + o.d_pol_sum);
+            match &mut grads {
+                Some(g) => g.accumulate(o.grads),
+                None => grads = Some(o.grads),
+            }
+        }
         if !(lv.is_finite() && gv.is_finite()) {
             return Err(Error::NonFinite { origin: format!("AMP discriminator loss ({lv}, gradient penalty {gv})") });
         }
-        let mean = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>() / v.len().max(1) as f64;
-        let (md_e, md_p) = (mean(tape.value(de).data()), mean(tape.value(dp).data()));
-        let grads = tape.backward(loss)?;
         self.optimizer.set_lr_all(lr)?;
-        self.optimizer.step(&mut self.disc, &grads)?;
+        self.optimizer.step(&mut self.disc, &grads.unwrap_or_default())?;
         // normalizer: the states s of both kinds (AMP_for_hardware merges s, not s')
         let mut states = Vec::with_capacity(2 * b * a);
-        for r in pol.chunks_exact(2 * a).chain(exp.chunks_exact(2 * a)) {
+        for r in pol.chunks_exact(w).chain(exp.chunks_exact(w)) {
             states.extend_from_slice(&r[..a]);
         }
         self.normalizer.update(&states, 2 * b)?;
         self.acc.loss += lv;
         self.acc.grad_penalty += gv;
-        self.acc.expert_d += md_e;
-        self.acc.policy_d += md_p;
+        self.acc.expert_d += se / b as f64;
+        self.acc.policy_d += sp / b as f64;
         self.steps += 1;
         Ok(())
     }
@@ -540,6 +561,53 @@ impl Amp {
         self.optimizer.load_state(ck, "amp.optim")?;
         self.normalizer.load_state(ck, "amp.normalizer")
     }
+}
+
+/// Row chunks of a discriminator step (fixed, so that the result does not depend on the
+/// thread count).
+pub const AMP_CHUNKS: usize = 2;
+
+/// What one chunk of a discriminator step gives: the gradients of `w·(LSGAN + GP)` on its
+/// rows (`w` = its share of the batch), `w·LSGAN` and `w·GP`, and the sums of `D` on its
+/// expert and policy rows.
+struct ChunkOut {
+    grads: crate::nets::Grads<f32>,
+    lsgan: f64,
+    gp: f64,
+    d_exp_sum: f64,
+    d_pol_sum: f64,
+}
+
+/// `np`, `ne`: normalized policy and expert pairs `[rows × width]`.
+fn chunk_loss(disc: &Discriminator, np: &[f32], ne: &[f32], width: usize, w: f32, lambda: f32, tape: &mut Tape<f32>) -> Result<ChunkOut> {
+    tape.clear();
+    let rows = np.len() / width;
+    let xp = tape.constant(Tensor::new(&[rows, width], np.to_vec())?);
+    let xe = tape.leaf(Tensor::new(&[rows, width], ne.to_vec())?);
+    let dp = disc.forward(tape, xp)?;
+    let de = disc.forward(tape, xe)?;
+    let plus = tape.constant(Tensor::full(&[rows, 1], 1.0));
+    let minus = tape.constant(Tensor::full(&[rows, 1], -1.0));
+    let le = tape.mse(de, plus)?;
+    let lp = tape.mse(dp, minus)?;
+    let sum = tape.add(le, lp)?;
+    let lsgan = tape.mul_scalar(sum, 0.5 * w);
+    // gradient penalty: λ·mean_rows ‖∂D/∂x‖² on the expert inputs
+    let sde = tape.sum(de);
+    let g = tape.grad_graph(sde, &[xe])?[0];
+    let g2 = tape.square(g);
+    let per_row = tape.sum_axis(g2, 1, false)?;
+    let gp_mean = tape.mean(per_row);
+    let gp = tape.mul_scalar(gp_mean, lambda * w);
+    let loss = tape.add(lsgan, gp)?;
+    let sum_of = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>();
+    Ok(ChunkOut {
+        lsgan: tape.value(lsgan).data()[0] as f64,
+        gp: tape.value(gp).data()[0] as f64,
+        d_exp_sum: sum_of(tape.value(de).data()),
+        d_pol_sum: sum_of(tape.value(dp).data()),
+        grads: tape.backward(loss)?,
+    })
 }
 
 #[cfg(test)]

@@ -164,6 +164,8 @@ impl Env for Point {
 #[test]
 fn terminal_amp_states_are_kept_at_resets() {
     let mut v = VecEnv::new(vec![Point { x: 0.0, v: 0.0, t: 0 }], 0, 1).unwrap();
+    assert!(v.amp_obs().is_empty(), "off until enabled");
+    v.enable_amp().unwrap();
     assert_eq!(v.amp_obs(), &[0.5, 0.0]);
     for step in 1..=10 {
         v.step(&[0.0]).unwrap();
@@ -187,7 +189,7 @@ fn discriminator_separates_expert_from_random_transitions() {
         [th.cos(), th.sin(), (th + 0.3).cos(), (th + 0.3).sin()]
     };
     let expert: Vec<f32> = (0..512).flat_map(|_| expert_pair(&mut rng)).collect();
-    let mut amp = Amp::new(small_cfg(), 2, 0.02, expert, 64, 1).unwrap();
+    let mut amp = Amp::new(small_cfg(), 2, 0.02, expert, 64, 1, 1).unwrap();
     let random = |rng: &mut ChaCha8Rng, n: usize| -> Vec<f32> { (0..n * 2).map(|_| rng.random_range(-1.5..1.5)).collect() };
     for _ in 0..4 {
         let (s, s2) = (random(&mut rng, 64), random(&mut rng, 64));
@@ -226,8 +228,8 @@ fn bad_inputs_are_errors_naming_the_field() {
     assert!(e.contains("amp.task_reward_lerp"), "{e}");
     let e = AmpConfig { disc_hidden: vec![], ..AmpConfig::default() }.validate().unwrap_err().to_string();
     assert!(e.contains("amp.disc_hidden"), "{e}");
-    assert!(Amp::new(small_cfg(), 2, 0.02, vec![0.0; 7], 8, 0).is_err(), "expert rows must be 2·A wide");
-    let e = Amp::new(small_cfg(), 2, 0.02, vec![0.0, 1.0, f32::NAN, 0.0], 8, 0).err().unwrap().to_string();
+    assert!(Amp::new(small_cfg(), 2, 0.02, vec![0.0; 7], 8, 1, 0).is_err(), "expert rows must be 2·A wide");
+    let e = Amp::new(small_cfg(), 2, 0.02, vec![0.0, 1.0, f32::NAN, 0.0], 8, 1, 0).err().unwrap().to_string();
     assert!(e.contains("expert pair 0, element 2"), "{e}");
 }
 
@@ -283,4 +285,19 @@ fn an_amp_config_without_expert_data_is_a_clear_error() {
     let mut r = Runner::new(amp_run_config(1), |_| Point { x: 0.0, v: 0.0, t: 0 }).unwrap();
     let e = r.learn().unwrap_err().to_string();
     assert!(e.contains("amp") && e.contains("expert"), "{e}");
+}
+
+/// The discriminator step is split in fixed chunks: one or two update threads give the same
+/// parameters.
+#[test]
+fn amp_run_is_identical_on_one_or_two_threads() {
+    let run = |threads: usize| {
+        let mut c = amp_run_config(3);
+        c.runner.threads = threads;
+        c.ppo.update_threads = threads;
+        let mut r = Runner::new(c, |_| Point { x: 0.0, v: 0.0, t: 0 }).unwrap().with_amp_expert(point_expert()).unwrap();
+        r.learn().unwrap();
+        disc_bits(&r)
+    };
+    assert!(run(1) == run(2), "discriminator differs between one and two threads");
 }

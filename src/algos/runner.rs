@@ -200,7 +200,9 @@ impl<E: Env> Runner<E> {
         let dt = self.env.control_dt().ok_or_else(|| Error::invalid("Runner::with_amp_expert", "the env has no control period"))?;
         let p = &self.config.ppo;
         let batch = self.env.num_envs() * p.num_steps_per_env / p.num_mini_batches.max(1);
-        self.amp = Some(Amp::new(cfg, self.env.amp_obs_dim(), dt, expert_pairs, batch, self.config.runner.seed)?);
+        self.env.enable_amp()?;
+        let threads = self.config.ppo.update_threads;
+        self.amp = Some(Amp::new(cfg, self.env.amp_obs_dim(), dt, expert_pairs, batch, threads, self.config.runner.seed)?);
         Ok(self)
     }
 

@@ -15,7 +15,8 @@
 //!    per-term sums go to the [`EpisodeLog`], and the env is reset with `reset(None)`, so
 //!    [`VecEnv::obs`] holds the first observation of the next episode (non-finite entries of
 //!    a reset observation are replaced by 0; `check_env` reports such envs).
-//! 5. for envs with an AMP observation ([`Env::amp_obs_dim`] > 0), the state before the step
+//! 5. once [`VecEnv::enable_amp`] was called (envs with an AMP observation), the state before
+//!    the step
 //!    and the state it reached (read before any reset; non-finite entries make the step
 //!    failed) are kept as [`VecEnv::amp_transitions`], so terminal transitions reach the
 //!    motion prior intact.
@@ -79,6 +80,9 @@ pub struct VecEnv<E: Env> {
     final_obs: Vec<f32>,
     final_privileged: Vec<f32>,
     amp_dim: usize,
+    /// Whether the AMP transitions are kept ([`VecEnv::enable_amp`]); off, the envs' AMP
+    /// observations are never computed.
+    amp_on: bool,
     control_dt: Option<f64>,
     amp_obs: Vec<f32>,
     amp_prev: Vec<f32>,
@@ -180,10 +184,11 @@ impl<E: Env> VecEnv<E> {
             final_obs: vec![0.0; n * od],
             final_privileged: vec![0.0; n * pd],
             amp_dim,
+            amp_on: false,
             control_dt,
-            amp_obs: vec![0.0; n * amp_dim],
-            amp_prev: vec![0.0; n * amp_dim],
-            amp_next: vec![0.0; n * amp_dim],
+            amp_obs: Vec::new(),
+            amp_prev: Vec::new(),
+            amp_next: Vec::new(),
             rewards: vec![0.0; n],
             terms: vec![0.0; n * nt],
             terminated: vec![false; n],
@@ -227,7 +232,7 @@ impl<E: Env> VecEnv<E> {
             act: self.act_space.dim(),
             privileged: self.priv_space.as_ref().map(Space::dim),
             terms: self.term_names.len(),
-            amp: self.amp_dim,
+            amp: if self.amp_on { self.amp_dim } else { 0 },
             limit: self.limit,
             clip: (clip && matches!(self.act_space, Space::Box { .. })).then_some(&self.act_space),
             seed: self.seed,
@@ -363,22 +368,42 @@ impl<E: Env> VecEnv<E> {
     pub fn final_privileged(&self) -> Option<&[f32]> {
         self.priv_space.as_ref().map(|_| self.final_privileged.as_slice())
     }
-    /// Width of the AMP observation (0: the envs have none).
+    /// Width of the envs' AMP observation (0: they have none).
     pub fn amp_obs_dim(&self) -> usize {
         self.amp_dim
+    }
+    /// Starts keeping the AMP observations and transitions (off by default, so that envs
+    /// trained without a motion prior never compute them); reads the current states at once.
+    /// Errors when the envs have no AMP observation.
+    pub fn enable_amp(&mut self) -> Result<()> {
+        if self.amp_dim == 0 {
+            return Err(Error::invalid("VecEnv::enable_amp", "the envs have no AMP observation (Env::amp_obs_dim is 0)"));
+        }
+        if !self.amp_on {
+            let (n, a) = (self.slots.len(), self.amp_dim);
+            self.amp_on = true;
+            self.amp_obs = vec![0.0; n * a];
+            self.amp_prev = vec![0.0; n * a];
+            self.amp_next = vec![0.0; n * a];
+            for (s, row) in self.slots.iter().zip(self.amp_obs.chunks_exact_mut(a)) {
+                s.env.amp_obs_into(row);
+            }
+        }
+        Ok(())
     }
     /// Control period shared by the envs, s ([`Env::control_dt`]).
     pub fn control_dt(&self) -> Option<f64> {
         self.control_dt
     }
     /// Current AMP observations `[N × amp_dim]` (after a reset: of the new episode's first
-    /// state).
+    /// state); empty until [`VecEnv::enable_amp`].
     pub fn amp_obs(&self) -> &[f32] {
         &self.amp_obs
     }
     /// The AMP transitions of the last step: `(s, s')`, each `[N × amp_dim]`. `s` is the state
     /// the step started from; `s'` the state it reached, read **before** an auto-reset (the
-    /// terminal state of an episode that ended; zeros for a failed env).
+    /// terminal state of an episode that ended; zeros for a failed env). Empty until
+    /// [`VecEnv::enable_amp`].
     pub fn amp_transitions(&self) -> (&[f32], &[f32]) {
         (&self.amp_prev, &self.amp_next)
     }

@@ -336,8 +336,10 @@ impl<P> LeggedCore<P> {
     /// The AMP observation of the current state (AMP_for_hardware's layout, `2·nj + 3·nf + 7`
     /// values, 43 for the Go2): joint positions (rad) | foot frames in the base frame by
     /// forward kinematics (m, 3 per foot, leg order) | base linear velocity (base frame, m/s) | base angular velocity
-    /// (base frame, rad/s) | joint velocities (rad/s) | base height above the terrain under
-    /// the base (m). Noise-free; equals `motion::Frame::amp_obs_into` of the same state.
+    /// (base frame, rad/s) | joint velocities (rad/s) | base height above the ground at the
+    /// episode's start (m; on flat ground the height above the ground, on stairs it rises as
+    /// the robot climbs, as in a climbing clip whose ground starts at 0). Noise-free; equals
+    /// `motion::Frame::amp_obs_into` of the same state.
     pub fn amp_obs_into(&self, out: &mut [f32]) {
         let (nj, nf) = (self.nj, self.nf);
         let base = self.sim.base_state();
@@ -352,7 +354,7 @@ impl<P> LeggedCore<P> {
         out[k..k + 3].copy_from_slice(&[self.lin_vel.x, self.lin_vel.y, self.lin_vel.z]);
         out[k + 3..k + 6].copy_from_slice(&[self.ang_vel.x, self.ang_vel.y, self.ang_vel.z]);
         out[k + 6..k + 6 + nj].copy_from_slice(self.sim.joint_vel());
-        out[k + 6 + nj] = base.position.z - self.sim.terrain().height(base.position.x, base.position.y);
+        out[k + 6 + nj] = base.position.z - self.sim.terrain().height(self.origin.x, self.origin.y);
     }
 
     /// Reads contacts, forces, base velocities and gravity from the sim.
