@@ -54,7 +54,7 @@ use serde::{Deserialize, Serialize};
 pub struct AmpConfig {
     /// Discriminator hidden widths. Default `[256, 128]`, not AMP_for_hardware's
     /// `[1024, 512]`: on two CPU cores the larger one makes a walk iteration (256 envs × 24
-    /// steps, 20 discriminator steps of 1536 pairs) 4.5× slower, the smaller one 1.3×
+    /// steps, 20 discriminator steps of 1536 pairs) 4.4× slower, the smaller one 1.36×
     /// (`cargo bench --bench ppo -- amp_iteration_overhead`; docs/results.md).
     pub disc_hidden: Vec<usize>,
     /// Activation of the discriminator trunk. Default LeakyReLU (slope 0.01).
