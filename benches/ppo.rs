@@ -2,8 +2,8 @@
 //! `cargo bench --bench ppo -- NAME` runs only the figures whose name contains NAME.
 
 use legged_rl::algos::{ActionKind, AmpConfig, Ppo, PpoConfig, Runner, TimeoutBootstrap, TrainConfig};
-use legged_rl::envs::tasks::walk::{WalkConfig, WalkEnv};
 use legged_rl::envs::classic::Pendulum;
+use legged_rl::envs::tasks::walk::{WalkConfig, WalkEnv};
 use legged_rl::nets::Activation;
 use rand::{Rng, SeedableRng};
 use std::time::Instant;

@@ -118,8 +118,8 @@ fn mean(v: &[f64]) -> f64 {
 fn goals(rows: &[Row]) -> Goals {
     let of = |name: &str| rows.iter().filter(|r| r.variant == name).collect::<Vec<_>>();
     let (mocap, complex) = (of("mocap"), of("complex"));
-    let meets = (!mocap.is_empty())
-        .then(|| mocap.iter().all(|r| r.lin_vel_error <= 0.15 && r.yaw_rate_error <= 0.3 && r.fall_rate <= 0.05));
+    let meets =
+        (!mocap.is_empty()).then(|| mocap.iter().all(|r| r.lin_vel_error <= 0.15 && r.yaw_rate_error <= 0.3 && r.fall_rate <= 0.05));
     let cot = |rs: &[&Row]| mean(&rs.iter().map(|r| r.cot).collect::<Vec<_>>());
     let below = (!mocap.is_empty() && !complex.is_empty()).then(|| cot(&mocap) < cot(&complex));
     Goals { mocap_meets_sweep_thresholds: meets, mocap_cot_below_complex: below }
@@ -180,12 +180,21 @@ fn run_one(a: &CompareArgs, variant: &str, seed: u64, dir: &Path, reference: &Mo
         "mocap" => (RewardPreset::Simple, Some("mocap".to_string())),
         "video" => (
             RewardPreset::Simple,
-            Some(a.video.clone().ok_or_else(|| Error::Config {
-                field: "--video".into(),
-                msg: "the video variant needs clips made from video (an AMP motion file or folder); the video pipeline is the next issue".into(),
+            Some(a.video.clone().ok_or_else(|| {
+                Error::Config {
+                    field: "--video".into(),
+                    msg:
+                        "the video variant needs clips made from video (an AMP motion file or folder); the video pipeline is the next issue"
+                            .into(),
+                }
             })?),
         ),
-        v => return Err(Error::Config { field: "--variants".into(), msg: format!("unknown variant `{v}` (simple, complex, manual, mocap, video)") }),
+        v => {
+            return Err(Error::Config {
+                field: "--variants".into(),
+                msg: format!("unknown variant `{v}` (simple, complex, manual, mocap, video)"),
+            });
+        }
     };
     let args = Args {
         seed,
@@ -200,7 +209,8 @@ fn run_one(a: &CompareArgs, variant: &str, seed: u64, dir: &Path, reference: &Mo
         motions: motions.clone(),
         robot: None,
     };
-    let mut cfg = args.train_config(recipe::<Walk>(), Defaults { steps: a.steps, minutes: Some(a.minutes), envs: a.envs, threads: a.threads })?;
+    let mut cfg =
+        args.train_config(recipe::<Walk>(), Defaults { steps: a.steps, minutes: Some(a.minutes), envs: a.envs, threads: a.threads })?;
     cfg.runner.task = format!("{variant}_seed{seed}");
     let mut tcfg = task_config::<Walk>(&cfg)?;
     preset.apply(&mut tcfg);
@@ -216,8 +226,9 @@ fn run_one(a: &CompareArgs, variant: &str, seed: u64, dir: &Path, reference: &Mo
     let policy = &runner.ppo.policy;
     let od = runner.env.obs_dim();
     let mut scratch = InferScratch::default();
-    let sweep =
-        walk::evaluate_sweep(&tcfg, seed + 1_000, |o: &[f32], act: &mut [f32]| policy.act_deterministic(o, o.len() / od, &mut [], &mut scratch, act))?;
+    let sweep = walk::evaluate_sweep(&tcfg, seed + 1_000, |o: &[f32], act: &mut [f32]| {
+        policy.act_deterministic(o, o.len() / od, &mut [], &mut scratch, act)
+    })?;
     let (pose_distance, disc_score) = imitation(&mut runner, &tcfg, reference, seed + 3_000)?;
     let row = Row {
         variant: variant.into(),
@@ -247,10 +258,7 @@ fn run_one(a: &CompareArgs, variant: &str, seed: u64, dir: &Path, reference: &Mo
 fn figure(rows: &[Row], variants: &[&str], path: &Path) -> Result<()> {
     let panel = |title: &str, f: &dyn Fn(&Row) -> f64| BarChart {
         title: title.into(),
-        bars: variants
-            .iter()
-            .map(|v| (v.to_string(), rows.iter().filter(|r| r.variant == *v).map(f).collect()))
-            .collect(),
+        bars: variants.iter().map(|v| (v.to_string(), rows.iter().filter(|r| r.variant == *v).map(f).collect())).collect(),
     };
     let charts = [
         panel("lin vel error (m/s)", &|r| r.lin_vel_error),
@@ -267,7 +275,10 @@ fn run(a: CompareArgs) -> Result<()> {
     if a.scenario != "walk" {
         return Err(Error::Config {
             field: "--scenario".into(),
-            msg: format!("`{}`: only `walk` is compared so far (stairs, box and stand-up train with `--motions` in their own examples)", a.scenario),
+            msg: format!(
+                "`{}`: only `walk` is compared so far (stairs, box and stand-up train with `--motions` in their own examples)",
+                a.scenario
+            ),
         });
     }
     let variants: Vec<&str> = a.variants.split(',').map(str::trim).filter(|v| !v.is_empty()).collect();
@@ -279,7 +290,14 @@ fn run(a: CompareArgs) -> Result<()> {
     for seed in a.seed..a.seed + a.seeds {
         for v in &variants {
             rows.push(run_one(&a, v, seed, &dir, &reference)?);
-            let c = Comparison { scenario: &a.scenario, minutes_per_run: a.minutes, envs: a.envs, threads: a.threads, rows: &rows, goals: goals(&rows) };
+            let c = Comparison {
+                scenario: &a.scenario,
+                minutes_per_run: a.minutes,
+                envs: a.envs,
+                threads: a.threads,
+                rows: &rows,
+                goals: goals(&rows),
+            };
             let p = dir.join("comparison.json");
             let s = serde_json::to_string_pretty(&c).map_err(|e| Error::Invalid { op: "comparison.json", msg: e.to_string() })?;
             std::fs::write(&p, s).map_err(|e| Error::Io { path: p.clone(), source: e })?;
@@ -302,7 +320,10 @@ fn run(a: CompareArgs) -> Result<()> {
         );
     }
     let g = goals(&rows);
-    println!("goals: mocap meets sweep thresholds {:?}, mocap CoT below complex {:?}", g.mocap_meets_sweep_thresholds, g.mocap_cot_below_complex);
+    println!(
+        "goals: mocap meets sweep thresholds {:?}, mocap CoT below complex {:?}",
+        g.mocap_meets_sweep_thresholds, g.mocap_cot_below_complex
+    );
     println!("wrote {} and comparison.png", dir.join("comparison.json").display());
     Ok(())
 }

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use clap::Parser;
 use legged_rl::Result;
 use legged_rl::motion::{MotionClip, MotionLibrary, Scenario, keyframe_clip, load_mocap_go2, manual_library};
-use legged_rl::sim::{BaseState, Quat, QuadrupedSim, Robot, RobotConfig, SimConfig, Vec3};
+use legged_rl::sim::{BaseState, QuadrupedSim, Quat, Robot, RobotConfig, SimConfig, Vec3};
 use legged_rl::viz::gif::delay_for_fps;
 use legged_rl::viz::{GifWriter, Overlay, RenderConfig, Renderer};
 

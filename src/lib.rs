@@ -17,8 +17,8 @@
 
 pub mod algos;
 pub mod envs;
-pub mod motion;
 pub mod error;
+pub mod motion;
 pub mod nets;
 pub mod sim;
 pub mod viz;

@@ -7,15 +7,15 @@ use legged_rl::algos::{InferScratch, Runner, TimeoutBootstrap, TrainConfig};
 use legged_rl::envs::derive_seed;
 use legged_rl::envs::legged::{LeggedConfig, LeggedEnv, Task};
 use legged_rl::motion::{MotionClip, MotionLibrary, Scenario, keyframe_clip, load_mocap_go2, manual_library};
-use legged_rl::sim::Robot;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use std::sync::Arc;
 use legged_rl::nets::{Activation, Checkpoint};
+use legged_rl::sim::Robot;
 use legged_rl::viz::{RolloutVideo, record_rollout};
 use legged_rl::{Error, Result};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::path::Path;
+use std::sync::Arc;
 
 /// The Isaac Lab Go2 PPO recipe — [128, 128, 128] ELU actor and critic, 24 steps per env,
 /// 5 epochs × 4 minibatches, adaptive lr (desired KL 0.01), entropy 0.01, init std 1 — with

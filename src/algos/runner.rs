@@ -193,10 +193,11 @@ impl<E: Env> Runner<E> {
     /// observation layout; `motion::MotionLibrary::sample_amp_pairs` makes them). Errors when
     /// `config.amp` is absent or the env has no AMP observation.
     pub fn with_amp_expert(mut self, expert_pairs: Vec<f32>) -> Result<Self> {
-        let cfg = self.config.amp.clone().ok_or_else(|| Error::Config {
-            field: "amp".into(),
-            msg: "expert data given but the config has no [amp] table".into(),
-        })?;
+        let cfg = self
+            .config
+            .amp
+            .clone()
+            .ok_or_else(|| Error::Config { field: "amp".into(), msg: "expert data given but the config has no [amp] table".into() })?;
         let dt = self.env.control_dt().ok_or_else(|| Error::invalid("Runner::with_amp_expert", "the env has no control period"))?;
         let p = &self.config.ppo;
         let batch = self.env.num_envs() * p.num_steps_per_env / p.num_mini_batches.max(1);

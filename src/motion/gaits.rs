@@ -181,13 +181,7 @@ fn yaw_pitch_quat(yaw: f32, pitch: f32) -> Quat {
 
 /// Builds a clip from base poses and world foot targets per frame: IK for the joints, then
 /// FK and finite differences for the rest.
-fn clip_from_world(
-    robot: &Robot,
-    name: &str,
-    fps: f32,
-    loop_mode: LoopMode,
-    poses: &[(Vec3, Quat, Vec<Vec3>)],
-) -> Result<MotionClip> {
+fn clip_from_world(robot: &Robot, name: &str, fps: f32, loop_mode: LoopMode, poses: &[(Vec3, Quat, Vec<Vec3>)]) -> Result<MotionClip> {
     let mut frames = Vec::with_capacity(poses.len());
     for (i, (b, q, feet)) in poses.iter().enumerate() {
         let inv = q.inverse();

@@ -197,10 +197,8 @@ fn stairs_frame_shows_treads_risers_and_robot() {
 #[test]
 fn bar_chart_draws_one_bar_per_group_at_its_mean() {
     use super::plot::{BarChart, SERIES_COLORS, draw_bar_grid};
-    let chart = BarChart {
-        title: "CoT".into(),
-        bars: vec![("a".into(), vec![1.0, 3.0]), ("b".into(), vec![4.0]), ("c".into(), vec![f64::NAN])],
-    };
+    let chart =
+        BarChart { title: "CoT".into(), bars: vec![("a".into(), vec![1.0, 3.0]), ("b".into(), vec![4.0]), ("c".into(), vec![f64::NAN])] };
     let im = draw_bar_grid(&[chart.clone(), chart], 2, 300, 200);
     assert_eq!((im.width, im.height), (600, 200));
     // count the pixels of each bar colour in the first panel

@@ -42,7 +42,6 @@ pub use stats::EpisodeStats;
 
 use crate::envs::{Env, Space, Step};
 use crate::motion::MotionLibrary;
-use std::sync::Arc;
 use crate::sim::terrain::TileGeometry;
 use crate::sim::{BaseState, QuadrupedSim, SimStatus, Terrain};
 use crate::{Error, Result};
@@ -51,6 +50,7 @@ use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::{Rotation, Vector};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
+use std::sync::Arc;
 
 /// Where a task places the robot at a reset: base position on the ground plane (world frame,
 /// m) and heading (rad). The base height follows from the terrain under the feet.
@@ -617,7 +617,7 @@ impl<T: Task> Env for LeggedEnv<T> {
         self.core.level.map(|l| vec![l as f64]).unwrap_or_default()
     }
     fn amp_obs_dim(&self) -> usize {
-        2 * self.core.nj + 3 * self.core.nf + 7
+        crate::motion::amp_obs_dim(self.core.nj, self.core.nf)
     }
     fn amp_obs_into(&self, out: &mut [f32]) {
         self.core.amp_obs_into(out);

@@ -63,11 +63,8 @@ impl<P> LeggedCore<P> {
         let target = r.base_height_target.unwrap_or(self.stand_height - self.sim.terrain().height(0.0, 0.0));
         let h = base.z - self.sim.terrain().height(base.x, base.y) - target;
         let q = self.sim.joint_pos();
-        let limits: f32 = q
-            .iter()
-            .zip(&self.sim.robot().joints)
-            .map(|(&q, j)| (j.limits[0] - q).max(0.0) + (q - j.limits[1]).max(0.0))
-            .sum();
+        let limits: f32 =
+            q.iter().zip(&self.sim.robot().joints).map(|(&q, j)| (j.limits[0] - q).max(0.0) + (q - j.limits[1]).max(0.0)).sum();
         let qd2: f32 = self.sim.joint_vel().iter().map(|v| v * v).sum();
         let slide = if r.feet_slide != 0.0 {
             let mut v = vec![Vector::ZERO; self.nf];
@@ -77,7 +74,8 @@ impl<P> LeggedCore<P> {
             0.0
         };
         let dev: f32 = q.iter().zip(&self.default_pose).map(|(a, b)| (a - b).abs()).sum();
-        let values = [r.base_height_l2 * h * h, r.dof_pos_limits * limits, r.dof_vel_l2 * qd2, r.feet_slide * slide, r.joint_deviation_l1 * dev];
+        let values =
+            [r.base_height_l2 * h * h, r.dof_pos_limits * limits, r.dof_vel_l2 * qd2, r.feet_slide * slide, r.joint_deviation_l1 * dev];
         out[..values.len()].copy_from_slice(&values);
     }
 

@@ -258,7 +258,13 @@ fn reset_from_a_motion_frame_gives_that_frames_amp_observation() {
     let lib = load_mocap_go2(&robot).unwrap();
     // one frame as a two-frame clip, so that the sampled frame is known
     let f = lib.clips()[0].frame_at(0.5);
-    let clip = MotionClip { name: "one".into(), frame_duration: 1.0, weight: 1.0, loop_mode: crate::motion::LoopMode::Clamp, frames: vec![f.clone(), f.clone()] };
+    let clip = MotionClip {
+        name: "one".into(),
+        frame_duration: 1.0,
+        weight: 1.0,
+        loop_mode: crate::motion::LoopMode::Clamp,
+        frames: vec![f.clone(), f.clone()],
+    };
     let one = std::sync::Arc::new(MotionLibrary::new(vec![clip]).unwrap());
     let mut env = WalkEnv::new(cfg).unwrap();
     env.set_reference_motion(one, 1.0).unwrap();
@@ -270,9 +276,19 @@ fn reset_from_a_motion_frame_gives_that_frames_amp_observation() {
     let (nj, nf) = (12, 4);
     let max_diff = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
     assert!(max_diff(&got[..nj], &want[..nj]) < 1e-5, "joint positions");
-    assert!(max_diff(&got[nj..nj + 3 * nf], &want[nj..nj + 3 * nf]) < 2e-3, "feet in the base frame: {:?} vs {:?}", &got[nj..nj + 12], &want[nj..nj + 12]);
+    assert!(
+        max_diff(&got[nj..nj + 3 * nf], &want[nj..nj + 3 * nf]) < 2e-3,
+        "feet in the base frame: {:?} vs {:?}",
+        &got[nj..nj + 12],
+        &want[nj..nj + 12]
+    );
     let k = nj + 3 * nf;
-    assert!(max_diff(&got[k..k + 6], &want[k..k + 6]) < 1e-3, "base velocities (base frame): {:?} vs {:?}", &got[k..k + 6], &want[k..k + 6]);
+    assert!(
+        max_diff(&got[k..k + 6], &want[k..k + 6]) < 1e-3,
+        "base velocities (base frame): {:?} vs {:?}",
+        &got[k..k + 6],
+        &want[k..k + 6]
+    );
     assert!(max_diff(&got[k + 6..k + 6 + nj], &want[k + 6..k + 6 + nj]) < 1e-4, "joint velocities");
     assert!((got[k + 6 + nj] - want[k + 6 + nj]).abs() < 1e-3, "base height {} vs {}", got[k + 6 + nj], want[k + 6 + nj]);
     // and the motions must fit the robot
