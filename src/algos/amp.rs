@@ -304,16 +304,7 @@ impl Amp {
     /// result does not depend on it). Init and sampling derive from `seed`.
     pub fn new(config: AmpConfig, amp_dim: usize, dt: f64, expert: Vec<f32>, batch: usize, threads: usize, seed: u64) -> Result<Self> {
         config.validate()?;
-        let pool = match threads {
-            0 | 1 => None,
-            t => Some(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(t)
-                    .thread_name(|i| format!("amp-update-{i}"))
-                    .build()
-                    .map_err(|e| Error::invalid("Amp::new", format!("cannot build the update pool: {e}")))?,
-            ),
-        };
+        let pool = super::ppo::update_pool(threads, "amp-update", "Amp::new")?;
         if amp_dim == 0 {
             return Err(Error::invalid("Amp::new", "the env has no AMP observation (Env::amp_obs_dim is 0)"));
         }

@@ -251,16 +251,7 @@ impl Ppo {
         let optimizer =
             Optimizer::new(OptimKind::adam(), g("actor", config.learning_rate).prefix("actor").prefix("actor_rnn").prefix("dist"))?
                 .with_group(g("critic", config.learning_rate).prefix("critic").prefix("critic_rnn"))?;
-        let pool = match config.update_threads {
-            0 | 1 => None,
-            t => Some(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(t)
-                    .thread_name(|i| format!("ppo-update-{i}"))
-                    .build()
-                    .map_err(|e| Error::invalid("Ppo::new", format!("cannot build the update pool: {e}")))?,
-            ),
-        };
+        let pool = update_pool(config.update_threads, "ppo-update", "Ppo::new")?;
         let (sa, sc) = policy.state_dims();
         let cd = if critic_dim.is_some() { policy.critic_dim } else { 0 };
         let storage = RolloutStorage::new(config.num_steps_per_env, num_envs, obs_dim, cd, action.env_dim(), action.dist_dim(), sa, sc);
@@ -573,6 +564,20 @@ impl Ppo {
         let step = self.optimizer.step(&mut self.policy, &grads)?;
         mb.grad_norm = step.total_grad_norm();
         Ok(mb)
+    }
+}
+
+/// The rayon pool of an update on `threads` threads (`None` for 0 or 1: the caller's
+/// thread), its threads named `{name}-{i}`; `op` names the caller in the error.
+pub(crate) fn update_pool(threads: usize, name: &'static str, op: &'static str) -> Result<Option<rayon::ThreadPool>> {
+    match threads {
+        0 | 1 => Ok(None),
+        t => rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .thread_name(move |i| format!("{name}-{i}"))
+            .build()
+            .map(Some)
+            .map_err(|e| Error::invalid(op, format!("cannot build the update pool: {e}"))),
     }
 }
 
