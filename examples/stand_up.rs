@@ -29,6 +29,7 @@ fn main() -> std::process::ExitCode {
         evaluate: |cfg, seed, policy| stand_up::evaluate(cfg, 50, seed, policy),
         print,
         video: RolloutVideo { seconds: 8.0, command: None, ..RolloutVideo::default() },
+        pictures: |_, _| Ok(()),
         prepare: |_| {},
     };
     common::report(example.run(common::Args::parse()))

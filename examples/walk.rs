@@ -9,7 +9,8 @@
 //! ```
 //! Training writes `runs/walk/<stamp>/` (config.toml, metrics.csv, checkpoints/,
 //! summary.json, curves.png, episode_terms.png) and, at the end, evaluates the final policy
-//! on the sweep into `eval.json` and films it into `rollout.gif` (its frame at 5 s into
+//! on the sweep into `eval.json` (means, per-command errors, worst case, solved count) and
+//! `sweep.png` (per-command heatmap), and films it into `rollout.gif` (its frame at 5 s into
 //! `rollout.png`). `--eval` writes the same files into the checkpoint's run folder.
 //!
 //! The recipe is Isaac Lab's Go2-flat PPO with 256 envs instead of 4096 (64 envs × 64 steps
@@ -21,13 +22,22 @@ mod common;
 use clap::Parser;
 use common::Defaults;
 use common::legged::TaskExample;
-use legged_rl::envs::tasks::walk::{self, SweepResult, Walk};
-use legged_rl::viz::RolloutVideo;
+use legged_rl::envs::tasks::walk::{self, SOLVED_LIN_VEL_ERROR, SOLVED_YAW_RATE_ERROR, SweepResult, Walk};
+use legged_rl::viz::{RolloutVideo, draw_sweep_heatmap};
 
 fn print(r: &SweepResult) {
     println!(
         "walk sweep: lin_vel_error {:.3} m/s, yaw_rate_error {:.3} rad/s, fall_rate {:.3}, cot {:.2}, mean_episode_length {:.0}",
         r.lin_vel_error, r.yaw_rate_error, r.fall_rate, r.cot, r.mean_episode_length
+    );
+    let fell: Vec<String> = r.fell_commands.iter().map(|c| format!("({}, {}, {})", c[0], c[1], c[2])).collect();
+    println!(
+        "walk sweep worst case: {}/{} commands solved (lin ≤ 0.25 m/s, yaw ≤ 0.35 rad/s, no fall), worst lin_vel_error {:.3} m/s, worst yaw_rate_error {:.3} rad/s, fell on [{}]",
+        r.solved,
+        r.num_commands,
+        r.worst_lin_vel_error,
+        r.worst_yaw_rate_error,
+        fell.join(", ")
     );
 }
 
@@ -39,6 +49,14 @@ fn main() -> std::process::ExitCode {
         // 10 s walking forward at 0.5 m/s
         video: RolloutVideo { command: Some([0.5, 0.0, 0.0]), ..RolloutVideo::default() },
         prepare: |_| {},
+        pictures: |r, dir| {
+            let cells: Vec<_> = r.per_command.iter().map(|&(c, lin, yaw, fell, _)| (c, lin, yaw, fell)).collect();
+            let title = format!("walk sweep: {}/{} commands solved; crossed = fell", r.solved, r.num_commands);
+            let path = dir.join("sweep.png");
+            draw_sweep_heatmap(&title, &cells, SOLVED_LIN_VEL_ERROR, SOLVED_YAW_RATE_ERROR).save_png(&path)?;
+            println!("wrote {}", path.display());
+            Ok(())
+        },
     };
     common::report(example.run(common::Args::parse()))
 }

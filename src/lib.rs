@@ -2,8 +2,9 @@
 //!
 //! Train legged robots on an ordinary CPU, in pure Rust: a hand-written tape autodiff
 //! ([`nets`]), environments behind one trait ([`envs`]), and the learning algorithms of the
-//! locomotion literature ([`algos`]), reference motions for imitation ([`motion`]), and pictures
-//! of what the robot does ([`viz`]).
+//! locomotion literature ([`algos`]), reference motions for imitation ([`motion`]), pictures
+//! of what the robot does ([`viz`]), and export of trained policies for robots and other
+//! simulators ([`deploy`]).
 //!
 //! Guarantees that hold across the crate:
 //! - Library code never panics on user input; it returns [`Error`], whose message names the
@@ -16,6 +17,7 @@
 //! See `docs/ARCHITECTURE.md` for the map of the code.
 
 pub mod algos;
+pub mod deploy;
 pub mod envs;
 pub mod error;
 pub mod motion;

@@ -138,6 +138,8 @@ pub struct TaskExample<T: Task, R> {
     pub video: RolloutVideo,
     /// Prepares the filmed env (e.g. puts it on a terrain level) before the rollout starts.
     pub prepare: fn(&mut LeggedEnv<T>),
+    /// Draws pictures of the figures into the run folder, beside `eval.json`.
+    pub pictures: fn(&R, &Path) -> Result<()>,
 }
 
 impl<T: Task, R: Serialize> TaskExample<T, R> {
@@ -172,6 +174,7 @@ impl<T: Task, R: Serialize> TaskExample<T, R> {
         let s = serde_json::to_string_pretty(&r).map_err(|e| Error::Invalid { op: "eval.json", msg: e.to_string() })?;
         std::fs::write(&p, s).map_err(|e| Error::Io { path: p.clone(), source: e })?;
         println!("wrote {}", p.display());
+        (self.pictures)(&r, dir)?;
 
         let mut vcfg = tcfg;
         vcfg.randomization.enabled = false;

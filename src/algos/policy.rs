@@ -15,7 +15,7 @@ use super::ppo::PpoConfig;
 use crate::envs::Space;
 use crate::nets::dist::Gaussian;
 use crate::nets::rnn::{Rnn, RnnScratch};
-use crate::nets::{Mlp, MlpConfig, MlpScratch, Module, Normalizer, NormalizerConfig, Param, Tape, Tensor, Var, join};
+use crate::nets::{Checkpoint, Mlp, MlpConfig, MlpScratch, Module, Normalizer, NormalizerConfig, Param, Tape, Tensor, Var, join};
 use crate::{Error, Result};
 
 /// What the actor outputs.
@@ -139,6 +139,43 @@ impl ActorCritic {
             obs_normalizer,
             critic_normalizer,
         })
+    }
+
+    /// The actor–critic of a runner checkpoint, rebuilt without an env: layer sizes,
+    /// activation and recurrent core from the checkpoint's PPO config, the observation,
+    /// critic and action widths from the saved tensors (`policy.*`; a `policy.dist.log_std`
+    /// means a Gaussian actor), then the weights and the normalizer statistics. Errors name
+    /// the file and the missing or mismatched tensor.
+    pub fn from_checkpoint(ck: &Checkpoint) -> Result<Self> {
+        let cfg = super::TrainConfig::from_checkpoint(ck)?.ppo;
+        let path = ck.source().map_or_else(|| std::path::PathBuf::from("<in-memory checkpoint>"), std::path::Path::to_path_buf);
+        let shape = |name: &str| -> Result<Vec<usize>> {
+            ck.get(name).map(|t| t.shape().to_vec()).filter(|s| s.len() == 2).ok_or_else(|| Error::Format {
+                path: path.clone(),
+                location: name.into(),
+                msg: "missing, or not a matrix".into(),
+            })
+        };
+        let input = |part: &str| -> Result<usize> {
+            let name =
+                if cfg.rnn_type.is_some() { format!("policy.{part}_rnn.weight_ih_l0") } else { format!("policy.{part}.layers.0.weight") };
+            Ok(shape(&name)?[1])
+        };
+        let (obs_dim, critic_dim) = (input("actor")?, input("critic")?);
+        let out = shape(&format!("policy.actor.layers.{}.weight", cfg.actor_hidden_dims.len()))?[0];
+        let action = if ck.contains("policy.dist.log_std") { ActionKind::Continuous(out) } else { ActionKind::Discrete(out) };
+        let asymmetric = critic_dim != obs_dim || ck.contains("critic_normalizer.mean");
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let mut ac = ActorCritic::new(obs_dim, asymmetric.then_some(critic_dim), action, &cfg, &mut rng)?;
+        ck.load_module("policy", &mut ac)?;
+        if let Some(n) = &mut ac.obs_normalizer {
+            n.load_state(ck, "obs_normalizer")?;
+        }
+        if let Some(n) = &mut ac.critic_normalizer {
+            n.load_state(ck, "critic_normalizer")?;
+        }
+        Ok(ac)
     }
 
     pub fn is_recurrent(&self) -> bool {

@@ -8,6 +8,31 @@
 //! [`Env::step`], [`Env::privileged_obs`]), which are provided on top of the buffer methods.
 
 use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// A named slice of an observation vector: entries `start .. start + len` hold
+/// `(raw − offset) · scale` componentwise (`scale` and `offset` have `len` values), `raw` in
+/// the units and frame that `note` states. The list an env returns from
+/// [`Env::observation_terms`] covers the vector in order, without gaps; it is what a program
+/// outside this library (a robot, another simulator) needs to rebuild the observation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObsTerm {
+    pub name: String,
+    pub start: usize,
+    pub len: usize,
+    pub scale: Vec<f32>,
+    pub offset: Vec<f32>,
+    /// What `raw` is: quantity, frame, unit.
+    #[serde(default)]
+    pub note: String,
+}
+
+impl ObsTerm {
+    /// A term of `len` values with one scale for all and no offset.
+    pub fn new(name: &str, start: usize, len: usize, scale: f32, note: &str) -> Self {
+        ObsTerm { name: name.into(), start, len, scale: vec![scale; len], offset: vec![0.0; len], note: note.into() }
+    }
+}
 
 /// The set of valid observations or actions of an env.
 ///
@@ -240,6 +265,12 @@ pub trait Env: Send {
     /// [`Env::amp_obs_dim`] is non-zero.
     fn amp_obs_into(&self, _out: &mut [f32]) {}
 
+    /// The observation's layout as named terms (see [`ObsTerm`]), covering
+    /// `0..observation_space().dim()` in order. The default is one term `obs`, scale 1.
+    fn observation_terms(&self) -> Vec<ObsTerm> {
+        vec![ObsTerm::new("obs", 0, self.observation_space().dim(), 1.0, "the env's observation vector")]
+    }
+
     /// Time between two actions (the control period), s; `None` for envs without physical
     /// time. Expert transitions for AMP are sampled at this spacing.
     fn control_dt(&self) -> Option<f64> {
@@ -296,6 +327,9 @@ pub trait Env: Send {
 impl<E: Env + ?Sized> Env for Box<E> {
     fn observation_space(&self) -> Space {
         (**self).observation_space()
+    }
+    fn observation_terms(&self) -> Vec<ObsTerm> {
+        (**self).observation_terms()
     }
     fn action_space(&self) -> Space {
         (**self).action_space()

@@ -392,3 +392,70 @@ pub fn plot_run(run_dir: impl AsRef<Path>) -> Result<Vec<PathBuf>> {
     }
     Ok(out)
 }
+
+/// One evaluated command of a sweep: `(command (vx, vy, yaw), lin error m/s, yaw error rad/s,
+/// fell)`.
+pub type SweepCell = ([f32; 3], f64, f64, bool);
+
+/// A heatmap of a command sweep: one panel per yaw command (columns) for the linear error
+/// (top row) and the yaw-rate error (bottom row); inside a panel vx runs left → right and vy
+/// bottom → top. A cell is green at 0, yellow at its threshold, red at twice it and beyond; a
+/// command that fell is crossed out in black; every cell shows its error. Commands need not
+/// fill the grid (missing cells stay grey).
+pub fn draw_sweep_heatmap(title: &str, cells: &[SweepCell], lin_threshold: f64, yaw_threshold: f64) -> Image {
+    let uniq = |k: usize| {
+        let mut v: Vec<f32> = cells.iter().map(|c| c.0[k]).collect();
+        v.sort_by(f32::total_cmp);
+        v.dedup();
+        v
+    };
+    let (vxs, vys, yaws) = (uniq(0), uniq(1), uniq(2));
+    let (cw, ch) = (44i64, 26i64);
+    let (pw, ph) = (vxs.len().max(1) as i64 * cw, vys.len().max(1) as i64 * ch);
+    let (left, top, gap) = (56i64, 40i64, 24i64);
+    let width = left + yaws.len().max(1) as i64 * (pw + gap) + 10;
+    let height = top + 2 * (ph + 44) + 10;
+    let mut im = Image::new(width as usize, height as usize, [255, 255, 255]);
+    im.text(left, 8, title, 1, INK);
+    let color = |e: f64, thr: f64| -> Rgb {
+        let t = (e / thr).clamp(0.0, 2.0);
+        let (a, b, u): (Rgb, Rgb, f64) =
+            if t <= 1.0 { ([60, 170, 80], [240, 210, 60], t) } else { ([240, 210, 60], [210, 50, 40], t - 1.0) };
+        [0, 1, 2].map(|k| (a[k] as f64 + (b[k] as f64 - a[k] as f64) * u).round() as u8)
+    };
+    for (row, (name, thr)) in [("lin_vel_error m/s", lin_threshold), ("yaw_rate_error rad/s", yaw_threshold)].iter().enumerate() {
+        let y0 = top + row as i64 * (ph + 44);
+        im.text(left, y0 - 12, &format!("{name} (yellow = {thr})"), 1, INK);
+        for (p, &yaw) in yaws.iter().enumerate() {
+            let x0 = left + p as i64 * (pw + gap);
+            im.fill_rect(x0, y0, pw, ph, [225, 225, 225]);
+            for (i, &vx) in vxs.iter().enumerate() {
+                for (j, &vy) in vys.iter().enumerate() {
+                    let Some(c) = cells.iter().find(|c| c.0 == [vx, vy, yaw]) else { continue };
+                    let e = if row == 0 { c.1 } else { c.2 };
+                    let (x, y) = (x0 + i as i64 * cw, y0 + (vys.len() - 1 - j) as i64 * ch);
+                    im.fill_rect(x + 1, y + 1, cw - 2, ch - 2, color(e, *thr));
+                    let label = format!("{e:.2}");
+                    im.text(x + (cw - font::text_width(&label, 1) as i64) / 2, y + ch / 2 - 3, &label, 1, INK);
+                    if c.3 {
+                        im.line(x as f32 + 2.0, y as f32 + 2.0, (x + cw) as f32 - 2.0, (y + ch) as f32 - 2.0, 2.0, INK);
+                        im.line(x as f32 + 2.0, (y + ch) as f32 - 2.0, (x + cw) as f32 - 2.0, y as f32 + 2.0, 2.0, INK);
+                    }
+                }
+            }
+            for (i, &vx) in vxs.iter().enumerate() {
+                let l = format!("{vx}");
+                im.text(x0 + i as i64 * cw + (cw - font::text_width(&l, 1) as i64) / 2, y0 + ph + 3, &l, 1, AXIS);
+            }
+            im.text(x0, y0 + ph + 14, &format!("vx (m/s), yaw cmd {yaw}"), 1, INK);
+            if p == 0 {
+                for (j, &vy) in vys.iter().enumerate() {
+                    let l = format!("vy {vy}");
+                    let y = y0 + (vys.len() - 1 - j) as i64 * ch + ch / 2 - 3;
+                    im.text(x0 - 6 - font::text_width(&l, 1) as i64, y, &l, 1, AXIS);
+                }
+            }
+        }
+    }
+    im
+}

@@ -208,3 +208,36 @@ fn bar_chart_draws_one_bar_per_group_at_its_mean() {
     assert!(b < a * 3, "heights scale with the means: {a} vs {b}");
     assert_eq!(c, 0, "no bar for a group without finite values");
 }
+
+/// The sweep heatmap on a synthetic sweep: a solved cell is green, a failed one red, a fallen
+/// one crossed out in black, and a missing command leaves its cell grey.
+#[test]
+fn sweep_heatmap_shows_the_holes() {
+    let mut cells = Vec::new();
+    for vx in [-1.0f32, 0.0, 1.0] {
+        for vy in [-0.5f32, 0.5] {
+            for yaw in [-1.0f32, 1.0] {
+                if (vx, vy, yaw) == (1.0, 0.5, 1.0) {
+                    continue; // missing
+                }
+                let bad = vx == 0.0 && vy == 0.5;
+                cells.push(([vx, vy, yaw], if bad { 0.9 } else { 0.05 }, 0.1, bad && yaw > 0.0));
+            }
+        }
+    }
+    let im = super::plot::draw_sweep_heatmap("test", &cells, 0.25, 0.35);
+    // geometry of draw_sweep_heatmap: panels start at x = 56, y = 40; cells 44 × 26; vy rows
+    // top to bottom = vy descending; panel stride = 3·44 + 24
+    let cell_px = |panel: i64, i: i64, j_from_top: i64, dx: i64, dy: i64| {
+        im.get((56 + panel * 156 + i * 44 + dx) as usize, (40 + j_from_top * 26 + dy) as usize).unwrap()
+    };
+    let green = cell_px(0, 0, 1, 4, 4);
+    assert!(green[1] > green[0] && green[1] > green[2], "solved cell {green:?}");
+    let red = cell_px(0, 1, 0, 4, 20); // (vx 0, vy 0.5, yaw -1): lin 0.9 > 2 × 0.25
+    assert!(red[0] > 150 && red[1] < 100, "failed cell {red:?}");
+    let grey = cell_px(1, 2, 0, 10, 10); // (1, 0.5, 1) missing
+    assert_eq!(grey, [225, 225, 225]);
+    // the fallen cell (0, 0.5, 1) has its diagonal drawn in ink
+    let diag = cell_px(1, 1, 0, 13, 8);
+    assert!(diag.iter().all(|&c| c < 90), "cross {diag:?}");
+}

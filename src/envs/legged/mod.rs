@@ -40,7 +40,7 @@ pub use eval::{EpisodeOutcome, LevelResult, evaluate_levels, max_height_with_suc
 pub use rewards::{EXTRA_REGULARIZERS, STANDARD_TERMS, near_step_edge, standard_terms_and};
 pub use stats::EpisodeStats;
 
-use crate::envs::{Env, Space, Step};
+use crate::envs::{Env, ObsTerm, Space, Step};
 use crate::motion::MotionLibrary;
 use crate::sim::terrain::TileGeometry;
 use crate::sim::{BaseState, QuadrupedSim, SimStatus, Terrain};
@@ -98,6 +98,10 @@ pub trait Task: Send + Sized {
     }
     /// Writes the task observations (noise-free).
     fn write_obs(&self, _core: &LeggedCore<Self::Params>, _out: &mut [f32]) {}
+    /// Name and meaning of the task observations (one [`ObsTerm`] in the env's layout).
+    fn obs_note(&self) -> (&'static str, &'static str) {
+        ("task_obs", "task-specific observations")
+    }
     /// Starts an episode: resets the task's own state and says where the robot stands.
     fn reset(&mut self, core: &mut LeggedCore<Self::Params>) -> Spawn {
         core.default_spawn()
@@ -592,6 +596,39 @@ impl<T: Task> LeggedEnv<T> {
 impl<T: Task> Env for LeggedEnv<T> {
     fn observation_space(&self) -> Space {
         Space::uniform(self.obs_dim, -100.0, 100.0)
+    }
+    /// The layout of the module docs, term by term (the velocity command's scale is
+    /// `(2, 2, 0.25)`; `last_action` holds the clipped actions, most recent first).
+    fn observation_terms(&self) -> Vec<ObsTerm> {
+        let c = &self.core;
+        let nj = c.nj;
+        let mut t = vec![
+            ObsTerm::new("base_lin_vel", 0, 3, 2.0, "base linear velocity, base frame, m/s"),
+            ObsTerm::new("base_ang_vel", 3, 3, 0.25, "base angular velocity, base frame, rad/s"),
+            ObsTerm::new("projected_gravity", 6, 3, 1.0, "unit gravity direction (0, 0, -1) in the base frame"),
+            ObsTerm {
+                scale: vec![2.0, 2.0, 0.25],
+                ..ObsTerm::new("velocity_commands", 9, 3, 1.0, "command vx, vy (m/s, base frame), yaw rate (rad/s)")
+            },
+            ObsTerm::new("joint_pos_rel", 12, nj, 1.0, "joint position minus the default pose, rad, joint order"),
+            ObsTerm::new("joint_vel", 12 + nj, nj, 0.05, "joint velocity, rad/s, joint order"),
+        ];
+        if !c.history.is_empty() {
+            t.push(ObsTerm::new("last_action", 12 + 2 * nj, c.history.len(), 1.0, "previous clipped actions, most recent first"));
+        }
+        if !self.task_range.is_empty() {
+            let (name, note) = self.task.obs_note();
+            t.push(ObsTerm::new(name, self.task_range.start, self.task_range.len(), 1.0, note));
+        }
+        if c.cfg.height_scan.actor {
+            let hs = &c.cfg.height_scan;
+            let note = format!(
+                "clip(base_z - {} - h, ±{}) over a {}×{} grid of terrain heights h, {} m apart, centred on the base, yaw-aligned, index i·{} + j with i along the heading",
+                hs.offset, hs.clip, hs.nx, hs.ny, hs.step, hs.ny
+            );
+            t.push(ObsTerm { note, ..ObsTerm::new("height_scan", self.task_range.end, hs.len(), hs.scale, "") });
+        }
+        t
     }
     fn action_space(&self) -> Space {
         Space::uniform(self.core.nj, -self.core.cfg.clip_actions, self.core.cfg.clip_actions)

@@ -147,6 +147,9 @@ impl Task for StandUp {
     fn write_obs(&self, core: &LeggedCore<StandUpParams>, out: &mut [f32]) {
         out[0] = (self.held / core.cfg.task.hold_s).min(1.5);
     }
+    fn obs_note(&self) -> (&'static str, &'static str) {
+        ("hold_progress", "time the pose has been held / hold_s, capped at 1.5")
+    }
 
     fn reset(&mut self, core: &mut LeggedCore<StandUpParams>) -> crate::envs::legged::Spawn {
         self.held = 0.0;

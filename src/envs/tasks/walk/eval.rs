@@ -35,6 +35,39 @@ pub struct SweepResult {
     pub mean_episode_length: f64,
     /// Per command `(vx, vy, yaw)`: lin error, yaw error, fell, steps.
     pub per_command: Vec<([f32; 3], f64, f64, bool, u64)>,
+    /// The largest per-command linear error, m/s.
+    #[serde(default)]
+    pub worst_lin_vel_error: f64,
+    /// The largest per-command yaw-rate error, rad/s.
+    #[serde(default)]
+    pub worst_yaw_rate_error: f64,
+    /// The commands whose episode ended by a fall.
+    #[serde(default)]
+    pub fell_commands: Vec<[f32; 3]>,
+    /// Commands solved: lin error ≤ [`SOLVED_LIN_VEL_ERROR`], yaw error ≤
+    /// [`SOLVED_YAW_RATE_ERROR`] and no fall.
+    #[serde(default)]
+    pub solved: usize,
+    #[serde(default)]
+    pub num_commands: usize,
+}
+
+/// A sweep command counts as solved below this mean linear error, m/s.
+pub const SOLVED_LIN_VEL_ERROR: f64 = 0.25;
+/// ... and below this mean yaw-rate error, rad/s (and without a fall).
+pub const SOLVED_YAW_RATE_ERROR: f64 = 0.35;
+
+impl SweepResult {
+    /// Fills the worst-case fields (worst errors, fallen commands, solved count) from
+    /// `per_command`.
+    pub fn fill_worst_case(&mut self) {
+        let pc = &self.per_command;
+        self.worst_lin_vel_error = pc.iter().map(|r| r.1).fold(0.0, f64::max);
+        self.worst_yaw_rate_error = pc.iter().map(|r| r.2).fold(0.0, f64::max);
+        self.fell_commands = pc.iter().filter(|r| r.3).map(|r| r.0).collect();
+        self.solved = pc.iter().filter(|r| r.1 <= SOLVED_LIN_VEL_ERROR && r.2 <= SOLVED_YAW_RATE_ERROR && !r.3).count();
+        self.num_commands = pc.len();
+    }
 }
 
 /// Runs one episode per sweep command ([`sweep_commands`]) with `cfg` made deterministic for
@@ -76,5 +109,6 @@ pub fn evaluate_sweep(cfg: &WalkConfig, seed: u64, policy: impl FnMut(&[f32], &m
     r.fall_rate /= n;
     r.mean_episode_length /= n;
     r.cot = if cot_n > 0 { cot_sum / cot_n as f64 } else { f64::NAN };
+    r.fill_worst_case();
     Ok(r)
 }

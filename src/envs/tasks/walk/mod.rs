@@ -10,7 +10,7 @@ mod eval;
 #[cfg(test)]
 mod tests;
 
-pub use eval::{SweepResult, evaluate_sweep, sweep_commands};
+pub use eval::{SOLVED_LIN_VEL_ERROR, SOLVED_YAW_RATE_ERROR, SweepResult, evaluate_sweep, sweep_commands};
 
 use crate::Result;
 use crate::envs::legged::{EXTRA_REGULARIZERS, LeggedConfig, LeggedCore, LeggedEnv, NoParams, STANDARD_TERMS, Task, standard_terms_and};

@@ -172,3 +172,51 @@ fn walk_rollouts_match_the_recorded_fingerprint() {
     let b = rollout_fingerprint(WalkConfig::default(), 2, 700);
     assert_eq!((a, b), (0x75321a9f289b052d, 0x43bd2a8ad49a7ed4), "walk rollouts changed: {a:#x} {b:#x}");
 }
+
+#[test]
+fn sweep_worst_case_fields() {
+    let mut r = SweepResult {
+        per_command: vec![
+            ([0.0, 0.0, 1.0], 0.05, 0.96, false, 1000), // stands instead of turning: not solved
+            ([0.5, 0.5, 0.0], 0.40, 0.10, true, 94),    // falls
+            ([1.0, 0.0, 0.0], 0.10, 0.20, false, 1000), // solved
+            ([0.5, 0.0, 0.0], 0.25, 0.35, false, 1000), // on both thresholds: solved
+        ],
+        ..SweepResult::default()
+    };
+    r.fill_worst_case();
+    assert_eq!((r.solved, r.num_commands), (2, 4));
+    assert_eq!(r.worst_lin_vel_error, 0.40);
+    assert_eq!(r.worst_yaw_rate_error, 0.96);
+    assert_eq!(r.fell_commands, vec![[0.5, 0.5, 0.0]]);
+    // an eval.json written before these fields existed still reads
+    let old = r#"{"lin_vel_error":0.1,"yaw_rate_error":0.2,"fall_rate":0.0,"cot":0.5,"mean_episode_length":1000,"per_command":[]}"#;
+    let back: SweepResult = serde_json::from_str(old).unwrap();
+    assert_eq!(back.solved, 0);
+}
+
+/// The sweep of a policy whose answers are known: zero actions hold the default pose, so the
+/// robot stands still. Each command's linear error is then ≈ ‖(vx, vy)‖ and its yaw error
+/// ≈ |yaw| (within the settling sway): only (0, 0, 0) is solved, the worst errors are those of (±1, ±0.5, ±1), and
+/// nothing falls.
+#[test]
+#[cfg_attr(debug_assertions, ignore = "45 episodes of physics: run with --release")]
+fn sweep_of_a_standing_policy() {
+    let mut cfg = Walk::default_config();
+    cfg.episode_length_s = 1.0;
+    let r = evaluate_sweep(&cfg, 0, |_, a| {
+        a.fill(0.0);
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!((r.solved, r.num_commands), (1, 45));
+    assert!(r.fell_commands.is_empty(), "{:?}", r.fell_commands);
+    assert!((r.worst_lin_vel_error - 1.25f64.sqrt()).abs() < 0.05, "{}", r.worst_lin_vel_error);
+    assert!((r.worst_yaw_rate_error - 1.0).abs() < 0.05, "{}", r.worst_yaw_rate_error);
+    for &(c, lin, yaw, fell, steps) in &r.per_command {
+        assert!(!fell && steps == 50, "{c:?}");
+        // the base sways while the legs settle under the load: up to ~0.1 m/s in the first second
+        assert!((lin - (c[0] as f64).hypot(c[1] as f64)).abs() < 0.12, "{c:?}: lin {lin}");
+        assert!((yaw - (c[2] as f64).abs()).abs() < 0.05, "{c:?}: yaw {yaw}");
+    }
+}

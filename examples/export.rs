@@ -1,0 +1,87 @@
+//! Export a trained policy for a robot or a second simulator: `policy.onnx` (the actor with
+//! its observation normalizer, deterministic action) and `policy.json` (the policy card:
+//! observation layout, action scale, joints, default pose, PD gains, torque limits, timing).
+//!
+//! ```text
+//! cargo run --release --example export -- runs/walk/<stamp>/checkpoints/model_<it>.safetensors
+//! cargo run --release --example export -- CHECKPOINT --out deploy/go2_walk
+//! tools/sim2sim/run.sh --card runs/walk/<stamp>/policy.json --compare runs/walk/<stamp>/eval.json
+//! ```
+//! Without `--out` the files go into the checkpoint's run folder. The export is checked before
+//! the example returns: the ONNX file is read back into [`legged_rl::deploy::Policy`] and
+//! compared with the checkpoint's actor on 1000 random observations.
+
+mod common;
+
+use clap::Parser;
+use common::legged::task_config;
+use legged_rl::algos::{ActorCritic, TrainConfig};
+use legged_rl::deploy::{Policy, PolicyCard, export};
+use legged_rl::envs::classic::{CartPole, Pendulum};
+use legged_rl::envs::legged::{LeggedEnv, Task};
+use legged_rl::envs::tasks::{box_climb::BoxClimb, stairs::Stairs, stand_up::StandUp, walk::Walk};
+use legged_rl::nets::Checkpoint;
+use legged_rl::{Error, Result};
+use rand::{Rng, SeedableRng};
+use std::path::{Path, PathBuf};
+
+#[derive(Parser)]
+struct Args {
+    /// A checkpoint written by a training example (`…/checkpoints/model_<it>.safetensors`).
+    checkpoint: PathBuf,
+    /// Output folder (default: the run folder of the checkpoint).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+fn legged_card<T: Task>(cfg: &TrainConfig, ac: &ActorCritic) -> Result<PolicyCard> {
+    PolicyCard::for_legged(&LeggedEnv::<T>::new(task_config::<T>(cfg)?)?, ac)
+}
+
+fn run(args: Args) -> Result<()> {
+    let ck = Checkpoint::load(&args.checkpoint)?;
+    let cfg = TrainConfig::from_checkpoint(&ck)?;
+    let ac = ActorCritic::from_checkpoint(&ck)?;
+    let task = cfg.runner.task.as_str();
+    let card = match task {
+        "walk" => legged_card::<Walk>(&cfg, &ac)?,
+        "stairs" => legged_card::<Stairs>(&cfg, &ac)?,
+        "box" => legged_card::<BoxClimb>(&cfg, &ac)?,
+        "stand_up" => legged_card::<StandUp>(&cfg, &ac)?,
+        "cartpole" => PolicyCard::for_env(task, &CartPole::new(), &ac)?,
+        "pendulum" => PolicyCard::for_env(task, &Pendulum::new(), &ac)?,
+        other => return Err(Error::Config { field: "runner.task".into(), msg: format!("the exporter does not know task `{other}`") }),
+    };
+    let dir = match args.out {
+        Some(d) => d,
+        None => args.checkpoint.parent().and_then(Path::parent).map_or_else(|| PathBuf::from("."), Path::to_path_buf),
+    };
+    let (onnx, json) = export(&ac, &card, &dir)?;
+    // read the file back and compare with the checkpoint's actor
+    let mut native = Policy::from_actor_critic(&ac)?;
+    let mut back = Policy::load(&onnx)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let (mut a, mut b) = (vec![0.0; native.action_dim()], vec![0.0; native.action_dim()]);
+    let mut worst = 0.0f32;
+    for _ in 0..1000 {
+        let obs: Vec<f32> = (0..native.obs_dim()).map(|_| rng.random_range(-3.0..3.0)).collect();
+        native.act(&obs, &mut a)?;
+        back.act(&obs, &mut b)?;
+        worst = a.iter().zip(&b).fold(worst, |w, (x, y)| w.max((x - y).abs()));
+    }
+    println!("{task}: wrote {} and {}", onnx.display(), json.display());
+    println!(
+        "actor: {} observations → {} actions, recurrent state {}; read back from ONNX: max |diff| {worst:.2e} over 1000 random observations",
+        native.obs_dim(),
+        native.action_dim(),
+        native.state_dim()
+    );
+    if card.robot.is_some() {
+        println!("MuJoCo sim-to-sim: tools/sim2sim/run.sh --card {}", json.display());
+    }
+    Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    common::report(run(Args::parse()))
+}
