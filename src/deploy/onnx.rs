@@ -356,6 +356,13 @@ pub fn actor_arch(ac: &ActorCritic) -> Result<ActorArch> {
     })
 }
 
+/// The normalizer as the graph and the native policy apply it: `(mean, std + eps)` per
+/// column, rounded once from the f64 statistics to f32.
+pub(crate) fn normalizer_f32(n: &crate::nets::Normalizer) -> (Vec<f32>, Vec<f32>) {
+    let eps = n.config().eps;
+    (n.mean().iter().map(|&m| m as f32).collect(), n.var().iter().map(|&v| (v.sqrt() + eps) as f32).collect())
+}
+
 /// The actor of `ac` (normalizer, recurrent core, MLP, deterministic action) as an ONNX model,
 /// serialized. `metadata` pairs are added to the model's metadata (the task name, say).
 pub fn actor_to_onnx(ac: &ActorCritic, metadata: &[(&str, String)]) -> Result<Vec<u8>> {
@@ -363,9 +370,7 @@ pub fn actor_to_onnx(ac: &ActorCritic, metadata: &[(&str, String)]) -> Result<Ve
     let mut g = Graph { nodes: Vec::new(), inits: Vec::new(), count: 0 };
     let mut x = OBS.to_string();
     if let Some(n) = &ac.obs_normalizer {
-        let mean: Vec<f32> = n.mean().iter().map(|&m| m as f32).collect();
-        let eps = n.config().eps;
-        let denom: Vec<f32> = n.var().iter().map(|&v| (v.sqrt() + eps) as f32).collect();
+        let (mean, denom) = normalizer_f32(n);
         let m = g.init_f32("obs_normalizer.mean", &[ac.obs_dim], &mean);
         let d = g.init_f32("obs_normalizer.denom", &[ac.obs_dim], &denom);
         x = g.node("Sub", &[&x, &m], vec![]);

@@ -1,6 +1,6 @@
 //! [`Policy`]: the robot-side inference of a trained actor, one observation at a time.
 
-use super::onnx::{ActorArch, ActorFile, RnnArch, actor_arch, gates_from_onnx, read_actor};
+use super::onnx::{ActorArch, ActorFile, RnnArch, actor_arch, gates_from_onnx, normalizer_f32, read_actor};
 use crate::algos::ActorCritic;
 use crate::nets::rnn::{Rnn, RnnKind, RnnScratch};
 use crate::nets::{Checkpoint, Linear, Mlp, MlpConfig, MlpScratch, Param};
@@ -48,9 +48,7 @@ impl Policy {
     pub fn from_actor_critic(ac: &ActorCritic) -> Result<Self> {
         let arch = actor_arch(ac)?;
         let norm = ac.obs_normalizer.as_ref().map(|n| {
-            let eps = n.config().eps;
-            let mean = n.mean().iter().map(|&m| m as f32).collect();
-            let denom = n.var().iter().map(|&v| (v.sqrt() + eps) as f32).collect();
+            let (mean, denom) = normalizer_f32(n);
             (mean, denom, n.config().clip.map_or(f32::INFINITY, |c| c as f32))
         });
         Self::assemble(arch, norm, ac.actor_rnn.clone(), ac.actor.clone())

@@ -122,17 +122,18 @@ fn actor_critic_from_a_runner_checkpoint() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The default walk env and an untrained Go2 walk actor–critic for it.
+fn walk_env_and_actor() -> (WalkEnv, ActorCritic) {
+    let env = WalkEnv::new(<Walk as Task>::default_config()).unwrap();
+    let critic = env.privileged_space().unwrap().dim();
+    let ac =
+        ActorCritic::new(48, Some(critic), ActionKind::Continuous(12), &PpoConfig::default(), &mut ChaCha8Rng::seed_from_u64(0)).unwrap();
+    (env, ac)
+}
+
 #[test]
 fn walk_card_describes_the_observation_and_the_robot() {
-    let env = WalkEnv::new(<Walk as Task>::default_config()).unwrap();
-    let ac = ActorCritic::new(
-        48,
-        Some(env.privileged_space().unwrap().dim()),
-        ActionKind::Continuous(12),
-        &PpoConfig::default(),
-        &mut ChaCha8Rng::seed_from_u64(0),
-    )
-    .unwrap();
+    let (env, ac) = walk_env_and_actor();
     let card = PolicyCard::for_legged(&env, &ac).unwrap();
     let names: Vec<&str> = card.observation.terms.iter().map(|t| t.name.as_str()).collect();
     assert_eq!(
@@ -196,15 +197,7 @@ fn classic_card_has_no_robot() {
 
 #[test]
 fn malformed_cards_are_errors_naming_the_field() {
-    let env = WalkEnv::new(<Walk as Task>::default_config()).unwrap();
-    let ac = ActorCritic::new(
-        48,
-        Some(env.privileged_space().unwrap().dim()),
-        ActionKind::Continuous(12),
-        &PpoConfig::default(),
-        &mut ChaCha8Rng::seed_from_u64(0),
-    )
-    .unwrap();
+    let (env, ac) = walk_env_and_actor();
     let card = PolicyCard::for_legged(&env, &ac).unwrap();
     let good: serde_json::Value = serde_json::to_value(&card).unwrap();
     let p = Path::new("bad.json");
