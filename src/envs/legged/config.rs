@@ -100,6 +100,11 @@ pub struct Commands {
     pub resampling_time_range: (f32, f32),
     /// Probability that a drawn command is zero (stand still). Default 0.05.
     pub rel_standing_envs: f32,
+    /// A drawn planar velocity slower than this is set to zero, m/s (legged_gym zeroes
+    /// commands under 0.2 m/s); the yaw rate is kept, so these draws are turns in place
+    /// (π·0.2²/2 ≈ 6 % of the default ranges' draws, against 2 % with no dead band).
+    /// Default 0.2.
+    pub min_lin_vel_xy: f32,
 }
 
 impl Default for Commands {
@@ -110,6 +115,7 @@ impl Default for Commands {
             ang_vel_z: (-1.0, 1.0),
             resampling_time_range: (3.0, 5.0),
             rel_standing_envs: 0.05,
+            min_lin_vel_xy: 0.2,
         }
     }
 }
@@ -291,6 +297,9 @@ pub(crate) fn validate<P>(cfg: &LeggedConfig<P>) -> Result<()> {
         ("randomization.added_mass_range", cfg.randomization.added_mass_range),
         ("randomization.push_interval_s", cfg.randomization.push_interval_s),
     ])?;
+    if !(cfg.commands.min_lin_vel_xy >= 0.0) {
+        return bad("commands.min_lin_vel_xy", format!("must be ≥ 0, got {}", cfg.commands.min_lin_vel_xy));
+    }
     if cfg.commands.resampling_time_range.0 <= 0.0 {
         return bad("commands.resampling_time_range", "must be positive".into());
     }

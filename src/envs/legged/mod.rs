@@ -227,7 +227,10 @@ impl<P> LeggedCore<P> {
         }
         let c = &self.cfg.commands;
         let draw = |rng: &mut ChaCha8Rng, (lo, hi): (f32, f32)| if hi > lo { rng.random_range(lo..hi) } else { lo };
-        let cmd = [draw(&mut self.rng, c.lin_vel_x), draw(&mut self.rng, c.lin_vel_y), draw(&mut self.rng, c.ang_vel_z)];
+        let mut cmd = [draw(&mut self.rng, c.lin_vel_x), draw(&mut self.rng, c.lin_vel_y), draw(&mut self.rng, c.ang_vel_z)];
+        if cmd[0].hypot(cmd[1]) < c.min_lin_vel_xy {
+            (cmd[0], cmd[1]) = (0.0, 0.0);
+        }
         let stand = self.rng.random::<f32>() < c.rel_standing_envs;
         self.command = if stand { [0.0; 3] } else { cmd };
     }

@@ -115,15 +115,14 @@ impl<P> LeggedCore<P> {
     }
 
     /// `Σ_feet (t_air − threshold)` over the feet that touched down this step; 0 when the
-    /// commanded planar speed is at most 0.1 m/s.
+    /// command asks to stand (planar speed and |yaw rate| both at most 0.1). Turning in place
+    /// is paid like walking: it needs steps too.
     pub fn feet_air_time(&self, threshold: f32) -> f32 {
-        let mut air = 0.0;
-        for f in 0..self.nf {
-            if self.first_contact[f] {
-                air += self.touchdown_air_time[f] - threshold;
-            }
+        let c = self.command;
+        if c[0].hypot(c[1]) <= 0.1 && c[2].abs() <= 0.1 {
+            return 0.0;
         }
-        if self.command[0].hypot(self.command[1]) <= 0.1 { 0.0 } else { air }
+        (0..self.nf).filter(|&f| self.first_contact[f]).map(|f| self.touchdown_air_time[f] - threshold).sum()
     }
 
     /// Number of feet that touched down this step within `distance` (m) of a step edge (see
