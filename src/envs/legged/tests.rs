@@ -305,3 +305,70 @@ fn reset_from_a_motion_frame_gives_that_frames_amp_observation() {
         assert!(env.set_reference_motion(std::sync::Arc::new(l), 1.0).is_err(), "a clip of another robot is rejected");
     }
 }
+
+#[test]
+fn slow_planar_commands_become_turns_in_place() {
+    // default ranges: vx ∈ ±1, vy ∈ ±0.5, yaw ∈ ±1, dead band 0.2 m/s, 5 % standing
+    let mut env = WalkEnv::new(WalkConfig::default()).unwrap();
+    env.reset(Some(7));
+    let (n, mut turns, mut stands, mut slow) = (20_000, 0, 0, 0);
+    for _ in 0..n {
+        env.core_mut().sample_velocity_command();
+        let c = env.command();
+        let v = c[0].hypot(c[1]);
+        if v == 0.0 && c[2] != 0.0 {
+            turns += 1;
+        } else if c == [0.0; 3] {
+            stands += 1;
+        } else if v < 0.2 {
+            slow += 1;
+        }
+    }
+    assert_eq!(slow, 0, "no planar command below the dead band survives");
+    // P(turn) = 0.95 · π·0.2²/2 ≈ 0.0597, P(stand) ≈ 0.05 + 0.95·0.0628·0 = 0.05
+    let (pt, ps) = (turns as f64 / n as f64, stands as f64 / n as f64);
+    assert!((pt - 0.0597).abs() < 0.006, "turns in place: {pt}");
+    assert!((ps - 0.05).abs() < 0.006, "standing: {ps}");
+    // with the dead band off, slow commands come back and turns in place are gone
+    let cfg = WalkConfig { commands: crate::envs::legged::Commands { min_lin_vel_xy: 0.0, ..Default::default() }, ..WalkConfig::default() };
+    let mut env = WalkEnv::new(cfg).unwrap();
+    env.reset(Some(7));
+    let slow = (0..n)
+        .filter(|_| {
+            env.core_mut().sample_velocity_command();
+            let c = env.command();
+            c[0].hypot(c[1]) < 0.2 && c != [0.0; 3]
+        })
+        .count();
+    assert!((slow as f64 / n as f64 - 0.0597).abs() < 0.006, "{slow}");
+}
+
+#[test]
+fn a_negative_dead_band_is_an_error_naming_the_field() {
+    let cfg = WalkConfig { commands: crate::envs::legged::Commands { min_lin_vel_xy: -0.1, ..Default::default() }, ..WalkConfig::default() };
+    let e = WalkEnv::new(cfg).err().expect("must be rejected").to_string();
+    assert!(e.contains("commands.min_lin_vel_xy"), "{e}");
+}
+
+#[test]
+fn feet_air_time_pays_on_walking_and_turning_commands_but_not_on_standing() {
+    let mut env = WalkEnv::new(WalkConfig::default()).unwrap();
+    env.reset(Some(0));
+    let c = env.core_mut();
+    c.first_contact.fill(false);
+    (c.first_contact[0], c.first_contact[3]) = (true, true);
+    (c.touchdown_air_time[0], c.touchdown_air_time[3]) = (0.7, 0.4);
+    let expect = (0.7 - 0.5) + (0.4 - 0.5);
+    for (cmd, paid) in [
+        ([0.5, 0.0, 0.0], true),
+        ([0.0, 0.0, 1.0], true),
+        ([0.0, 0.0, -0.2], true),
+        ([0.0, 0.0, 0.0], false),
+        ([0.05, 0.05, 0.05], false),
+    ] {
+        c.command = cmd;
+        let r = c.feet_air_time(0.5);
+        let want = if paid { expect } else { 0.0 };
+        assert!((r - want).abs() < 1e-6, "command {cmd:?}: {r} against {want}");
+    }
+}

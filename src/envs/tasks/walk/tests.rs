@@ -165,12 +165,14 @@ fn rollout_fingerprint(cfg: WalkConfig, envs: usize, steps: usize) -> u64 {
 
 #[test]
 fn walk_rollouts_match_the_recorded_fingerprint() {
-    // Recorded from the walk env before the task framework existed (commit 0251c50): the
-    // framework must reproduce the old WalkEnv bit for bit. A deliberate change to the walk
-    // task's physics, observations, rewards or RNG use changes these; re-record them then.
+    // First recorded from the walk env before the task framework existed (commit 0251c50),
+    // which the framework reproduced bit for bit; re-recorded when the command dead band and
+    // the turn-in-place air-time reward changed the walk task (issue 16). A deliberate change
+    // to the walk task's physics, observations, rewards or RNG use changes these; re-record
+    // them then.
     let a = rollout_fingerprint(short(), 3, 300);
     let b = rollout_fingerprint(WalkConfig::default(), 2, 700);
-    assert_eq!((a, b), (0x75321a9f289b052d, 0x43bd2a8ad49a7ed4), "walk rollouts changed: {a:#x} {b:#x}");
+    assert_eq!((a, b), (0x63bf8132f5133524, 0x6f9c27f383e9c1ca), "walk rollouts changed: {a:#x} {b:#x}");
 }
 
 #[test]
