@@ -12,7 +12,8 @@
 //! - `complex`: tracking + thirteen regularizers (PPO; `RewardPreset::Complex`);
 //! - `manual`: AMP on hand-designed gaits (`motion::manual_library`) + the simple task reward;
 //! - `mocap`: AMP on the shipped dog motion capture, retargeted to the Go2;
-//! - `video`: AMP on clips made from video (the next issue's pipeline; `--video DIR`).
+//! - `video`: AMP on clips made from video: by default the manual gaits filmed by the synthetic
+//!   casual video and recovered by the video pipeline (`--motions video`), or `--video DIR`.
 //!
 //! Metrics, on the 45-command sweep of the walk example: linear and yaw-rate tracking errors,
 //! fall rate, mechanical cost of transport; and imitation: the mean RMS joint distance to the
@@ -59,7 +60,8 @@ struct CompareArgs {
     /// The first seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Clips for the `video` variant: an AMP motion file or a folder of them.
+    /// Clips for the `video` variant: an AMP motion file or a folder of them (default: the
+    /// manual gaits through the synthetic video pipeline).
     #[arg(long)]
     video: Option<String>,
     /// Parallel envs per run.
@@ -178,17 +180,7 @@ fn run_one(a: &CompareArgs, variant: &str, seed: u64, dir: &Path, reference: &Mo
         "complex" => (RewardPreset::Complex, None),
         "manual" => (RewardPreset::Simple, Some("manual".to_string())),
         "mocap" => (RewardPreset::Simple, Some("mocap".to_string())),
-        "video" => (
-            RewardPreset::Simple,
-            Some(a.video.clone().ok_or_else(|| {
-                Error::Config {
-                    field: "--video".into(),
-                    msg:
-                        "the video variant needs clips made from video (an AMP motion file or folder); the video pipeline is the next issue"
-                            .into(),
-                }
-            })?),
-        ),
+        "video" => (RewardPreset::Simple, Some(a.video.clone().unwrap_or_else(|| "video".to_string()))),
         v => {
             return Err(Error::Config {
                 field: "--variants".into(),

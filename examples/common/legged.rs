@@ -54,6 +54,22 @@ pub fn load_motions<T: Task>(source: &str, tcfg: &LeggedConfig<T::Params>) -> Re
     let keyframes = |s| MotionLibrary::new(vec![keyframe_clip(&robot, s)?]);
     match source {
         "mocap" => load_mocap_go2(&robot),
+        "video" => {
+            // the task's manual clips filmed by the synthetic casual video and recovered by the
+            // video pipeline (flat-ground clips only: walk and stand-up)
+            let manual = load_motions::<T>("manual", tcfg)?;
+            let video = legged_rl::motion::synthetic::SyntheticVideo::default();
+            let cfg = legged_rl::motion::synthetic::SyntheticVideo::pipeline(&robot);
+            let (lib, errs) = legged_rl::motion::video::film_and_recover(manual.clips(), &robot, &video, &cfg)?;
+            let n = errs.len().max(1) as f64;
+            println!(
+                "video motions: {} clips through the synthetic video pipeline, mean foot error {:.2} cm, joint RMSE {:.3} rad",
+                errs.len(),
+                errs.iter().map(|e| e.foot_error_cm).sum::<f64>() / n,
+                errs.iter().map(|e| e.joint_rmse).sum::<f64>() / n
+            );
+            Ok(lib)
+        }
         "manual" => match T::NAME {
             "stairs" => keyframes(Scenario::Stairs),
             "box" => keyframes(Scenario::Box),

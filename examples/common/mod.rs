@@ -41,8 +41,9 @@ pub struct Args {
     pub eval: Option<PathBuf>,
     /// Train with an adversarial motion prior (AMP) on these expert motions: `mocap` (the
     /// shipped dog motion capture, retargeted to the Go2), `manual` (the task's hand-designed
-    /// clips: gaits for walk, a keyframe clip for stairs, box and stand-up), or
-    /// a motion file / folder of AMP JSON files. Turns on the `[amp]` defaults when the config
+    /// clips: gaits for walk, a keyframe clip for stairs, box and stand-up), `video` (those
+    /// manual clips filmed by the synthetic casual video and recovered by the video pipeline;
+    /// walk and stand-up), or a motion file / folder of AMP JSON files. Turns on the `[amp]` defaults when the config
     /// has no `[amp]` table; an `[amp]` table without this flag uses `mocap`.
     #[arg(long)]
     pub motions: Option<String>,

@@ -209,3 +209,199 @@ pub fn load_mocap_go2(robot: &Robot) -> Result<MotionLibrary> {
 pub fn toes(f: &Frame) -> Vec<[f32; 3]> {
     f.foot_pos.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
 }
+
+/// The six sparse keypoints of paper video-to-locomotion-amp.md in one frame: a front and a
+/// back point on the trunk and one point per foot (the toe, in robot foot order), world frame
+/// with the ground at z = 0 and z up, m. `NaN` = missing.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BodyKeypoints {
+    pub front: [f32; 3],
+    pub back: [f32; 3],
+    pub feet: Vec<[f32; 3]>,
+}
+
+impl BodyKeypoints {
+    /// Whether every coordinate is finite.
+    pub fn is_complete(&self) -> bool {
+        self.front.iter().chain(&self.back).chain(self.feet.iter().flatten()).all(|v| v.is_finite())
+    }
+
+    /// `a + t·(b − a)`, point by point.
+    pub fn lerp(&self, b: &BodyKeypoints, t: f32) -> BodyKeypoints {
+        let l = |x: [f32; 3], y: [f32; 3]| [x[0] + t * (y[0] - x[0]), x[1] + t * (y[1] - x[1]), x[2] + t * (y[2] - x[2])];
+        BodyKeypoints {
+            front: l(self.front, b.front),
+            back: l(self.back, b.back),
+            feet: self.feet.iter().zip(&b.feet).map(|(x, y)| l(*x, *y)).collect(),
+        }
+    }
+}
+
+/// How keypoints become a robot clip ([`retarget_keypoints`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct KeypointRetarget {
+    /// Where the tracked front point sits on the robot's trunk, base frame, m. The front and
+    /// back points must differ along x only (the body axis). Default (0.19, 0, 0).
+    pub front_in_base: [f32; 3],
+    /// Where the tracked back point sits, base frame, m. Default (−0.19, 0, 0).
+    pub back_in_base: [f32; 3],
+    /// Scale from the source's size to the robot's; `None`: the robot's standing height of the
+    /// front/back midpoint over the source's median midpoint height (the leg-length ratio).
+    pub scale: Option<f32>,
+    /// Frame rate of the clip written, frames/s (the keypoints are resampled). Default 50.
+    pub fps: f32,
+}
+
+impl Default for KeypointRetarget {
+    fn default() -> Self {
+        KeypointRetarget { front_in_base: [0.19, 0.0, 0.0], back_in_base: [-0.19, 0.0, 0.0], scale: None, fps: 50.0 }
+    }
+}
+
+/// What [`retarget_keypoints`] had to change.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct KeypointRetargetReport {
+    /// Frames of the clip.
+    pub frames: usize,
+    /// The scale applied (given or estimated).
+    pub scale: f32,
+    /// Foot-frames whose toe lay more than 0.1 mm lower than the foot radius above the ground
+    /// and were lifted to it (the paper's stand-up clip pushed the knees into the ground).
+    pub ground_clamped: usize,
+    /// The deepest such penetration, m.
+    pub max_penetration: f32,
+    /// Leg solves with no solution within reach and joint limits; the leg keeps the previous
+    /// frame's angles.
+    pub ik_failures: usize,
+}
+
+/// The robot's base pose `(position, yaw–pitch rotation)` from a frame's front and back points
+/// (roll 0).
+fn base_from_keypoints(k: &BodyKeypoints, cfg: &KeypointRetarget) -> (rapier3d::glamx::Vec3, rapier3d::glamx::Quat) {
+    use rapier3d::glamx::{Quat, Vec3};
+    let (f, b) = (Vec3::from_array(k.front), Vec3::from_array(k.back));
+    let d = f - b;
+    let yaw = d.y.atan2(d.x);
+    let pitch = (-d.z).atan2(d.x.hypot(d.y));
+    let q = Quat::from_rotation_z(yaw) * Quat::from_rotation_y(pitch);
+    let mid_in_base = 0.5 * (Vec3::from_array(cfg.front_in_base) + Vec3::from_array(cfg.back_in_base));
+    (0.5 * (f + b) - q * mid_in_base, q)
+}
+
+/// Retargets keypoint frames sampled at `fps` onto `robot`: scale (given or the leg-length
+/// ratio), base position from the front/back midpoint, yaw and pitch from the back → front
+/// vector (roll 0), toes by the leg IK, toes below the foot radius lifted to it, then
+/// `foot_pos` by FK and all velocities by finite differences, resampled to `cfg.fps`. The first
+/// frame's planar base position stays where the keypoints put it. Errors on fewer than two
+/// frames, a missing coordinate (naming the frame and point: fill gaps first), a foot count
+/// other than the robot's, or a robot without leg IK.
+pub fn retarget_keypoints(
+    frames: &[BodyKeypoints],
+    fps: f32,
+    robot: &Robot,
+    cfg: &KeypointRetarget,
+) -> Result<(MotionClip, KeypointRetargetReport)> {
+    use rapier3d::glamx::Vec3;
+    let op = "retarget_keypoints";
+    let nf = robot.feet.len();
+    if frames.len() < 2 || !(fps > 0.0) || !(cfg.fps > 0.0) {
+        return Err(Error::invalid(
+            op,
+            format!("needs two frames and positive rates, got {} frames at {fps} → {} fps", frames.len(), cfg.fps),
+        ));
+    }
+    for (i, k) in frames.iter().enumerate() {
+        if k.feet.len() != nf {
+            return Err(Error::invalid(op, format!("frame {i} has {} feet, the robot {nf}", k.feet.len())));
+        }
+        if !k.is_complete() {
+            let names = ["front", "back"].into_iter().map(String::from).chain((0..nf).map(|l| format!("foot {l}")));
+            let pts = [k.front, k.back].into_iter().chain(k.feet.iter().copied());
+            let bad = names.zip(pts).find(|(_, p)| !p.iter().all(|v| v.is_finite())).map(|x| x.0).unwrap_or_default();
+            return Err(Error::invalid(op, format!("frame {i}: {bad} is missing (fill the gaps before retargeting)")));
+        }
+    }
+    let radius = super::gaits::foot_radius(robot);
+    let q0 = robot.default_pose();
+    let stand = radius - robot.feet_positions(&q0).iter().map(|p| p[2]).fold(f32::INFINITY, f32::min);
+    let mid_z = stand + 0.5 * (cfg.front_in_base[2] + cfg.back_in_base[2]);
+    let scale = match cfg.scale {
+        Some(s) => s,
+        None => {
+            let mut h: Vec<f32> = frames.iter().map(|k| 0.5 * (k.front[2] + k.back[2])).collect();
+            let m = super::filter::median(&mut h).unwrap_or(0.0);
+            if !(m > 0.0) {
+                return Err(Error::invalid(op, format!("the keypoints' median trunk height {m} m is not above the ground")));
+            }
+            mid_z / m
+        }
+    };
+    let mut report = KeypointRetargetReport { scale, ..Default::default() };
+    let duration = (frames.len() - 1) as f64 / fps as f64;
+    let n_out = (duration * cfg.fps as f64).floor() as usize + 1;
+    let mut prev = q0.clone();
+    let mut out = Vec::with_capacity(n_out);
+    for i in 0..n_out {
+        let x = (i as f64 / cfg.fps as f64 * fps as f64).min((frames.len() - 1) as f64);
+        let j = (x.floor() as usize).min(frames.len() - 2);
+        let k = frames[j].lerp(&frames[j + 1], (x - j as f64) as f32);
+        let s3 = |p: [f32; 3]| Vec3::from_array(p) * scale;
+        let scaled = BodyKeypoints {
+            front: s3(k.front).to_array(),
+            back: s3(k.back).to_array(),
+            feet: k.feet.iter().map(|p| s3(*p).to_array()).collect(),
+        };
+        let (base, rot) = base_from_keypoints(&scaled, cfg);
+        let inv = rot.inverse();
+        let mut q = prev.clone();
+        for (l, toe) in scaled.feet.iter().enumerate() {
+            let mut t = Vec3::from_array(*toe);
+            if t.z < radius {
+                // counted when deeper than 0.1 mm (a planted toe sits at the radius up to rounding)
+                if radius - t.z > 1e-4 {
+                    report.ground_clamped += 1;
+                    report.max_penetration = report.max_penetration.max(radius - t.z);
+                }
+                t.z = radius;
+            }
+            match robot.leg_ik(l, (inv * (t - base)).to_array()) {
+                Ok(a) => q[3 * l..3 * l + 3].copy_from_slice(&a),
+                Err(Error::Unsupported(m)) => return Err(Error::Unsupported(m)),
+                Err(_) => report.ik_failures += 1,
+            }
+        }
+        prev = q.clone();
+        let nj = q.len();
+        out.push(Frame {
+            base_pos: base.to_array(),
+            base_quat: super::clip::normalize_quat(rot.to_array()).unwrap_or([0.0, 0.0, 0.0, 1.0]),
+            joint_pos: q,
+            foot_pos: Vec::new(),
+            base_lin_vel: [0.0; 3],
+            base_ang_vel: [0.0; 3],
+            joint_vel: vec![0.0; nj],
+            foot_vel: Vec::new(),
+        });
+    }
+    report.frames = out.len();
+    let mut clip = MotionClip {
+        name: "keypoints".into(),
+        frame_duration: 1.0 / cfg.fps as f64,
+        weight: 1.0,
+        loop_mode: super::clip::LoopMode::Clamp,
+        frames: out,
+    };
+    fill_kinematics(&mut clip, robot, true);
+    super::gaits::fill_base_velocities(&mut clip);
+    Ok((clip, report))
+}
+
+/// The keypoints a clip frame shows (the inverse of [`retarget_keypoints`] at scale 1): the
+/// front and back points at `cfg`'s trunk positions and the toes of `foot_pos`, world frame.
+pub fn keypoints_of_frame(f: &Frame, cfg: &KeypointRetarget) -> BodyKeypoints {
+    use rapier3d::glamx::{Quat, Vec3};
+    let (b, q) = (Vec3::from_array(f.base_pos), Quat::from_array(f.base_quat));
+    let w = |p: [f32; 3]| (b + q * Vec3::from_array(p)).to_array();
+    BodyKeypoints { front: w(cfg.front_in_base), back: w(cfg.back_in_base), feet: toes(f).into_iter().map(w).collect() }
+}

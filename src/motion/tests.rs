@@ -387,3 +387,55 @@ fn library_rejects_bad_clips() {
     assert_eq!(lib.clips().len(), 2);
     assert_eq!(lib.clips()[1].name, "toy_mirror");
 }
+
+#[test]
+fn keypoints_of_a_clip_retarget_back_to_the_clip() {
+    // a turning trot → its six keypoints → the retargeted clip: toes, base and joints come back
+    // (the goal at zero noise: ≤ 5 mm); once at the clip's 50 fps, once from 30 fps
+    // keypoints (a camera's rate) resampled to 50 fps
+    let robot = go2();
+    // the clip stands at the robot's default-pose height, so the estimated scale must be 1
+    let stand = gaits::foot_radius(&robot) - robot.feet_positions(&robot.default_pose()).iter().map(|p| p[2]).fold(f32::INFINITY, f32::min);
+    let p = GaitParams { yaw_rate: 0.5, duration: 2.0, base_height: stand, ..GaitParams::default() };
+    let clip = generate(&robot, &p).unwrap();
+    let cfg = retarget::KeypointRetarget::default();
+    for (fps, scale, tol_m) in [(50.0, Some(1.0), 0.001), (50.0, None, 0.005), (30.0, Some(1.0), 0.01)] {
+        let n = (2.0 * fps) as usize;
+        let kps: Vec<retarget::BodyKeypoints> =
+            (0..n).map(|i| retarget::keypoints_of_frame(&clip.frame_at(i as f64 / fps as f64), &cfg)).collect();
+        let (out, rep) = retarget::retarget_keypoints(&kps, fps, &robot, &retarget::KeypointRetarget { scale, ..cfg.clone() }).unwrap();
+        assert!((rep.scale - 1.0).abs() < 0.01, "{rep:?}");
+        assert_eq!((rep.ik_failures, rep.ground_clamped), (0, 0), "{rep:?}");
+        assert_eq!(out.frames.len(), ((n - 1) as f64 / fps as f64 * 50.0).floor() as usize + 1);
+        let (mut foot_err, mut joint_se, mut count) = (0.0f32, 0.0f32, 0);
+        for (i, f) in out.frames.iter().enumerate() {
+            let want = clip.frame_at(i as f64 / 50.0);
+            for (x, y) in world_feet(f).iter().zip(&world_feet(&want)) {
+                foot_err = foot_err.max((0..3).map(|k| (x[k] - y[k]).powi(2)).sum::<f32>().sqrt());
+            }
+            joint_se += f.joint_pos.iter().zip(&want.joint_pos).map(|(x, y)| (x - y).powi(2)).sum::<f32>();
+            count += f.joint_pos.len();
+        }
+        let rmse = (joint_se / count as f32).sqrt();
+        assert!(foot_err <= tol_m, "{fps} fps, scale {scale:?}: worst toe error {foot_err} m");
+        assert!(rmse < 10.0 * tol_m, "{fps} fps, scale {scale:?}: joint RMSE {rmse} rad");
+        out.validate().unwrap();
+    }
+}
+
+#[test]
+fn keypoint_retargeting_clamps_toes_under_the_ground_and_names_missing_points() {
+    let robot = go2();
+    let clip = generate(&robot, &GaitParams::default()).unwrap();
+    let cfg = retarget::KeypointRetarget { scale: Some(1.0), ..Default::default() };
+    let mut kps: Vec<retarget::BodyKeypoints> = clip.frames.iter().map(|f| retarget::keypoints_of_frame(f, &cfg)).collect();
+    kps[10].feet[2][2] = -0.03;
+    let (out, rep) = retarget::retarget_keypoints(&kps, 50.0, &robot, &cfg).unwrap();
+    assert_eq!(rep.ground_clamped, 1, "{rep:?}");
+    let r = gaits::foot_radius(&robot);
+    assert!((rep.max_penetration - (r + 0.03)).abs() < 1e-4, "{rep:?}");
+    assert!(world_feet(&out.frames[10])[2][2] >= r - 1e-4);
+    kps[4].feet[1][0] = f32::NAN;
+    let e = retarget::retarget_keypoints(&kps, 50.0, &robot, &cfg).unwrap_err().to_string();
+    assert!(e.contains("frame 4: foot 1 is missing"), "{e}");
+}

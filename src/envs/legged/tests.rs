@@ -345,7 +345,8 @@ fn slow_planar_commands_become_turns_in_place() {
 
 #[test]
 fn a_negative_dead_band_is_an_error_naming_the_field() {
-    let cfg = WalkConfig { commands: crate::envs::legged::Commands { min_lin_vel_xy: -0.1, ..Default::default() }, ..WalkConfig::default() };
+    let cfg =
+        WalkConfig { commands: crate::envs::legged::Commands { min_lin_vel_xy: -0.1, ..Default::default() }, ..WalkConfig::default() };
     let e = WalkEnv::new(cfg).err().expect("must be rejected").to_string();
     assert!(e.contains("commands.min_lin_vel_xy"), "{e}");
 }
@@ -359,13 +360,9 @@ fn feet_air_time_pays_on_walking_and_turning_commands_but_not_on_standing() {
     (c.first_contact[0], c.first_contact[3]) = (true, true);
     (c.touchdown_air_time[0], c.touchdown_air_time[3]) = (0.7, 0.4);
     let expect = (0.7 - 0.5) + (0.4 - 0.5);
-    for (cmd, paid) in [
-        ([0.5, 0.0, 0.0], true),
-        ([0.0, 0.0, 1.0], true),
-        ([0.0, 0.0, -0.2], true),
-        ([0.0, 0.0, 0.0], false),
-        ([0.05, 0.05, 0.05], false),
-    ] {
+    for (cmd, paid) in
+        [([0.5, 0.0, 0.0], true), ([0.0, 0.0, 1.0], true), ([0.0, 0.0, -0.2], true), ([0.0, 0.0, 0.0], false), ([0.05, 0.05, 0.05], false)]
+    {
         c.command = cmd;
         let r = c.feet_air_time(0.5);
         let want = if paid { expect } else { 0.0 };
