@@ -9,7 +9,9 @@ const M_PER_PX: f32 = 0.004;
 /// head and tail 0.2 m ahead of and behind the base, as pixels of an overhead camera
 /// (`M_PER_PX`, image y down, centre at (320, 240)). Returns head, tail, the behaviour of
 /// every frame, and the `[x, y, heading]` path.
-fn scripted(pieces: &[(Behaviour, f32, f32, f32)]) -> (Vec<[f32; 2]>, Vec<[f32; 2]>, Vec<Behaviour>, Vec<[f32; 3]>) {
+type Scripted = (Vec<[f32; 2]>, Vec<[f32; 2]>, Vec<Behaviour>, Vec<[f32; 3]>);
+
+fn scripted(pieces: &[(Behaviour, f32, f32, f32)]) -> Scripted {
     let (mut x, mut y, mut th) = (0.0f32, 0.0f32, 0.3f32);
     let (mut head, mut tail, mut truth, mut path) = (vec![], vec![], vec![], vec![]);
     let px = |x: f32, y: f32| [320.0 + x / M_PER_PX, 240.0 - y / M_PER_PX];

@@ -92,7 +92,7 @@ pub struct SavitzkyGolay {
 impl SavitzkyGolay {
     /// Errors unless `window` is odd and `order < window`.
     pub fn new(window: usize, order: usize) -> Result<Self> {
-        if window % 2 == 0 || order >= window {
+        if window.is_multiple_of(2) || order >= window {
             return Err(Error::invalid("SavitzkyGolay::new", format!("needs an odd window > order, got window {window}, order {order}")));
         }
         // least squares over the window positions x = 0 … window−1: the fitted values are

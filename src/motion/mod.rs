@@ -1,9 +1,12 @@
 //! Reference motions: clips in the AMP motion-file layout ([`clip`]), weighted libraries
 //! with the samplers AMP needs ([`library`]), retargeting onto a robot model ([`retarget`]),
-//! and hand-designed gaits and keyframe clips ([`gaits`]); and the inputs of the video →
-//! motion pipeline: 2-D keypoint tracks from DeepLabCut CSVs ([`keypoints`]) and from point
-//! trackers' numpy arrays ([`point_tracks`]), depth maps, camera intrinsics and TUM camera
-//! trajectories ([`camera_data`]).
+//! and hand-designed gaits and keyframe clips ([`gaits`]); the video → motion pipeline: its
+//! inputs — 2-D keypoint tracks from DeepLabCut CSVs ([`keypoints`]) and from point trackers'
+//! numpy arrays ([`point_tracks`]), depth maps, camera intrinsics and TUM camera trajectories
+//! ([`camera_data`]) — lifting to 3-D ([`lift`]), cleaning ([`filter`]), keypoint retargeting
+//! ([`retarget::retarget_keypoints`]), the whole chain and its folder layout ([`video`]) and a
+//! synthetic casual video to measure it ([`synthetic`]); and DeepLabCut trajectory imitation
+//! (behaviours, command schedules, path comparison: [`behaviours`]).
 //!
 //! What the code guarantees:
 //! - Every [`Frame`] is `f32`, SI units, radians: base position in the world frame, base
