@@ -215,7 +215,7 @@ fn main() -> std::process::ExitCode {
                     v.tracks.num_frames(),
                     video.fps
                 );
-                (VideoInputs::read_dir(&dir)?, Some(truth))
+                (VideoInputs::read_dir(&dir)?, Some((truth, v.truth)))
             }
         };
         let fps = inputs.tracks.fps.unwrap_or(cfg.fps);
@@ -223,7 +223,27 @@ fn main() -> std::process::ExitCode {
         let (mut clip, r) = retarget_keypoints(&lifted, fps, &robot, &cfg.retarget)?;
         clip.name = "video".into();
         report.retarget = r;
-        if let Some(truth) = &truth {
+        if let Some((truth, kp_truth)) = &truth {
+            // stage by stage: the cleaned keypoints against the filmed ones (world frame; the
+            // camera drift and the fitted ground shift both), then the clip against the clip
+            let mean_dist = |get: &dyn Fn(&BodyKeypoints) -> [f32; 3]| {
+                let d: Vec<f32> = lifted
+                    .iter()
+                    .zip(&kp_truth[report.first_frame..])
+                    .map(|(a, b)| {
+                        let (p, q) = (get(a), get(b));
+                        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+                    })
+                    .collect();
+                100.0 * d.iter().sum::<f32>() / d.len().max(1) as f32
+            };
+            let feet: Vec<String> = (0..4).map(|l| format!("{:.2}", mean_dist(&|k: &BodyKeypoints| k.feet[l]))).collect();
+            println!(
+                "cleaned keypoints against the filmed ones (world, cm): front {:.2}, back {:.2}, feet {}",
+                mean_dist(&|k: &BodyKeypoints| k.front),
+                mean_dist(&|k: &BodyKeypoints| k.back),
+                feet.join(" / ")
+            );
             let err = recovery_error(truth, &clip, report.first_frame as f64 / fps as f64);
             println!(
                 "recovery against the filmed clip: joint RMSE {:.4} rad, foot error {:.2} cm (base frame), base error {:.2} cm (world), {} frames",
