@@ -5,10 +5,10 @@
 //!
 //! What the code guarantees:
 //! - Everything is drawn from `cfg.seed`: the same clip and config give the same files.
-//! - The scene rendered into the depth maps is the ground (z = 0), the trunk as a capsule
-//!   between the front and back keypoints and a sphere at each toe (the robot's foot radius);
-//!   keypoints sit at the capsule's end centres and the toe centres, so the visible surface
-//!   lies [`SyntheticVideo::surface_offsets`] in front of each along the viewing ray.
+//! - The scene rendered into the depth maps is the ground (z = 0), a sphere at the front and
+//!   at the back keypoint joined by a thinner body capsule, and a sphere at each toe (the
+//!   robot's foot radius); keypoints sit at the sphere centres, so the visible surface lies
+//!   [`SyntheticVideo::surface_offsets`] in front of each along the viewing ray.
 //! - The tracks are those a tracker would give on the **true** camera; the written trajectory
 //!   ([`SyntheticOutput::trajectory`]) is the true one plus drift and noise, as SLAM gives it.
 //! - Frame `t` of the video is at time `t / fps` s of the clip; stamps start at 0.
@@ -96,8 +96,14 @@ fn normal(rng: &mut ChaCha8Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-/// Radius of the trunk capsule, m.
+/// Radius of the spheres at the front and back keypoints (the head and the rump), m.
 pub const TRUNK_RADIUS: f32 = 0.05;
+
+/// Radius of the body capsule between the two, m: thinner than the end spheres, so that a ray
+/// to an end point meets that point's sphere first unless it runs within 44° of the body
+/// axis (a body as thick as the ends would be entered first whenever the camera is not
+/// square to it, and the lifted point would come out too near).
+pub const BODY_RADIUS: f32 = 0.035;
 
 /// The names of the six keypoints in the written tracks (the defaults of
 /// [`super::lift::KeypointNames`]).
@@ -281,7 +287,12 @@ fn render(intr: &Intrinsics, pose: &Pose, k: &BodyKeypoints, foot_r: f32) -> Dep
             if dir.z < 0.0 {
                 t = -eye.z / dir.z;
             }
-            t = t.min(ray_capsule(eye, dir, a, b, TRUNK_RADIUS));
+            t = t.min(ray_capsule(eye, dir, a, b, BODY_RADIUS)).min(ray_sphere(eye, dir, a, TRUNK_RADIUS)).min(ray_sphere(
+                eye,
+                dir,
+                b,
+                TRUNK_RADIUS,
+            ));
             for f in &feet {
                 t = t.min(ray_sphere(eye, dir, *f, foot_r));
             }

@@ -58,7 +58,7 @@ fn the_camera_sees_the_robot_and_the_depth_is_the_scene() {
 }
 
 #[test]
-fn a_noise_free_video_gives_the_clip_back_within_1_5_cm() {
+fn a_noise_free_video_gives_the_clip_back_within_1_cm() {
     let robot = go2();
     let clip = trot(&robot);
     let clean = SyntheticVideo {
@@ -79,18 +79,19 @@ fn a_noise_free_video_gives_the_clip_back_within_1_5_cm() {
     let err = recovery_error(&clip, &out, rep.first_frame as f64 / 30.0);
     println!("noise-free recovery: {err:?}, report {rep:?}");
     assert_eq!((rep.below_p_cutoff, rep.retarget.ik_failures), (0, 0), "{rep:?}");
-    // measured 1.2 cm / 0.040 rad: a systematic floor of the lifting (the keypoint → clip
-    // retargeting alone is within 1 mm, see motion::tests), not noise
-    assert!(err.foot_error_cm <= 1.5, "{err:?}");
-    assert!(err.joint_rmse <= 0.05 && err.base_error_cm <= 1.5, "{err:?}");
+    // measured 0.75 cm / 0.028 rad (the keypoint → clip retargeting alone is within 1 mm,
+    // see motion::tests; the rest is the depth of a 5 × 5 window on the spheres, smoothing
+    // and the 30 → 50 fps resampling)
+    assert!(err.foot_error_cm <= 1.0, "{err:?}");
+    assert!(err.joint_rmse <= 0.04 && err.base_error_cm <= 1.0, "{err:?}");
 }
 
 #[test]
 fn the_goal_noise_level_is_recovered_within_2_5_cm_and_0_08_rad() {
     // the noise level: 1 px track noise, 10 % dropouts, 2 % depth noise (with hand
     // shake, flying pixels, outliers and drift at their defaults), through the files on disk.
-    // The goal is 2 cm and 0.08 rad; measured 2.2 cm and 0.072 rad (docs/results.md), so the
-    // foot bound here is what is reached, not the goal
+    // The goal is 2 cm and 0.08 rad; measured 2.11 cm and 0.068 rad (docs/results.md), so
+    // the foot bound here is what is reached, not the goal
     let robot = go2();
     let clip = trot(&robot);
     let v = SyntheticVideo::default().film(&clip, &robot, &KeypointRetarget::default()).unwrap();
@@ -104,7 +105,7 @@ fn the_goal_noise_level_is_recovered_within_2_5_cm_and_0_08_rad() {
     assert!(rep.below_p_cutoff > 0 && rep.clean.filled > 0, "the noise must exercise the cutoff and the gap filling: {rep:?}");
     assert!(err.foot_error_cm <= 2.5, "{err:?}");
     assert!(err.joint_rmse <= 0.08, "{err:?}");
-    // frames at either end that lack a keypoint (dropped, or occluded by the trunk) have
-    // nothing to fill them from and are trimmed: 121 of 151 here
+    // frames at either end that lack a keypoint (dropped, or occluded by the body) have
+    // nothing to fill them from and are trimmed
     assert!(out.frames.len() as f64 >= 0.75 * clip.frames.len() as f64, "{} of {} frames", out.frames.len(), clip.frames.len());
 }
