@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use clap::Parser;
 use legged_rl::Result;
 use legged_rl::motion::{MotionClip, MotionLibrary, Scenario, keyframe_clip, load_mocap_go2, manual_library};
-use legged_rl::sim::{BaseState, QuadrupedSim, Quat, Robot, RobotConfig, SimConfig, Vec3};
+use legged_rl::sim::{QuadrupedSim, Robot, RobotConfig, SimConfig};
 use legged_rl::viz::gif::delay_for_fps;
 use legged_rl::viz::{GifWriter, Overlay, RenderConfig, Renderer};
 
@@ -84,15 +84,7 @@ fn main() -> Result<()> {
         renderer.reset_view();
         for k in 0..n {
             let f = clip.frame_at(k as f64 / args.fps as f64);
-            let [x, y, z, w] = f.base_quat;
-            let rot = Quat::from_xyzw(x, y, z, w);
-            let base = BaseState {
-                position: Vec3::from_array(f.base_pos),
-                orientation: rot,
-                lin_vel: rot * Vec3::from_array(f.base_lin_vel),
-                ang_vel: rot * Vec3::from_array(f.base_ang_vel),
-            };
-            sim.reset(base, &f.joint_pos, &f.joint_vel);
+            sim.reset(f.base_state(), &f.joint_pos, &f.joint_vel);
             let im = renderer.render(&sim, &Overlay { command: None, caption: Some(clip.name.clone()) });
             if args.stills && k == n / 2 {
                 im.save_png(args.out.join(format!("{}.png", clip.name)))?;

@@ -25,7 +25,7 @@ use legged_rl::motion::video::{
     RecoveryError, VideoInputs, VideoPipeline, VideoReport, recovery_error, video_to_clip, video_to_keypoints, write_dir,
 };
 use legged_rl::motion::{MotionClip, load_mocap_go2};
-use legged_rl::sim::{BaseState, QuadrupedSim, Quat, Robot, RobotConfig, SimConfig, Vec3};
+use legged_rl::sim::{QuadrupedSim, Robot, RobotConfig, SimConfig};
 use legged_rl::viz::gif::delay_for_fps;
 use legged_rl::viz::{GifWriter, Image, Overlay, RenderConfig, Renderer};
 use legged_rl::{Error, Result};
@@ -141,23 +141,13 @@ fn write_gif(path: &std::path::Path, clip: &MotionClip, kps: Option<&[BodyKeypoi
     for i in 0..n {
         let t = i as f64 / fps as f64;
         let f = clip.frame_at(t);
-        let [x, y, z, qw] = f.base_quat;
-        let rot = Quat::from_xyzw(x, y, z, qw);
-        let base = BaseState {
-            position: Vec3::from_array(f.base_pos),
-            orientation: rot,
-            lin_vel: rot * Vec3::from_array(f.base_lin_vel),
-            ang_vel: rot * Vec3::from_array(f.base_ang_vel),
-        };
-        sim.reset(base, &f.joint_pos, &f.joint_vel);
+        sim.reset(f.base_state(), &f.joint_pos, &f.joint_vel);
         let robot_im = renderer.render(&sim, &Overlay { command: None, caption: Some("retargeted Go2".into()) });
         let mut im = Image::new(panels * w, h, [255, 255, 255]);
         im.blit(&robot_im, 0, 0);
         if let Some(k) = kps {
             let j = ((t * kps_fps as f64).round() as usize).min(k.len() - 1);
-            let toes: Vec<[f32; 3]> =
-                f.foot_pos.chunks_exact(3).map(|p| (Vec3::from_array(f.base_pos) + rot * Vec3::new(p[0], p[1], p[2])).to_array()).collect();
-            im.blit(&keypoint_panel(w, h, &k[j], &toes, [f.base_pos[0], f.base_pos[1]]), w as i64, 0);
+            im.blit(&keypoint_panel(w, h, &k[j], &f.world_toes(), [f.base_pos[0], f.base_pos[1]]), w as i64, 0);
         }
         gif.push(&im)?;
     }

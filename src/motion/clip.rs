@@ -112,6 +112,27 @@ impl Frame {
         r
     }
 
+    /// The frame's base as a sim state: pose, and velocities rotated into the world frame.
+    pub fn base_state(&self) -> crate::sim::BaseState {
+        use crate::sim::{Quat, Vec3};
+        let [x, y, z, w] = self.base_quat;
+        let rot = Quat::from_xyzw(x, y, z, w);
+        crate::sim::BaseState {
+            position: Vec3::from_array(self.base_pos),
+            orientation: rot,
+            lin_vel: rot * Vec3::from_array(self.base_lin_vel),
+            ang_vel: rot * Vec3::from_array(self.base_ang_vel),
+        }
+    }
+
+    /// The toes in the world frame, `[x, y, z]` per foot, m.
+    pub fn world_toes(&self) -> Vec<[f32; 3]> {
+        use crate::sim::{Quat, Vec3};
+        let [x, y, z, w] = self.base_quat;
+        let (b, q) = (Vec3::from_array(self.base_pos), Quat::from_xyzw(x, y, z, w));
+        self.foot_pos.chunks_exact(3).map(|p| (b + q * Vec3::new(p[0], p[1], p[2])).to_array()).collect()
+    }
+
     /// The left–right mirror image (reflection through the base x–z plane). Legs come in
     /// (right, left) pairs (FR↔FL, RR↔RL) with 3 joints each, hip abduction first: pairs swap,
     /// hip angles and rates change sign, `y` of every position and linear velocity changes

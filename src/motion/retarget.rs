@@ -403,5 +403,5 @@ pub fn keypoints_of_frame(f: &Frame, cfg: &KeypointRetarget) -> BodyKeypoints {
     use rapier3d::glamx::{Quat, Vec3};
     let (b, q) = (Vec3::from_array(f.base_pos), Quat::from_array(f.base_quat));
     let w = |p: [f32; 3]| (b + q * Vec3::from_array(p)).to_array();
-    BodyKeypoints { front: w(cfg.front_in_base), back: w(cfg.back_in_base), feet: toes(f).into_iter().map(w).collect() }
+    BodyKeypoints { front: w(cfg.front_in_base), back: w(cfg.back_in_base), feet: f.world_toes() }
 }

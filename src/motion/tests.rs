@@ -239,9 +239,7 @@ fn mirror_twice_is_identity_and_trot_swaps_sides() {
 }
 
 fn world_feet(f: &Frame) -> Vec<[f32; 3]> {
-    let q = rapier3d::glamx::Quat::from_array(f.base_quat);
-    let b = rapier3d::glamx::Vec3::from_array(f.base_pos);
-    f.foot_pos.chunks_exact(3).map(|p| (b + q * rapier3d::glamx::Vec3::new(p[0], p[1], p[2])).to_array()).collect()
+    f.world_toes()
 }
 
 /// FK of the joints equals the toes within 1 mm; feet on the ground do not slip; base

@@ -271,7 +271,7 @@ pub fn film_and_recover(
     for (i, c) in clips.iter().enumerate() {
         // on flat ground some toe touches z = radius in every frame; on stairs or a box the
         // lowest toe climbs with the robot
-        let lowest = |f: &super::Frame| toes_world(f).iter().map(|p| p[2]).fold(f32::MAX, f32::min);
+        let lowest = |f: &super::Frame| f.world_toes().iter().map(|p| p[2]).fold(f32::MAX, f32::min);
         if let Some((k, f)) = c.frames.iter().enumerate().find(|(_, f)| lowest(f) > radius + 0.05) {
             return Err(Error::invalid(
                 "film_and_recover",
@@ -291,11 +291,4 @@ pub fn film_and_recover(
         out.push(r);
     }
     Ok((super::MotionLibrary::new(out)?, errs))
-}
-
-/// A frame's toes in the world frame.
-fn toes_world(f: &super::Frame) -> Vec<[f32; 3]> {
-    use rapier3d::glamx::{Quat, Vec3};
-    let (b, q) = (Vec3::from_array(f.base_pos), Quat::from_array(f.base_quat));
-    toes(f).into_iter().map(|p| (b + q * Vec3::from_array(p)).to_array()).collect()
 }
