@@ -2,8 +2,8 @@
 //! then evaluate the final policy into `eval.json` and film it into `rollout.gif`; or, with
 //! `--eval CHECKPOINT`, only the last two.
 
-use super::{Args, Defaults, maybe_resume, print_summary};
-use legged_rl::algos::{InferScratch, Runner, TimeoutBootstrap, TrainConfig};
+use super::{Args, Defaults, Job, maybe_resume, print_summary};
+use legged_rl::algos::{Comm, InferScratch, Local, Runner, Summary, TimeoutBootstrap, TrainConfig};
 use legged_rl::envs::derive_seed;
 use legged_rl::envs::legged::{LeggedConfig, LeggedEnv, Task};
 use legged_rl::motion::{MotionClip, MotionLibrary, Scenario, keyframe_clip, load_mocap_go2, manual_library};
@@ -160,25 +160,97 @@ pub struct TaskExample<T: Task, R> {
 
 impl<T: Task, R: Serialize> TaskExample<T, R> {
     /// Trains (or with `--eval`, only evaluates), then writes `eval.json` and `rollout.gif`.
+    /// With `--mpi`, one rank of a data-parallel run (rank 0 evaluates and films); with
+    /// `--sweep-seeds` / `--sweep-configs`, a sweep of independent runs.
     pub fn run(&self, args: Args) -> Result<()> {
         if let Some(path) = &args.eval {
             let ck = Checkpoint::load(path)?;
             let dir = path.parent().and_then(Path::parent).unwrap_or(Path::new("."));
-            return self.evaluate_and_film(&ck, dir, args.seed);
+            return self.evaluate_and_film(&ck, dir, args.seed).map(drop);
         }
+        let job = Job::start(&args)?;
+        let r = if args.sweep_seeds.is_empty() && args.sweep_configs.is_empty() {
+            self.train_one(&args, &job.comm).and_then(|(s, ck)| {
+                if !job.is_root() {
+                    return Ok(());
+                }
+                print_summary(&s);
+                self.evaluate_and_film(&ck, &s.run_dir.clone().unwrap_or_default(), args.seed).map(drop)
+            })
+        } else {
+            self.sweep(&args, &job)
+        };
+        job.finish(r)
+    }
+
+    /// Trains one run (this process's part of it over `comm`); the summary and the final
+    /// checkpoint.
+    fn train_one(&self, args: &Args, comm: &Arc<dyn Comm>) -> Result<(Summary, Checkpoint)> {
         let cfg = args.train_config(recipe::<T>(), Defaults { ..self.defaults })?;
         let tcfg = task_config::<T>(&cfg)?;
         LeggedEnv::<T>::new(tcfg.clone())?; // fail early, with the config error, before spawning envs
-        let runner = Runner::new(cfg, |i| LeggedEnv::<T>::with_index(tcfg.clone(), i).expect("checked above"))?;
+        let runner = Runner::new_distributed(cfg, comm.clone(), |i| LeggedEnv::<T>::with_index(tcfg.clone(), i).expect("checked above"))?;
         let mut runner = with_motion_prior(runner, &tcfg, args.motions.as_deref())?;
-        maybe_resume(&args, &mut runner)?;
+        maybe_resume(args, &mut runner)?;
         let s = runner.learn()?;
-        print_summary(&s);
-        let dir = s.run_dir.clone().unwrap_or_default();
-        self.evaluate_and_film(&runner.checkpoint(), &dir, args.seed)
+        Ok((s, runner.checkpoint()))
     }
 
-    fn evaluate_and_film(&self, ck: &Checkpoint, dir: &Path, seed: u64) -> Result<()> {
+    /// Sweep mode: the grid `configs × seeds`, entry `k` run (trained, evaluated, filmed) by
+    /// rank `k mod size` as a one-process run; every entry's summary and evaluation (or its
+    /// error) gathered into one table on rank 0 and `<out>/<task>/sweep.json`.
+    fn sweep(&self, args: &Args, job: &Job) -> Result<()> {
+        let configs: Vec<Option<std::path::PathBuf>> =
+            if args.sweep_configs.is_empty() { vec![args.config.clone()] } else { args.sweep_configs.iter().cloned().map(Some).collect() };
+        let seeds = if args.sweep_seeds.is_empty() { vec![args.seed] } else { args.sweep_seeds.clone() };
+        let grid: Vec<(Option<std::path::PathBuf>, u64)> = configs.iter().flat_map(|c| seeds.iter().map(move |&s| (c.clone(), s))).collect();
+        let (rank, size) = (job.comm.rank(), job.comm.size());
+        let local: Arc<dyn Comm> = Arc::new(Local);
+        let mut mine = Vec::new();
+        for (k, (config, seed)) in grid.iter().enumerate().filter(|(k, _)| k % size == rank) {
+            let mut a = args.clone();
+            (a.config, a.seed, a.sweep_seeds, a.sweep_configs) = (config.clone(), *seed, Vec::new(), Vec::new());
+            println!("sweep run {k} of {} (rank {rank}): seed {seed}, config {}", grid.len(), config.as_ref().map_or("default".into(), |c| c.display().to_string()));
+            let outcome = self.train_one(&a, &local).and_then(|(s, ck)| {
+                print_summary(&s);
+                let eval = self.evaluate_and_film(&ck, &s.run_dir.clone().unwrap_or_default(), *seed)?;
+                Ok((s, serde_json::to_value(&eval).unwrap_or_default()))
+            });
+            let mut row = serde_json::json!({ "run": k, "seed": seed, "config": config, "rank": rank });
+            match outcome {
+                Ok((s, eval)) => {
+                    row["summary"] = serde_json::to_value(&s).unwrap_or_default();
+                    row["eval"] = eval;
+                }
+                Err(e) => row["error"] = e.to_string().into(),
+            }
+            mine.push(row);
+        }
+        let bytes = serde_json::to_vec(&mine).map_err(|e| Error::Invalid { op: "sweep", msg: e.to_string() })?;
+        let gathered = job.comm.all_gather_bytes(&bytes)?;
+        if !job.is_root() {
+            return Ok(());
+        }
+        let mut rows: Vec<serde_json::Value> = Vec::new();
+        for b in gathered {
+            let part: Vec<serde_json::Value> = serde_json::from_slice(&b).map_err(|e| Error::Invalid { op: "sweep", msg: e.to_string() })?;
+            rows.extend(part);
+        }
+        rows.sort_by_key(|r| r["run"].as_u64());
+        print_sweep_table(&rows);
+        let task = TrainConfig::default();
+        let name = rows.iter().find_map(|r| r["summary"]["task"].as_str().map(String::from)).unwrap_or(task.runner.task);
+        let path = args.out.join(name).join("sweep.json");
+        if let Some(d) = path.parent() {
+            std::fs::create_dir_all(d).map_err(|e| Error::Io { path: d.into(), source: e })?;
+        }
+        let text = serde_json::to_string_pretty(&rows).map_err(|e| Error::Invalid { op: "sweep", msg: e.to_string() })?;
+        std::fs::write(&path, text).map_err(|e| Error::Io { path: path.clone(), source: e })?;
+        println!("wrote {}", path.display());
+        Ok(())
+    }
+
+    fn evaluate_and_film(&self, ck: &Checkpoint, dir: &Path, seed: u64) -> Result<R> {
         let (runner, tcfg) = restore::<T>(ck)?;
         let policy = &runner.ppo.policy;
         let obs_dim = runner.env.obs_dim();
@@ -205,8 +277,39 @@ impl<T: Task, R: Serialize> TaskExample<T, R> {
             None => println!("rollout: {} s", video.seconds),
         }
         let path = dir.join("rollout.gif");
-        let r = record_rollout(&mut env, &video, &path, |obs, a| policy.act_deterministic(obs, 1, &mut [], &mut scratch, a))?;
-        println!("wrote {} ({} frames, {} falls, {:.1} s)", path.display(), r.frames, r.terminations, r.wall_seconds);
-        Ok(())
+        let v = record_rollout(&mut env, &video, &path, |obs, a| policy.act_deterministic(obs, 1, &mut [], &mut scratch, a))?;
+        println!("wrote {} ({} frames, {} falls, {:.1} s)", path.display(), v.frames, v.terminations, v.wall_seconds);
+        Ok(r)
+    }
+}
+
+/// One line per sweep run: seed, config, mean training return, steps, wall time, and the
+/// evaluation's top-level numbers (the columns of the first evaluated run).
+fn print_sweep_table(rows: &[serde_json::Value]) {
+    let cols: Vec<String> = rows
+        .iter()
+        .find_map(|r| r["eval"].as_object())
+        .map(|o| o.iter().filter(|(_, v)| v.is_number()).map(|(k, _)| k.clone()).collect())
+        .unwrap_or_default();
+    println!("sweep: {} runs", rows.len());
+    println!("run | seed | config | mean_return | steps | wall_s | {}", cols.join(" | "));
+    for r in rows {
+        let config = r["config"].as_str().unwrap_or("default");
+        if let Some(e) = r["error"].as_str() {
+            println!("{} | {} | {config} | error: {e}", r["run"], r["seed"]);
+            continue;
+        }
+        let s = &r["summary"];
+        let num = |v: &serde_json::Value| v.as_f64().map_or("-".into(), |x| format!("{x:.3}"));
+        let evals: Vec<String> = cols.iter().map(|c| num(&r["eval"][c])).collect();
+        println!(
+            "{} | {} | {config} | {} | {} | {} | {}",
+            r["run"],
+            r["seed"],
+            num(&s["mean_return"]),
+            s["steps"],
+            num(&s["wall_seconds"]),
+            evals.join(" | ")
+        );
     }
 }

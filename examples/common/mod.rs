@@ -8,11 +8,12 @@ pub mod legged;
 
 use clap::Parser;
 use legged_rl::Result;
-use legged_rl::algos::{Summary, TrainConfig};
+use legged_rl::algos::{Comm, Local, Summary, TrainConfig};
 use std::path::PathBuf;
+use std::sync::Arc;
 
 /// The flags every training example takes.
-#[derive(Parser)]
+#[derive(Parser, Clone)]
 pub struct Args {
     /// The one seed of the run.
     #[arg(long, default_value_t = 0)]
@@ -56,6 +57,70 @@ pub struct Args {
     /// file (joints and feet detected from the FR/FL/RR/RL naming). Default: our Go2.
     #[arg(long)]
     pub robot: Option<PathBuf>,
+    /// Data-parallel training over MPI: run under `mpirun -np N`; every rank steps `--envs`
+    /// envs and rank 0 writes the run. Needs a build with `--features mpi`.
+    #[arg(long)]
+    pub mpi: bool,
+    /// Sweep mode: independent runs of these seeds (comma-separated), one after another, or
+    /// shared out over the ranks under `mpirun` (with `--features mpi`); a table of every
+    /// run's figures at the end and in `<out>/<task>/sweep.json`.
+    #[arg(long, value_delimiter = ',')]
+    pub sweep_seeds: Vec<u64>,
+    /// Sweep mode over config files (comma-separated; crossed with `--sweep-seeds`).
+    #[arg(long, value_delimiter = ',')]
+    pub sweep_configs: Vec<PathBuf>,
+}
+
+/// The process's place in an MPI job (one process: rank 0 of 1). Holds MPI open while it
+/// lives.
+pub struct Job {
+    pub comm: Arc<dyn Comm>,
+    #[cfg(feature = "mpi")]
+    _universe: Option<mpi::environment::Universe>,
+}
+
+impl Job {
+    /// Starts MPI when `--mpi` or a sweep asks for it (a sweep outside `mpirun`, or built
+    /// without the `mpi` feature, runs in this one process).
+    pub fn start(args: &Args) -> Result<Job> {
+        let sweep = !args.sweep_seeds.is_empty() || !args.sweep_configs.is_empty();
+        if args.mpi && sweep {
+            return Err(legged_rl::Error::Config { field: "--mpi".into(), msg: "a sweep shares runs over the ranks; drop --mpi".into() });
+        }
+        #[cfg(feature = "mpi")]
+        if args.mpi || (sweep && std::env::var_os("OMPI_COMM_WORLD_SIZE").or(std::env::var_os("PMI_SIZE")).is_some()) {
+            let (universe, comm) = legged_rl::algos::MpiComm::init()?;
+            return Ok(Job { comm: Arc::new(comm), _universe: Some(universe) });
+        }
+        #[cfg(not(feature = "mpi"))]
+        if args.mpi {
+            return Err(legged_rl::Error::Config {
+                field: "--mpi".into(),
+                msg: "this build has no MPI; build with `--features mpi` (Debian: apt install libopenmpi-dev openmpi-bin libclang-dev)".into(),
+            });
+        }
+        Ok(Job {
+            comm: Arc::new(Local),
+            #[cfg(feature = "mpi")]
+            _universe: None,
+        })
+    }
+
+    pub fn is_root(&self) -> bool {
+        self.comm.rank() == 0
+    }
+
+    /// Passes `r` on; an error on one rank of several ends the whole job (the other ranks
+    /// wait in a collective otherwise), with the error and the rank on stderr.
+    pub fn finish(&self, r: Result<()>) -> Result<()> {
+        if let Err(e) = &r
+            && self.comm.size() > 1
+        {
+            eprintln!("error on rank {} of {}: {e}", self.comm.rank(), self.comm.size());
+            self.comm.abort(1);
+        }
+        r
+    }
 }
 
 /// Deep merge: every entry of `over` replaces the one of `base`, except tables, which merge.

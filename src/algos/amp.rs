@@ -295,6 +295,8 @@ pub struct Amp {
     reward_sum: f64,
     d_sum: f64,
     reward_count: usize,
+    comm: std::sync::Arc<dyn super::Comm>,
+    grad_buf: Vec<f32>,
 }
 
 impl Amp {
@@ -352,7 +354,32 @@ impl Amp {
             reward_sum: 0.0,
             d_sum: 0.0,
             reward_count: 0,
+            comm: std::sync::Arc::new(super::Local),
+            grad_buf: Vec::new(),
         })
+    }
+
+    /// Data-parallel AMP over `comm`: the discriminator's gradients are averaged over ranks
+    /// before each step and the AMP normalizer merges every rank's states, so all ranks keep
+    /// the same discriminator; each rank samples its own replay and expert rows (rank 0 the
+    /// stream of a single process, the others streams derived from their rank).
+    pub fn with_comm(mut self, comm: std::sync::Arc<dyn super::Comm>) -> Self {
+        self.comm = comm;
+        self.rng = ChaCha8Rng::seed_from_u64(self.for_rank(derive_seed(self.seed, 0xA3E)));
+        self
+    }
+
+    /// A sampling seed made rank-specific (rank 0 keeps it).
+    fn for_rank(&self, seed: u64) -> u64 {
+        match self.comm.rank() as u64 {
+            0 => seed,
+            r => derive_seed(seed, 0x5EED_0000 + r),
+        }
+    }
+
+    /// The discriminator (all ranks hold the same one).
+    pub fn discriminator(&self) -> &Discriminator {
+        &self.disc
     }
 
     pub fn amp_dim(&self) -> usize {
@@ -371,7 +398,7 @@ impl Amp {
     /// (called at every checkpoint boundary; see the module docs).
     pub fn reset_at_boundary(&mut self, iteration: usize) {
         self.replay.clear();
-        self.rng = ChaCha8Rng::seed_from_u64(derive_seed(derive_seed(self.seed, 0xA3E), iteration as u64));
+        self.rng = ChaCha8Rng::seed_from_u64(self.for_rank(derive_seed(derive_seed(self.seed, 0xA3E), iteration as u64)));
     }
 
     /// Normalizes the pairs `s`, `s'` (`[n × A]` each) into `xbuf [n × 2A]`.
@@ -501,14 +528,20 @@ impl Amp {
         if !(lv.is_finite() && gv.is_finite()) {
             return Err(Error::NonFinite { origin: format!("AMP discriminator loss ({lv}, gradient penalty {gv})") });
         }
+        let mut grads = grads.unwrap_or_default();
+        if self.comm.size() > 1 {
+            super::comm::all_reduce_grads(self.comm.as_ref(), &self.disc, &mut grads, &mut self.grad_buf)?;
+            grads.scale(1.0 / self.comm.size() as f32);
+        }
         self.optimizer.set_lr_all(lr)?;
-        self.optimizer.step(&mut self.disc, &grads.unwrap_or_default())?;
+        self.optimizer.step(&mut self.disc, &grads)?;
         // normalizer: the states s of both kinds (AMP_for_hardware merges s, not s')
         let mut states = Vec::with_capacity(2 * b * a);
         for r in pol.chunks_exact(w).chain(exp.chunks_exact(w)) {
             states.extend_from_slice(&r[..a]);
         }
-        self.normalizer.update(&states, 2 * b)?;
+        let c = &self.comm;
+        self.normalizer.update_reduced(&states, 2 * b, &mut |v| c.all_reduce_sum_f64(v))?;
         self.acc.loss += lv;
         self.acc.grad_penalty += gv;
         self.acc.expert_d += se / b as f64;

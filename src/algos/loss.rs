@@ -31,12 +31,23 @@ pub(crate) struct ChunkOut {
     pub max_ratio_dev: f64,
 }
 
-/// Cuts a minibatch into `k` chunks: consecutive row ranges (feed-forward) or env ranges
-/// (recurrent, each chunk keeping whole env columns).
-pub(crate) fn split(st: &RolloutStorage, rows: &[usize], envs: &[usize], adv: &[f32], k: usize) -> Vec<Chunk> {
+/// Cuts a minibatch into chunks. Feed-forward: by blocks of `block` local envs (row `t·N +
+/// i` goes to chunk `i / block`, rows in minibatch order, empty blocks left out), so that a
+/// chunk never spans two ranks and each rank of two holds exactly one chunk of a job split
+/// in two (see [`super::comm`]). Recurrent: the minibatch's envs in `k` consecutive groups,
+/// each chunk keeping whole env columns.
+pub(crate) fn split(st: &RolloutStorage, rows: &[usize], envs: &[usize], adv: &[f32], k: usize, block: usize) -> Vec<Chunk> {
     if envs.is_empty() {
-        let per = rows.len().div_ceil(k.max(1)).max(1);
-        return rows.chunks(per).zip(adv.chunks(per)).map(|(r, a)| Chunk { rows: r.to_vec(), envs: Vec::new(), adv: a.to_vec() }).collect();
+        let n = st.num_envs;
+        let mut out: Vec<Chunk> =
+            (0..n.div_ceil(block.max(1))).map(|_| Chunk { rows: Vec::new(), envs: Vec::new(), adv: Vec::new() }).collect();
+        for (&r, &a) in rows.iter().zip(adv) {
+            let c = &mut out[(r % n) / block.max(1)];
+            c.rows.push(r);
+            c.adv.push(a);
+        }
+        out.retain(|c| !c.rows.is_empty());
+        return out;
     }
     let per = envs.len().div_ceil(k.max(1)).max(1);
     let b = envs.len();

@@ -1,10 +1,12 @@
 //! Learning algorithms. [`Ppo`] (rsl_rl's PPO with recurrent and asymmetric actor–critics),
-//! [`Amp`] (adversarial motion priors on top of it) and the [`Runner`] that owns the training loop: rollouts on a [`VecEnv`], updates,
+//! [`Amp`] (adversarial motion priors on top of it), data-parallel training over
+//! ranks ([`comm`]: MPI with the `mpi` feature) and the [`Runner`] that owns the training loop: rollouts on a [`VecEnv`], updates,
 //! metrics, checkpoints, exact resume and the non-finite guard.
 //!
 //! [`VecEnv`]: crate::envs::VecEnv
 
 pub mod amp;
+pub mod comm;
 mod loss;
 pub mod policy;
 pub mod ppo;
@@ -12,6 +14,9 @@ pub mod rollout;
 pub mod runner;
 
 pub use amp::{Amp, AmpConfig, AmpStats, Discriminator};
+pub use comm::{Comm, Local, Shard};
+#[cfg(feature = "mpi")]
+pub use comm::MpiComm;
 pub use policy::{ActionKind, ActorCritic, InferScratch};
 pub use ppo::{Ppo, PpoConfig, Schedule, TimeoutBootstrap, UpdateStats};
 pub use rollout::RolloutStorage;

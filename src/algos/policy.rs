@@ -199,11 +199,22 @@ impl ActorCritic {
     }
     /// Merges a batch of raw observations into the normalizers' statistics.
     pub fn update_normalizers(&mut self, obs: &[f32], critic_obs: Option<&[f32]>) -> Result<()> {
+        self.update_normalizers_reduced(obs, critic_obs, &mut |_| Ok(()))
+    }
+
+    /// [`ActorCritic::update_normalizers`] over every process's rows, `sum` being the
+    /// all-reduce of partial sums ([`crate::nets::Normalizer::update_reduced`]).
+    pub fn update_normalizers_reduced(
+        &mut self,
+        obs: &[f32],
+        critic_obs: Option<&[f32]>,
+        sum: &mut dyn FnMut(&mut [f64]) -> Result<()>,
+    ) -> Result<()> {
         if let Some(n) = &mut self.obs_normalizer {
-            n.update(obs, obs.len() / self.obs_dim)?;
+            n.update_reduced(obs, obs.len() / self.obs_dim, sum)?;
         }
         if let (Some(n), Some(c)) = (&mut self.critic_normalizer, critic_obs) {
-            n.update(c, c.len() / self.critic_dim)?;
+            n.update_reduced(c, c.len() / self.critic_dim, sum)?;
         }
         Ok(())
     }

@@ -20,12 +20,14 @@
 //!   trajectory starts from its recorded first state, which is zero after a done), without
 //!   the padding.
 
+use super::comm::{self, Shard};
 use super::loss;
 use super::policy::{ActionKind, ActorCritic, InferScratch};
 use super::rollout::{self, RolloutStorage};
 
-/// Every minibatch is computed as this many fixed chunks whose gradients are summed in
-/// order, so one and two update threads give bit-identical results.
+/// Every minibatch is computed as this many fixed chunks (blocks of envs, see
+/// [`loss::split`]) whose gradients are summed in order, so one and two update threads give
+/// bit-identical results.
 pub const GRAD_CHUNKS: usize = 2;
 use crate::nets::dist::categorical_sample;
 use crate::nets::rnn::RnnKind;
@@ -230,6 +232,8 @@ pub struct Ppo {
     tapes: Vec<Tape<f32>>,
     pool: Option<rayon::ThreadPool>,
     last_ev: f64,
+    shard: Shard,
+    grad_buf: Vec<f32>,
 }
 
 impl Ppo {
@@ -244,7 +248,23 @@ impl Ppo {
         num_envs: usize,
         seed: u64,
     ) -> Result<Self> {
-        config.validate(num_envs)?;
+        Self::new_sharded(config, obs_dim, critic_dim, action, num_envs, seed, Shard::single(num_envs))
+    }
+
+    /// [`Ppo::new`] for one rank of data-parallel training: `num_envs` local envs at
+    /// `shard.first_env` of `shard.total_envs` (see [`super::comm`]). Every rank must be built
+    /// with the same config and seed; they then start from identical parameters.
+    pub fn new_sharded(
+        config: PpoConfig,
+        obs_dim: usize,
+        critic_dim: Option<usize>,
+        action: ActionKind,
+        num_envs: usize,
+        seed: u64,
+        shard: Shard,
+    ) -> Result<Self> {
+        shard.check(num_envs)?;
+        config.validate(shard.total_envs)?;
         let mut init_rng = ChaCha8Rng::seed_from_u64(seed);
         let policy = ActorCritic::new(obs_dim, critic_dim, action, &config, &mut init_rng)?;
         let g = |name: &str, lr| ParamGroup::new(name, lr).max_grad_norm(config.max_grad_norm);
@@ -270,7 +290,14 @@ impl Ppo {
             tapes: Vec::new(),
             pool,
             last_ev: f64::NAN,
+            shard,
+            grad_buf: Vec::new(),
         })
+    }
+
+    /// Where this learner's envs sit among the job's (one process: all of them).
+    pub fn shard(&self) -> &Shard {
+        &self.shard
     }
 
     pub fn num_envs(&self) -> usize {
@@ -303,6 +330,15 @@ impl Ppo {
         RolloutStorage::block(&mut st.critic_states, t, n, st.critic_state_dim).copy_from_slice(&self.critic_state);
 
         let out = self.policy.actor_infer(obs, n, &mut self.actor_state, &mut self.scratch)?;
+        // Env g's draws start at word g·w of this step's block of the sampling stream, on
+        // every rank (a Gaussian action: 2 f64 per element = 4 words; Categorical: 1 f64).
+        let w = match self.policy.action {
+            ActionKind::Continuous(a) => 4 * a as u128,
+            ActionKind::Discrete(_) => 2,
+        };
+        let (first, total) = (self.shard.first_env as u128, self.shard.total_envs as u128);
+        let p0 = self.rng.get_word_pos();
+        self.rng.set_word_pos(p0 + first * w);
         let actions = RolloutStorage::block(&mut st.actions, t, n, st.act_dim);
         let lps = &mut st.log_probs[t * n..(t + 1) * n];
         let params = RolloutStorage::block(&mut st.dist_params, t, n, st.dist_dim);
@@ -335,6 +371,10 @@ impl Ppo {
                 }
             }
         }
+        if self.rng.get_word_pos() != p0 + (first + n as u128) * w {
+            return Err(Error::invalid("Ppo::act", "action sampling used an unexpected number of random words (rand changed?)"));
+        }
+        self.rng.set_word_pos(p0 + total * w);
         if let Some(k) = actions.iter().position(|v| !v.is_finite()) {
             let origin = match self.policy.first_non_finite_param() {
                 Some(p) => format!("parameter `{p}`"),
@@ -426,7 +466,8 @@ impl Ppo {
         }
         self.last_ev = rollout::explained_variance(&st.values, &st.returns);
         if !self.config.normalize_advantage_per_mini_batch {
-            rollout::normalize_advantages(&mut st.advantages);
+            let c = &self.shard.comm;
+            rollout::normalize_advantages_reduced(&mut st.advantages, &mut |b| c.all_reduce_sum_f64(b))?;
         }
         Ok(())
     }
@@ -451,19 +492,37 @@ impl Ppo {
             self.policy.normalize_critic_obs(&st.critic_obs, &mut ncobs)?;
         }
         let recurrent = self.policy.is_recurrent();
-        let batches: Vec<(Vec<usize>, Vec<usize>)> = if recurrent {
+        let world = self.shard.comm.size() as usize;
+        // (local rows, local envs of a recurrent minibatch, rows of the minibatch on all ranks)
+        let batches: Vec<(Vec<usize>, Vec<usize>, usize)> = if recurrent {
             (0..cfg.num_learning_epochs)
-                .flat_map(|_| (0..cfg.num_mini_batches).map(|k| rollout::env_minibatch(tsteps, n, cfg.num_mini_batches, k)))
+                .flat_map(|_| {
+                    (0..cfg.num_mini_batches).map(|k| {
+                        let (r, e) = rollout::env_minibatch(tsteps, n, cfg.num_mini_batches, k);
+                        let all = r.len() * world;
+                        (r, e, all)
+                    })
+                })
                 .collect()
         } else {
-            rollout::shuffled_minibatches(st.len(), cfg.num_learning_epochs, cfg.num_mini_batches, &mut self.rng)
+            let (first, total) = (self.shard.first_env, self.shard.total_envs);
+            rollout::shuffled_minibatches(tsteps * total, cfg.num_learning_epochs, cfg.num_mini_batches, &mut self.rng)
                 .into_iter()
-                .map(|r| (r, Vec::new()))
+                .map(|g| {
+                    let all = g.len();
+                    let local = if total == n {
+                        g
+                    } else {
+                        // global row t·total + e → local row t·n + (e − first), permutation order kept
+                        g.into_iter().filter(|&r| (first..first + n).contains(&(r % total))).map(|r| r / total * n + r % total - first).collect()
+                    };
+                    (local, Vec::new(), all)
+                })
                 .collect()
         };
         let mut stats = UpdateStats::default();
-        for (k, (rows, envs)) in batches.iter().enumerate() {
-            let mb = self.minibatch_step(&cfg, rows, envs, &nobs, &ncobs, k)?;
+        for (k, (rows, envs, all)) in batches.iter().enumerate() {
+            let mb = self.minibatch_step(&cfg, rows, envs, *all, &nobs, &ncobs, k)?;
             after_step(self.learning_rate)?;
             if k == 0 {
                 stats.first_ratio_dev = mb.first_ratio_dev;
@@ -492,7 +551,8 @@ impl Ppo {
             return Err(Error::NonFinite { origin: format!("parameter `{p}` after the update") });
         }
         let critic_obs = (self.storage.critic_dim > 0).then_some(self.storage.critic_obs.as_slice());
-        self.policy.update_normalizers(&self.storage.obs, critic_obs)?;
+        let c = &self.shard.comm;
+        self.policy.update_normalizers_reduced(&self.storage.obs, critic_obs, &mut |b| c.all_reduce_sum_f64(b))?;
         self.storage.clear();
         stats.explained_variance = self.last_ev;
         let std = self.policy.action_std();
@@ -503,13 +563,15 @@ impl Ppo {
 
     /// One minibatch: forward, losses and gradients in `GRAD_CHUNKS` fixed chunks (on the
     /// update pool when there is one; the sum is taken in chunk order, so the result does
-    /// not depend on the thread count), then KL → adaptive lr → clipped Adam step.
+    /// not depend on the thread count), summed over ranks, then KL → adaptive lr → clipped
+    /// Adam step. `all_rows` is the minibatch's size over all ranks.
     #[allow(clippy::too_many_arguments)]
     fn minibatch_step(
         &mut self,
         cfg: &PpoConfig,
         rows: &[usize],
         envs: &[usize],
+        all_rows: usize,
         nobs: &[f32],
         ncobs: &[f32],
         k: usize,
@@ -517,10 +579,12 @@ impl Ppo {
         let st = &self.storage;
         let mut adv: Vec<f32> = rows.iter().map(|&i| st.advantages[i]).collect();
         if cfg.normalize_advantage_per_mini_batch {
-            rollout::normalize_advantages(&mut adv);
+            let c = &self.shard.comm;
+            rollout::normalize_advantages_reduced(&mut adv, &mut |b| c.all_reduce_sum_f64(b))?;
         }
-        let chunks = loss::split(st, rows, envs, &adv, GRAD_CHUNKS);
-        let total = rows.len() as f32;
+        let block = st.num_envs.min(self.shard.total_envs.div_ceil(GRAD_CHUNKS)).max(1);
+        let chunks = loss::split(st, rows, envs, &adv, GRAD_CHUNKS, block);
+        let total = all_rows as f32;
         let policy = &self.policy;
         let run = |(c, tape): (&loss::Chunk, &mut Tape<f32>)| {
             loss::chunk_pass(policy, st, cfg, nobs, ncobs, c, c.rows.len() as f32 / total, tape, k)
@@ -551,7 +615,15 @@ impl Ppo {
                 None => grads = Some(o.grads),
             }
         }
-        let r = rows.len() as f64;
+        let mut grads = grads.unwrap_or_default();
+        if self.shard.is_distributed() {
+            let comm = self.shard.comm.as_ref();
+            comm::all_reduce_grads(comm, &self.policy, &mut grads, &mut self.grad_buf)?;
+            let mut s = [mb.value_loss, mb.surrogate_loss, mb.entropy, mb.kl, mb.approx_kl, mb.clip_fraction];
+            comm.all_reduce_sum_f64(&mut s)?;
+            [mb.value_loss, mb.surrogate_loss, mb.entropy, mb.kl, mb.approx_kl, mb.clip_fraction] = s;
+        }
+        let r = all_rows as f64;
         mb.kl /= r;
         mb.approx_kl /= r;
         mb.clip_fraction /= r;
@@ -560,7 +632,6 @@ impl Ppo {
             self.learning_rate = adapt_lr(self.learning_rate, mb.kl, cfg);
             self.optimizer.set_lr_all(self.learning_rate)?;
         }
-        let grads = grads.unwrap_or_default();
         let step = self.optimizer.step(&mut self.policy, &grads)?;
         mb.grad_norm = step.total_grad_norm();
         Ok(mb)

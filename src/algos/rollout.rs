@@ -149,14 +149,26 @@ pub fn compute_gae(
 
 /// `(A − mean)/(std + 1e-8)` with the unbiased std (torch's `.std()`), in place.
 pub fn normalize_advantages(adv: &mut [f32]) {
-    let n = adv.len();
-    if n < 2 {
-        return;
+    // the identity reduction cannot fail
+    let _ = normalize_advantages_reduced(adv, &mut |_| Ok(()));
+}
+
+/// [`normalize_advantages`] over the union of every process's advantages: `sum` replaces
+/// f64 partial sums by their totals (an all-reduce); called twice by every process.
+pub fn normalize_advantages_reduced(adv: &mut [f32], sum: &mut dyn FnMut(&mut [f64]) -> crate::Result<()>) -> crate::Result<()> {
+    let mut acc = [adv.len() as f64, adv.iter().map(|&a| a as f64).sum::<f64>()];
+    sum(&mut acc)?;
+    let n = acc[0];
+    if n < 2.0 {
+        return Ok(());
     }
-    let mean = adv.iter().map(|&a| a as f64).sum::<f64>() / n as f64;
-    let var = adv.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+    let mean = acc[1] / n;
+    let mut sq = [adv.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>()];
+    sum(&mut sq)?;
+    let var = sq[0] / (n - 1.0);
     let (m, s) = (mean as f32, (var.sqrt() + 1e-8) as f32);
     adv.iter_mut().for_each(|a| *a = (*a - m) / s);
+    Ok(())
 }
 
 /// `1 − Var(R − V)/Var(R)` (CleanRL's explained variance); NaN when `Var(R) = 0`.

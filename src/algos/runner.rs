@@ -28,6 +28,15 @@
 //! the `AMP/*` columns, and checkpoints hold the discriminator, its optimizer and the AMP
 //! normalizer (the replay buffer is emptied at every checkpoint boundary instead).
 //!
+//! # Data-parallel training
+//! [`Runner::new_distributed`] makes one rank of a job ([`super::comm`]): every rank steps
+//! `num_envs` envs (env indices and seeds global), gradients and statistics are summed over
+//! ranks, and the ranks hold identical parameters, which every iteration checks by hash.
+//! Steps and budgets count the whole job's steps; the metrics' means are over all ranks'
+//! episodes; stopping on minutes or a return is rank 0's decision, taken by all. Only rank 0
+//! writes the run directory; a checkpoint holds every rank's env states, and resuming needs
+//! the same number of ranks.
+//!
 //! # Non-finite guard
 //! Every iteration checks the parameters, the actions, the observations, the rewards, the
 //! returns, the losses and (in the optimizer) the gradients; the first non-finite value
@@ -35,6 +44,7 @@
 //! checkpoint, which is left untouched.
 
 use super::amp::{AMP_METRIC_COLUMNS, Amp, AmpConfig, AmpStats};
+use super::comm::{self, Comm, Local, Shard};
 use super::policy::ActionKind;
 use super::ppo::{Ppo, PpoConfig, UpdateStats};
 use crate::envs::{Env, VecEnv, derive_seed};
@@ -44,6 +54,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// Loop settings.
@@ -162,14 +173,23 @@ pub struct Runner<E: Env> {
 impl<E: Env> Runner<E> {
     /// Builds the vector env (`config.runner.num_envs` envs made by `make_env`) and the learner.
     pub fn new(config: TrainConfig, make_env: impl FnMut(usize) -> E) -> Result<Self> {
+        Self::new_distributed(config, Arc::new(Local), make_env)
+    }
+
+    /// One rank of data-parallel training over `comm` (see the module docs): this rank's
+    /// `config.runner.num_envs` envs are made by `make_env(g)` with their global indices
+    /// `g = rank·num_envs ..`. Every rank must pass the same config.
+    pub fn new_distributed(config: TrainConfig, comm: Arc<dyn Comm>, make_env: impl FnMut(usize) -> E) -> Result<Self> {
         let rc = &config.runner;
         if rc.save_interval == 0 {
             return Err(Error::Config { field: "runner.save_interval".into(), msg: "must be ≥ 1".into() });
         }
-        let env = VecEnv::new((0..rc.num_envs).map(make_env).collect(), rc.seed, rc.threads)?;
+        let shard = Shard::even(comm, rc.num_envs);
+        let first = shard.first_env;
+        let env = VecEnv::new_at((first..first + rc.num_envs).map(make_env).collect(), rc.seed, rc.threads, first)?;
         let action = ActionKind::from_space(env.action_space())?;
         let critic_dim = env.privileged_space().map(|s| s.dim());
-        let ppo = Ppo::new(config.ppo.clone(), env.obs_dim(), critic_dim, action, rc.num_envs, rc.seed)?;
+        let ppo = Ppo::new_sharded(config.ppo.clone(), env.obs_dim(), critic_dim, action, rc.num_envs, rc.seed, shard)?;
         Ok(Runner {
             config,
             env,
@@ -203,8 +223,55 @@ impl<E: Env> Runner<E> {
         let batch = self.env.num_envs() * p.num_steps_per_env / p.num_mini_batches.max(1);
         self.env.enable_amp()?;
         let threads = self.config.ppo.update_threads;
-        self.amp = Some(Amp::new(cfg, self.env.amp_obs_dim(), dt, expert_pairs, batch, threads, self.config.runner.seed)?);
+        let amp = Amp::new(cfg, self.env.amp_obs_dim(), dt, expert_pairs, batch, threads, self.config.runner.seed)?;
+        self.amp = Some(amp.with_comm(self.ppo.shard().comm.clone()));
         Ok(self)
+    }
+
+    fn comm(&self) -> &dyn Comm {
+        self.ppo.shard().comm.as_ref()
+    }
+
+    /// Whether this process writes the run directory (rank 0).
+    pub fn is_root(&self) -> bool {
+        self.comm().rank() == 0
+    }
+
+    /// Env steps per iteration over all ranks.
+    fn steps_per_iteration(&self) -> u64 {
+        (self.ppo.shard().total_envs * self.config.ppo.num_steps_per_env) as u64
+    }
+
+    /// Mean return, mean length and per-term means of the recent episodes of all ranks
+    /// (each rank's window of `EpisodeLog`), and the env metrics averaged over ranks.
+    fn episode_means(&self) -> Result<(f64, f64, Vec<f64>, Vec<f64>)> {
+        let ep = self.env.episodes();
+        let nan = f64::NAN;
+        let nt = self.env.reward_terms().len();
+        if !self.ppo.shard().is_distributed() {
+            let terms = ep.mean_terms().unwrap_or_else(|| vec![nan; nt]);
+            return Ok((ep.mean_return().unwrap_or(nan), ep.mean_length().unwrap_or(nan), terms, self.env.mean_metrics()));
+        }
+        let k = ep.len() as f64;
+        let mut acc = vec![k, ep.mean_return().map_or(0.0, |m| m * k), ep.mean_length().map_or(0.0, |m| m * k)];
+        acc.extend(ep.mean_terms().unwrap_or_else(|| vec![0.0; nt]).iter().map(|m| m * k));
+        let metrics = self.env.mean_metrics();
+        acc.extend(&metrics);
+        self.comm().all_reduce_sum_f64(&mut acc)?;
+        let n = acc[0];
+        let mean = |v: f64| if n > 0.0 { v / n } else { nan };
+        let ranks = self.comm().size() as f64;
+        Ok((mean(acc[1]), mean(acc[2]), acc[3..3 + nt].iter().map(|&v| mean(v)).collect(), acc[3 + nt..].iter().map(|v| v / ranks).collect()))
+    }
+
+    /// Whether rank 0 says stop (every rank gets rank 0's answer).
+    fn root_decides(&self, stop: bool) -> Result<bool> {
+        if !self.ppo.shard().is_distributed() {
+            return Ok(stop);
+        }
+        let mut v = [if self.is_root() && stop { 1.0 } else { 0.0 }];
+        self.comm().all_reduce_sum_f64(&mut v)?;
+        Ok(v[0] > 0.0)
     }
 
     /// The run directory, once [`Runner::learn`] has created it.
@@ -214,7 +281,7 @@ impl<E: Env> Runner<E> {
 
     fn target_iterations(&self) -> usize {
         let rc = &self.config.runner;
-        let per = (rc.num_envs * self.config.ppo.num_steps_per_env) as u64;
+        let per = self.steps_per_iteration();
         let from_steps = rc.max_steps.map(|s| s.div_ceil(per) as usize);
         match (rc.max_iterations, from_steps) {
             (Some(a), Some(b)) => a.min(b),
@@ -225,7 +292,7 @@ impl<E: Env> Runner<E> {
 
     fn open_run_dir(&mut self) -> Result<()> {
         let Some(root) = self.config.runner.out_dir.clone() else { return Ok(()) };
-        if self.run_dir.is_some() {
+        if self.run_dir.is_some() || !self.is_root() {
             return Ok(());
         }
         let stamp = timestamp();
@@ -273,26 +340,25 @@ impl<E: Env> Runner<E> {
         let start = Instant::now();
         let target = self.target_iterations();
         let rc = self.config.runner.clone();
-        let bar = progress_bar(rc.progress, target, self.iteration);
+        let bar = progress_bar(rc.progress && self.is_root(), target, self.iteration);
         let mut seconds_to_target = None;
         while self.iteration < target {
             if let Err(e) = self.iterate(start) {
                 bar.abandon();
                 return Err(self.annotate(e));
             }
-            let ep = self.env.episodes();
-            let ret = ep.mean_return().unwrap_or(f64::NAN);
+            let (ret, ..) = self.episode_means()?;
             let sps = self.total_steps_this_call(start);
             bar.set_position(self.iteration as u64);
             bar.set_message(format!("{sps:.0} steps/s, return {ret:.1}"));
             if self.iteration.is_multiple_of(rc.save_interval) {
                 self.save_numbered()?;
             }
-            if rc.stop_at_return.is_some_and(|t| ret >= t) {
+            if self.root_decides(rc.stop_at_return.is_some_and(|t| ret >= t))? {
                 seconds_to_target = Some(start.elapsed().as_secs_f64());
                 break;
             }
-            if rc.minutes.is_some_and(|m| start.elapsed().as_secs_f64() >= m * 60.0) {
+            if self.root_decides(rc.minutes.is_some_and(|m| start.elapsed().as_secs_f64() >= m * 60.0))? {
                 break;
             }
         }
@@ -304,11 +370,11 @@ impl<E: Env> Runner<E> {
             w.flush().map_err(|e| Error::io("metrics.csv", e))?;
         }
         let wall = start.elapsed().as_secs_f64();
-        let ep = self.env.episodes();
+        let (mean_return, mean_episode_length, ..) = self.episode_means()?;
         let summary = Summary {
             task: rc.task.clone(),
-            mean_return: ep.mean_return().unwrap_or(f64::NAN),
-            mean_episode_length: ep.mean_length().unwrap_or(f64::NAN),
+            mean_return,
+            mean_episode_length,
             iterations: self.iteration,
             steps: self.total_steps,
             wall_seconds: wall,
@@ -396,15 +462,21 @@ impl<E: Env> Runner<E> {
             None => Ok(()),
         })?;
         let amp_stats = self.amp.as_mut().map(Amp::take_stats);
+        if self.ppo.shard().is_distributed() {
+            let h = comm::params_hash(&self.ppo.policy) ^ self.ppo.learning_rate.to_bits();
+            comm::check_same(self.comm(), h, "policy parameters or learning rate")?;
+            if let Some(a) = &self.amp {
+                comm::check_same(self.comm(), comm::params_hash(a.discriminator()), "AMP discriminator parameters")?;
+            }
+        }
+        let (mean_return, mean_length, terms, metrics) = self.episode_means()?;
         let t2 = Instant::now();
-        let n = (self.env.num_envs() * self.config.ppo.num_steps_per_env) as u64;
+        let n = self.steps_per_iteration();
         self.iteration += 1;
         self.total_steps += n;
         self.steps_this_call += n;
         let (coll, learn) = ((t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64());
         if let Some(w) = &mut self.metrics {
-            let ep = self.env.episodes();
-            let nan = f64::NAN;
             let mut row = [
                 self.iteration as f64,
                 self.total_steps as f64,
@@ -412,8 +484,8 @@ impl<E: Env> Runner<E> {
                 coll,
                 learn,
                 n as f64 / (coll + learn),
-                ep.mean_return().unwrap_or(nan),
-                ep.mean_length().unwrap_or(nan),
+                mean_return,
+                mean_length,
                 stats.value_loss,
                 stats.surrogate_loss,
                 stats.entropy,
@@ -429,11 +501,10 @@ impl<E: Env> Runner<E> {
             .map(|v| format!("{v}"))
             .collect::<Vec<_>>()
             .join(",");
-            let terms = ep.mean_terms().unwrap_or_else(|| vec![nan; self.env.reward_terms().len()]);
             for t in terms {
                 row.push_str(&format!(",{t}"));
             }
-            for m in self.env.mean_metrics() {
+            for m in metrics {
                 row.push_str(&format!(",{m}"));
             }
             for v in amp_stats.iter().flat_map(|a| a.values()) {
@@ -447,12 +518,32 @@ impl<E: Env> Runner<E> {
         Ok(stats)
     }
 
+    /// The numbered checkpoint (collective: rank 0 gathers every rank's env states and writes).
     fn save_numbered(&mut self) -> Result<()> {
+        if !self.ppo.shard().is_distributed() && self.run_dir.is_none() {
+            return Ok(());
+        }
+        let ck = self.checkpoint_all()?;
         let Some(dir) = &self.run_dir else { return Ok(()) };
         let p = dir.join("checkpoints").join(format!("model_{}.safetensors", self.iteration));
-        self.save(&p)?;
+        ck.save(&p)?;
         self.last_checkpoint = Some(p);
         Ok(())
+    }
+
+    /// [`Runner::checkpoint`] with the env states of all ranks (collective).
+    pub fn checkpoint_all(&self) -> Result<Checkpoint> {
+        let mut ck = self.checkpoint();
+        if self.ppo.shard().is_distributed() {
+            let mine = serde_json::to_vec(&self.env.persistent_states()).map_err(|e| Error::invalid("Runner", e.to_string()))?;
+            let mut all: Vec<Vec<f64>> = Vec::new();
+            for b in self.comm().all_gather_bytes(&mine)? {
+                let part: Vec<Vec<f64>> = serde_json::from_slice(&b).map_err(|e| Error::invalid("Runner", e.to_string()))?;
+                all.extend(part);
+            }
+            ck.metadata["env_state"] = serde_json::json!(all);
+        }
+        Ok(ck)
     }
 
     /// Everything needed to continue exactly (see the module docs).
@@ -477,6 +568,7 @@ impl<E: Env> Runner<E> {
             "rng": { "seed": hex(&rng.get_seed()), "stream": rng.get_stream().to_string(), "word_pos": rng.get_word_pos().to_string() },
             "config": serde_json::to_value(&self.config).unwrap_or(serde_json::Value::Null),
             "env_state": self.env.persistent_states(),
+            "world_size": self.comm().size(),
         });
         ck
     }
@@ -495,6 +587,14 @@ impl<E: Env> Runner<E> {
 
     /// Like [`Runner::load`] from an in-memory checkpoint.
     pub fn restore(&mut self, ck: &Checkpoint) -> Result<()> {
+        let world = ck.metadata.get("world_size").and_then(|v| v.as_u64()).unwrap_or(1) as usize;
+        if world != self.comm().size() {
+            return Err(Error::Format {
+                path: ck.source().map_or_else(|| "<in-memory checkpoint>".into(), Path::to_path_buf),
+                location: "metadata.world_size".into(),
+                msg: format!("the checkpoint was written by {world} ranks; resume it with as many (this job has {})", self.comm().size()),
+            });
+        }
         let p = &mut self.ppo;
         ck.load_module("policy", &mut p.policy)?;
         p.optimizer.load_state(ck, "optim")?;
@@ -525,8 +625,9 @@ impl<E: Env> Runner<E> {
         p.rng = rng;
         if let Some(v) = m.get("env_state") {
             let states: Vec<Vec<f64>> = serde_json::from_value(v.clone()).map_err(|_| field("env_state"))?;
-            if states.len() == self.env.num_envs() {
-                self.env.set_persistent_states(&states)?;
+            let (first, n) = (self.ppo.shard().first_env, self.env.num_envs());
+            if states.len() == self.ppo.shard().total_envs {
+                self.env.set_persistent_states(&states[first..first + n])?;
             }
         }
         if let Some(a) = &mut self.amp {

@@ -68,6 +68,8 @@ pub struct VecEnv<E: Env> {
     slots: Vec<Slot<E>>,
     pool: Option<ThreadPool>,
     threads: usize,
+    /// Global index of env 0 (seeding), see [`VecEnv::new_at`].
+    first_env: usize,
     seed: u64,
     clip_actions: bool,
     obs_space: Space,
@@ -106,6 +108,13 @@ impl<E: Env> VecEnv<E> {
     /// pool, 0 means one thread per available core. Fails if `envs` is empty, if the envs
     /// disagree on spaces, reward terms or time limit, or if a space is malformed.
     pub fn new(envs: Vec<E>, seed: u64, threads: usize) -> Result<Self> {
+        Self::new_at(envs, seed, threads, 0)
+    }
+
+    /// [`VecEnv::new`] for envs that are `first_env ..` of a larger set (one rank's share in
+    /// data-parallel training): env `i` here is seeded as env `first_env + i`, with
+    /// `derive_seed(seed, first_env + i)`, at every reset.
+    pub fn new_at(envs: Vec<E>, seed: u64, threads: usize, first_env: usize) -> Result<Self> {
         let op = "VecEnv::new";
         let first = envs.first().ok_or_else(|| Error::invalid(op, "no envs given"))?;
         let obs_space = first.observation_space();
@@ -172,6 +181,7 @@ impl<E: Env> VecEnv<E> {
             slots,
             pool,
             threads,
+            first_env,
             seed,
             clip_actions: true,
             obs_space,
@@ -238,7 +248,7 @@ impl<E: Env> VecEnv<E> {
             seed: self.seed,
         };
         let part = Part {
-            offset: 0,
+            offset: self.first_env,
             slots: &mut self.slots,
             actions,
             obs: &mut self.obs,

@@ -46,7 +46,7 @@ pub struct Normalizer {
     count: u64,
     /// `std + eps` per column, recomputed after every change of `var`.
     denom: Vec<f64>,
-    /// Batch mean and sum of squared deviations, reused across updates.
+    /// The sums of an update, reused across updates.
     scratch: Vec<f64>,
 }
 
@@ -64,7 +64,7 @@ impl Normalizer {
             return Err(Error::Config { field: "normalizer.clip".into(), msg: format!("must be positive, got {c}") });
         }
         let mut n =
-            Normalizer { config, mean: vec![0.0; dim], var: vec![1.0; dim], count: 0, denom: vec![0.0; dim], scratch: vec![0.0; 2 * dim] };
+            Normalizer { config, mean: vec![0.0; dim], var: vec![1.0; dim], count: 0, denom: vec![0.0; dim], scratch: Vec::new() };
         n.refresh();
         Ok(n)
     }
@@ -101,6 +101,15 @@ impl Normalizer {
     /// if `batch.len() != rows · dim` or a value is not finite. Does nothing when frozen or
     /// when `rows == 0`.
     pub fn update(&mut self, batch: &[f32], rows: usize) -> Result<()> {
+        self.update_reduced(batch, rows, &mut |_| Ok(()))
+    }
+
+    /// [`Normalizer::update`] over the union of several processes' batches: `sum` replaces a
+    /// slice of f64 partial sums by their total over the processes (an all-reduce; the
+    /// identity in one process). It is called twice (count and column sums, then the squared
+    /// deviations from the joint mean), by every process, also one with `rows == 0`; all
+    /// processes then hold the same statistics.
+    pub fn update_reduced(&mut self, batch: &[f32], rows: usize, sum: &mut dyn FnMut(&mut [f64]) -> Result<()>) -> Result<()> {
         let dim = self.dim();
         if batch.len() != rows * dim {
             return Err(Error::invalid(
@@ -108,28 +117,38 @@ impl Normalizer {
                 format!("batch has {} values, expected rows × dim = {rows} × {dim} = {}", batch.len(), rows * dim),
             ));
         }
-        if rows == 0 || self.is_frozen() {
+        if self.is_frozen() {
             return Ok(());
         }
-        let nb = rows as f64;
-        let (bmean, bm2) = self.scratch.split_at_mut(dim);
-        bmean.fill(0.0);
-        bm2.fill(0.0);
+        // [count, column sums] then [column squared deviations]
+        let mut acc = std::mem::take(&mut self.scratch);
+        acc.clear();
+        acc.resize(1 + dim, 0.0);
+        acc[0] = rows as f64;
         for row in batch.chunks_exact(dim) {
-            for (s, &x) in bmean.iter_mut().zip(row) {
+            for (s, &x) in acc[1..].iter_mut().zip(row) {
                 *s += x as f64;
             }
         }
-        for s in bmean.iter_mut() {
-            *s /= nb;
+        sum(&mut acc)?;
+        let nb = acc[0];
+        if nb == 0.0 {
+            self.scratch = acc;
+            return Ok(());
         }
+        let bmean: Vec<f64> = acc[1..].iter().map(|s| s / nb).collect();
+        let bm2 = &mut acc[..dim];
+        bm2.fill(0.0);
         for row in batch.chunks_exact(dim) {
             for ((s, &m), &x) in bm2.iter_mut().zip(bmean.iter()).zip(row) {
                 let d = x as f64 - m;
                 *s += d * d;
             }
         }
-        if let Some(j) = (0..dim).find(|&j| !(bmean[j].is_finite() && bm2[j].is_finite())) {
+        sum(bm2)?;
+        let bad = (0..dim).find(|&j| !(bmean[j].is_finite() && acc[j].is_finite()));
+        if let Some(j) = bad {
+            self.scratch = acc;
             return Err(Error::NonFinite { origin: format!("observation normalizer input (column {j})") });
         }
         // Chan et al.: n = na + nb, δ = mean_b − mean_a, mean = mean_a + δ·nb/n,
@@ -139,9 +158,10 @@ impl Normalizer {
         for j in 0..dim {
             let delta = bmean[j] - self.mean[j];
             self.mean[j] += delta * (nb / n);
-            self.var[j] = (self.var[j] * na + bm2[j] + delta * delta * (na * nb / n)) / n;
+            self.var[j] = (self.var[j] * na + acc[j] + delta * delta * (na * nb / n)) / n;
         }
-        self.count += rows as u64;
+        self.count += nb as u64;
+        self.scratch = acc;
         self.refresh();
         Ok(())
     }
