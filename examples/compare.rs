@@ -200,6 +200,9 @@ fn run_one(a: &CompareArgs, variant: &str, seed: u64, dir: &Path, reference: &Mo
         resume: None,
         motions: motions.clone(),
         robot: None,
+        mpi: false,
+        sweep_seeds: Vec::new(),
+        sweep_configs: Vec::new(),
     };
     let mut cfg =
         args.train_config(recipe::<Walk>(), Defaults { steps: a.steps, minutes: Some(a.minutes), envs: a.envs, threads: a.threads })?;

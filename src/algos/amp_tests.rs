@@ -301,3 +301,31 @@ fn amp_run_is_identical_on_one_or_two_threads() {
     };
     assert!(run(1) == run(2), "discriminator differs between one and two threads");
 }
+
+/// Data-parallel AMP on two in-process ranks: the discriminator gradients are averaged and
+/// the AMP normalizer merged over ranks, so both ranks end with the same discriminator (the
+/// runner also checks it every iteration), which differs from a one-rank run's (the ranks
+/// sample their own replay and expert rows).
+#[test]
+fn two_amp_ranks_keep_one_discriminator() {
+    let comms = crate::algos::comm::threads::group(2);
+    let bits: Vec<Vec<u32>> = std::thread::scope(|s| {
+        let hs: Vec<_> = comms
+            .into_iter()
+            .map(|c| {
+                s.spawn(move || {
+                    let make = |_| Point { x: 0.0, v: 0.0, t: 0 };
+                    let c: std::sync::Arc<dyn crate::algos::Comm> = std::sync::Arc::new(c);
+                    let mut r = Runner::new_distributed(amp_run_config(4), c, make).unwrap().with_amp_expert(point_expert()).unwrap();
+                    r.learn().unwrap();
+                    disc_bits(&r)
+                })
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert!(bits[0] == bits[1], "the ranks' discriminators differ");
+    let mut one = Runner::new(amp_run_config(4), |_| Point { x: 0.0, v: 0.0, t: 0 }).unwrap().with_amp_expert(point_expert()).unwrap();
+    one.learn().unwrap();
+    assert!(disc_bits(&one) != bits[0], "two ranks trained on twice the data");
+}

@@ -492,7 +492,7 @@ impl Ppo {
             self.policy.normalize_critic_obs(&st.critic_obs, &mut ncobs)?;
         }
         let recurrent = self.policy.is_recurrent();
-        let world = self.shard.comm.size() as usize;
+        let world = self.shard.comm.size();
         // (local rows, local envs of a recurrent minibatch, rows of the minibatch on all ranks)
         let batches: Vec<(Vec<usize>, Vec<usize>, usize)> = if recurrent {
             (0..cfg.num_learning_epochs)
