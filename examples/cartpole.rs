@@ -8,8 +8,8 @@
 mod common;
 
 use clap::Parser;
-use common::{Args, Defaults, evaluate_checkpoint, maybe_resume, print_summary};
-use legged_rl::algos::{Runner, TimeoutBootstrap, TrainConfig};
+use common::{Args, Defaults, evaluate_checkpoint};
+use legged_rl::algos::{TimeoutBootstrap, TrainConfig};
 use legged_rl::envs::classic::CartPole;
 use legged_rl::nets::Activation;
 
@@ -46,8 +46,5 @@ fn run(args: Args) -> legged_rl::Result<()> {
     }
 
     let cfg = args.train_config(default_config(), Defaults { steps: 150_000, minutes: None, envs: 16, threads: 1 })?;
-    let mut runner = Runner::new(cfg, |_| CartPole::new())?;
-    maybe_resume(&args, &mut runner)?;
-    print_summary(&runner.learn()?);
-    Ok(())
+    common::train(&args, cfg, CartPole::new)
 }

@@ -8,8 +8,8 @@
 mod common;
 
 use clap::Parser;
-use common::{Args, Defaults, evaluate_checkpoint, maybe_resume, print_summary};
-use legged_rl::algos::{Runner, TimeoutBootstrap, TrainConfig};
+use common::{Args, Defaults, evaluate_checkpoint};
+use legged_rl::algos::{TimeoutBootstrap, TrainConfig};
 use legged_rl::envs::classic::Pendulum;
 use legged_rl::nets::Activation;
 
@@ -48,8 +48,5 @@ fn run(args: Args) -> legged_rl::Result<()> {
     }
 
     let cfg = args.train_config(default_config(), Defaults { steps: 500_000, minutes: None, envs: 64, threads: 1 })?;
-    let mut runner = Runner::new(cfg, |_| Pendulum::new())?;
-    maybe_resume(&args, &mut runner)?;
-    print_summary(&runner.learn()?);
-    Ok(())
+    common::train(&args, cfg, Pendulum::new)
 }

@@ -133,10 +133,12 @@ pub fn restore<T: Task>(ck: &Checkpoint) -> Result<Restored<T>> {
     let env = LeggedEnv::<T>::new(tcfg.clone())?;
     let mut env = Some(env);
     let mut runner = Runner::new(cfg, |_| env.take().expect("one env"))?;
-    // the checkpoint's env state belongs to the training envs, not to this one-env runner
+    // the checkpoint's env state belongs to the training envs, and its rank count to the
+    // training job, not to this one-env, one-process runner
     let mut ck = ck.clone();
     if let Some(m) = ck.metadata.as_object_mut() {
         m.remove("env_state");
+        m.remove("world_size");
     }
     runner.restore(&ck)?;
     Ok((runner, tcfg))

@@ -195,6 +195,24 @@ pub fn report(r: Result<()>) -> std::process::ExitCode {
     }
 }
 
+/// One training run of a non-locomotion example: data-parallel with `--mpi` (rank 0
+/// prints), resumed with `--resume`; sweep mode belongs to the locomotion examples.
+pub fn train<E: legged_rl::envs::Env>(args: &Args, cfg: TrainConfig, make: impl Fn() -> E) -> Result<()> {
+    if !args.sweep_seeds.is_empty() || !args.sweep_configs.is_empty() {
+        return Err(legged_rl::Error::Config { field: "--sweep-seeds".into(), msg: "sweep mode is for the locomotion examples".into() });
+    }
+    let job = Job::start(args)?;
+    let r = legged_rl::algos::Runner::new_distributed(cfg, job.comm.clone(), |_| make()).and_then(|mut runner| {
+        maybe_resume(args, &mut runner)?;
+        let s = runner.learn()?;
+        if job.is_root() {
+            print_summary(&s);
+        }
+        Ok(())
+    });
+    job.finish(r)
+}
+
 /// Loads `--resume` into the runner, if given.
 pub fn maybe_resume<E: legged_rl::envs::Env>(args: &Args, runner: &mut legged_rl::algos::Runner<E>) -> Result<()> {
     if let Some(p) = &args.resume {
@@ -216,7 +234,10 @@ pub fn print_summary(s: &Summary) {
 /// Evaluates the deterministic policy of the checkpoint at `path` over 100 episodes of
 /// envs made by `make` and prints mean / min / max return.
 pub fn evaluate_checkpoint<E: legged_rl::envs::Env>(path: &std::path::Path, seed: u64, make: impl Fn() -> E) -> Result<()> {
-    let ck = legged_rl::nets::Checkpoint::load(path)?;
+    let mut ck = legged_rl::nets::Checkpoint::load(path)?;
+    if let Some(m) = ck.metadata.as_object_mut() {
+        m.remove("world_size"); // evaluation is one process, whatever trained the policy
+    }
     let mut cfg = TrainConfig::from_checkpoint(&ck)?;
     cfg.runner.num_envs = 1;
     let task = cfg.runner.task.clone();

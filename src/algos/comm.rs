@@ -1,6 +1,6 @@
 //! Data-parallel training across processes: the [`Comm`] collectives the learners need, the
 //! single-process [`Local`] (every collective is the identity), [`Shard`] (which of all the
-//! ranks' envs this process steps) and, with the `mpi` cargo feature, [`MpiComm`] on
+//! ranks' envs this process steps) and, with the `mpi` cargo feature, `MpiComm` on
 //! `MPI_COMM_WORLD` (rsmpi over the system's MPI, e.g. Debian's OpenMPI).
 //!
 //! # How a data-parallel PPO iteration stays one PPO iteration

@@ -26,7 +26,7 @@ use super::policy::{ActionKind, ActorCritic, InferScratch};
 use super::rollout::{self, RolloutStorage};
 
 /// Every minibatch is computed as this many fixed chunks (blocks of envs, see
-/// [`loss::split`]) whose gradients are summed in order, so one and two update threads give
+/// `loss::split`) whose gradients are summed in order, so one and two update threads give
 /// bit-identical results.
 pub const GRAD_CHUNKS: usize = 2;
 use crate::nets::dist::categorical_sample;

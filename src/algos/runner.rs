@@ -296,12 +296,19 @@ impl<E: Env> Runner<E> {
             return Ok(());
         }
         let stamp = timestamp();
-        let mut dir = root.join(&self.config.runner.task).join(&stamp);
-        let mut k = 1;
-        while dir.exists() {
-            dir = root.join(&self.config.runner.task).join(format!("{stamp}-{k}"));
-            k += 1;
-        }
+        let parent = root.join(&self.config.runner.task);
+        std::fs::create_dir_all(&parent).map_err(|e| Error::io(&parent, e))?;
+        // `create_dir` fails on an existing folder, so runs started in the same second (the
+        // ranks of a sweep) each get their own
+        let mut k = 0;
+        let dir = loop {
+            let d = if k == 0 { parent.join(&stamp) } else { parent.join(format!("{stamp}-{k}")) };
+            match std::fs::create_dir(&d) {
+                Ok(()) => break d,
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => k += 1,
+                Err(e) => return Err(Error::io(&d, e)),
+            }
+        };
         std::fs::create_dir_all(dir.join("checkpoints")).map_err(|e| Error::io(&dir, e))?;
         let toml = toml::to_string_pretty(&self.config).map_err(|e| Error::invalid("Runner", format!("config to TOML: {e}")))?;
         let cpath = dir.join("config.toml");
