@@ -87,8 +87,19 @@ impl Job {
         if args.mpi && sweep {
             return Err(legged_rl::Error::Config { field: "--mpi".into(), msg: "a sweep shares runs over the ranks; drop --mpi".into() });
         }
+        let under_mpirun = std::env::var_os("OMPI_COMM_WORLD_SIZE").or(std::env::var_os("PMI_SIZE")).is_some();
+        if under_mpirun && !args.mpi && !sweep {
+            return Err(legged_rl::Error::Config {
+                field: "--mpi".into(),
+                msg: "started by mpirun without --mpi: every rank would train the same run alone; pass --mpi (data-parallel) or a sweep".into(),
+            });
+        }
+        #[cfg(not(feature = "mpi"))]
+        if under_mpirun {
+            return Err(legged_rl::Error::Config { field: "--mpi".into(), msg: "started by mpirun, but this build has no MPI; build with `--features mpi`".into() });
+        }
         #[cfg(feature = "mpi")]
-        if args.mpi || (sweep && std::env::var_os("OMPI_COMM_WORLD_SIZE").or(std::env::var_os("PMI_SIZE")).is_some()) {
+        if args.mpi || (sweep && under_mpirun) {
             let (universe, comm) = legged_rl::algos::MpiComm::init()?;
             return Ok(Job { comm: Arc::new(comm), _universe: Some(universe) });
         }
