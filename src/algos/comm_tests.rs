@@ -133,3 +133,29 @@ fn two_rank_resume_is_exact() {
     let e = single.restore(&resumed[0].1).unwrap_err().to_string();
     assert!(e.contains("world_size") && e.contains("2 ranks"), "{e}");
 }
+
+/// With a run folder, rank 0 alone writes it; a run that ends on a checkpoint boundary ends on
+/// every rank (saving is collective, so the decision to save must be the same everywhere),
+/// and the checkpoint holds the env states of all 8 envs.
+#[test]
+fn two_ranks_write_one_run_folder() {
+    let root = std::env::temp_dir().join(format!("legged-rl-comm-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let dirs = on_ranks(2, |_, c| {
+        let mut cfg = config(4, 4);
+        cfg.runner.out_dir = Some(root.clone());
+        cfg.runner.task = "dp".into();
+        let mut r = Runner::new_distributed(cfg, c, |_| Pendulum::new()).unwrap();
+        r.learn().unwrap().run_dir
+    });
+    assert!(dirs[0].is_some() && dirs[1].is_none(), "{dirs:?}");
+    let runs: Vec<_> = std::fs::read_dir(root.join("dp")).unwrap().collect();
+    assert_eq!(runs.len(), 1, "one run folder");
+    let dir = dirs[0].clone().unwrap();
+    let rows = std::fs::read_to_string(dir.join("metrics.csv")).unwrap().lines().count();
+    assert_eq!(rows, 1 + 4, "header + one row per iteration");
+    let ck = Checkpoint::load(dir.join("checkpoints/model_4.safetensors")).unwrap();
+    assert_eq!(ck.metadata["world_size"], 2);
+    assert_eq!(ck.metadata["env_state"].as_array().map(Vec::len), Some(8));
+    let _ = std::fs::remove_dir_all(&root);
+}

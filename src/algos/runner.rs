@@ -167,6 +167,8 @@ pub struct Runner<E: Env> {
     run_dir: Option<PathBuf>,
     metrics: Option<std::io::BufWriter<std::fs::File>>,
     last_checkpoint: Option<PathBuf>,
+    /// Iteration of the last numbered checkpoint, on every rank (only rank 0 writes it).
+    saved_iteration: Option<usize>,
     steps_this_call: u64,
 }
 
@@ -204,6 +206,7 @@ impl<E: Env> Runner<E> {
             run_dir: None,
             metrics: None,
             last_checkpoint: None,
+            saved_iteration: None,
             steps_this_call: 0,
         })
     }
@@ -370,7 +373,8 @@ impl<E: Env> Runner<E> {
             }
         }
         bar.finish_and_clear();
-        if !self.iteration.is_multiple_of(rc.save_interval) || self.last_checkpoint.is_none() {
+        // the same decision on every rank: saving is collective
+        if self.saved_iteration != Some(self.iteration) {
             self.save_numbered()?;
         }
         if let Some(w) = &mut self.metrics {
@@ -527,6 +531,7 @@ impl<E: Env> Runner<E> {
 
     /// The numbered checkpoint (collective: rank 0 gathers every rank's env states and writes).
     fn save_numbered(&mut self) -> Result<()> {
+        self.saved_iteration = Some(self.iteration);
         if !self.ppo.shard().is_distributed() && self.run_dir.is_none() {
             return Ok(());
         }
