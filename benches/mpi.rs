@@ -94,7 +94,8 @@ fn rank(part: &str) {
     let comm: Arc<dyn Comm> = Arc::new(comm);
     let root = comm.rank() == 0;
     if part == "allreduce" {
-        let mut sizes: Vec<(String, usize)> = [1usize << 10, 16 << 10, 256 << 10, 1 << 20, 4 << 20, 16 << 20].iter().map(|&b| (String::new(), b)).collect();
+        let mut sizes: Vec<(String, usize)> =
+            [1usize << 10, 16 << 10, 256 << 10, 1 << 20, 4 << 20, 16 << 20].iter().map(|&b| (String::new(), b)).collect();
         for (task, b) in [
             ("walk", task_bytes::<Walk>()),
             ("stairs", task_bytes::<Stairs>()),

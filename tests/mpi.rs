@@ -35,7 +35,13 @@ fn config(num_envs: usize, iterations: usize) -> TrainConfig {
 /// Parameters and learning rate as bits; the normalizer's f64 statistics (added in another
 /// order over two ranks: compared to 1e-12).
 fn state(r: &Runner<Pendulum>) -> (Vec<u64>, Vec<f64>) {
-    let mut v: Vec<u64> = r.ppo.policy.named_tensors().into_iter().flat_map(|(_, t)| t.data().iter().map(|x| x.to_bits() as u64).collect::<Vec<_>>()).collect();
+    let mut v: Vec<u64> = r
+        .ppo
+        .policy
+        .named_tensors()
+        .into_iter()
+        .flat_map(|(_, t)| t.data().iter().map(|x| x.to_bits() as u64).collect::<Vec<_>>())
+        .collect();
     v.push(r.ppo.learning_rate.to_bits());
     let stats = r.ppo.policy.obs_normalizer.as_ref().map_or(Vec::new(), |n| n.mean().iter().chain(n.var()).copied().collect());
     (v, stats)

@@ -205,14 +205,19 @@ impl<T: Task, R: Serialize> TaskExample<T, R> {
         let configs: Vec<Option<std::path::PathBuf>> =
             if args.sweep_configs.is_empty() { vec![args.config.clone()] } else { args.sweep_configs.iter().cloned().map(Some).collect() };
         let seeds = if args.sweep_seeds.is_empty() { vec![args.seed] } else { args.sweep_seeds.clone() };
-        let grid: Vec<(Option<std::path::PathBuf>, u64)> = configs.iter().flat_map(|c| seeds.iter().map(move |&s| (c.clone(), s))).collect();
+        let grid: Vec<(Option<std::path::PathBuf>, u64)> =
+            configs.iter().flat_map(|c| seeds.iter().map(move |&s| (c.clone(), s))).collect();
         let (rank, size) = (job.comm.rank(), job.comm.size());
         let local: Arc<dyn Comm> = Arc::new(Local);
         let mut mine = Vec::new();
         for (k, (config, seed)) in grid.iter().enumerate().filter(|(k, _)| k % size == rank) {
             let mut a = args.clone();
             (a.config, a.seed, a.sweep_seeds, a.sweep_configs) = (config.clone(), *seed, Vec::new(), Vec::new());
-            println!("sweep run {k} of {} (rank {rank}): seed {seed}, config {}", grid.len(), config.as_ref().map_or("default".into(), |c| c.display().to_string()));
+            println!(
+                "sweep run {k} of {} (rank {rank}): seed {seed}, config {}",
+                grid.len(),
+                config.as_ref().map_or("default".into(), |c| c.display().to_string())
+            );
             let outcome = self.train_one(&a, &local).and_then(|(s, ck)| {
                 print_summary(&s);
                 let eval = self.evaluate_and_film(&ck, &s.run_dir.clone().unwrap_or_default(), *seed)?;
@@ -235,7 +240,8 @@ impl<T: Task, R: Serialize> TaskExample<T, R> {
         }
         let mut rows: Vec<serde_json::Value> = Vec::new();
         for b in gathered {
-            let part: Vec<serde_json::Value> = serde_json::from_slice(&b).map_err(|e| Error::Invalid { op: "sweep", msg: e.to_string() })?;
+            let part: Vec<serde_json::Value> =
+                serde_json::from_slice(&b).map_err(|e| Error::Invalid { op: "sweep", msg: e.to_string() })?;
             rows.extend(part);
         }
         rows.sort_by_key(|r| r["run"].as_u64());

@@ -91,12 +91,16 @@ impl Job {
         if under_mpirun && !args.mpi && !sweep {
             return Err(legged_rl::Error::Config {
                 field: "--mpi".into(),
-                msg: "started by mpirun without --mpi: every rank would train the same run alone; pass --mpi (data-parallel) or a sweep".into(),
+                msg: "started by mpirun without --mpi: every rank would train the same run alone; pass --mpi (data-parallel) or a sweep"
+                    .into(),
             });
         }
         #[cfg(not(feature = "mpi"))]
         if under_mpirun {
-            return Err(legged_rl::Error::Config { field: "--mpi".into(), msg: "started by mpirun, but this build has no MPI; build with `--features mpi`".into() });
+            return Err(legged_rl::Error::Config {
+                field: "--mpi".into(),
+                msg: "started by mpirun, but this build has no MPI; build with `--features mpi`".into(),
+            });
         }
         #[cfg(feature = "mpi")]
         if args.mpi || (sweep && under_mpirun) {
@@ -107,7 +111,8 @@ impl Job {
         if args.mpi {
             return Err(legged_rl::Error::Config {
                 field: "--mpi".into(),
-                msg: "this build has no MPI; build with `--features mpi` (Debian: apt install libopenmpi-dev openmpi-bin libclang-dev)".into(),
+                msg: "this build has no MPI; build with `--features mpi` (Debian: apt install libopenmpi-dev openmpi-bin libclang-dev)"
+                    .into(),
             });
         }
         Ok(Job {

@@ -118,7 +118,12 @@ impl Shard {
         if num_envs == 0 || self.first_env + num_envs > self.total_envs {
             return Err(Error::Config {
                 field: "runner.num_envs".into(),
-                msg: format!("envs {}..{} of this rank do not fit in the job's {} envs", self.first_env, self.first_env + num_envs, self.total_envs),
+                msg: format!(
+                    "envs {}..{} of this rank do not fit in the job's {} envs",
+                    self.first_env,
+                    self.first_env + num_envs,
+                    self.total_envs
+                ),
             });
         }
         Ok(())

@@ -29,7 +29,13 @@ fn config(num_envs: usize, iterations: usize) -> TrainConfig {
 /// statistics (f64 sums over all rows, added in another order on two ranks: equal to
 /// rounding, not to the bit).
 fn state<E: Env>(r: &Runner<E>) -> (Vec<u64>, Vec<f64>) {
-    let mut v: Vec<u64> = r.ppo.policy.named_tensors().into_iter().flat_map(|(_, t)| t.data().iter().map(|x| x.to_bits() as u64).collect::<Vec<_>>()).collect();
+    let mut v: Vec<u64> = r
+        .ppo
+        .policy
+        .named_tensors()
+        .into_iter()
+        .flat_map(|(_, t)| t.data().iter().map(|x| x.to_bits() as u64).collect::<Vec<_>>())
+        .collect();
     v.push(r.ppo.learning_rate.to_bits());
     let stats = r.ppo.policy.obs_normalizer.as_ref().map_or(Vec::new(), |n| n.mean().iter().chain(n.var()).copied().collect());
     (v, stats)
@@ -46,7 +52,14 @@ fn assert_close(a: &[f64], b: &[f64], what: &str) {
 fn on_ranks<T: Send>(size: usize, f: impl Fn(usize, Arc<dyn Comm>) -> T + Sync) -> Vec<T> {
     let comms: Vec<ThreadComm> = threads::group(size);
     std::thread::scope(|s| {
-        let hs: Vec<_> = comms.into_iter().enumerate().map(|(r, c)| { let f = &f; s.spawn(move || f(r, Arc::new(c) as Arc<dyn Comm>)) }).collect();
+        let hs: Vec<_> = comms
+            .into_iter()
+            .enumerate()
+            .map(|(r, c)| {
+                let f = &f;
+                s.spawn(move || f(r, Arc::new(c) as Arc<dyn Comm>))
+            })
+            .collect();
         hs.into_iter().map(|h| h.join().expect("rank panicked")).collect()
     })
 }

@@ -14,9 +14,9 @@ pub mod rollout;
 pub mod runner;
 
 pub use amp::{Amp, AmpConfig, AmpStats, Discriminator};
-pub use comm::{Comm, Local, Shard};
 #[cfg(feature = "mpi")]
 pub use comm::MpiComm;
+pub use comm::{Comm, Local, Shard};
 pub use policy::{ActionKind, ActorCritic, InferScratch};
 pub use ppo::{Ppo, PpoConfig, Schedule, TimeoutBootstrap, UpdateStats};
 pub use rollout::RolloutStorage;

@@ -514,7 +514,10 @@ impl Ppo {
                         g
                     } else {
                         // global row t·total + e → local row t·n + (e − first), permutation order kept
-                        g.into_iter().filter(|&r| (first..first + n).contains(&(r % total))).map(|r| r / total * n + r % total - first).collect()
+                        g.into_iter()
+                            .filter(|&r| (first..first + n).contains(&(r % total)))
+                            .map(|r| r / total * n + r % total - first)
+                            .collect()
                     };
                     (local, Vec::new(), all)
                 })

@@ -264,7 +264,12 @@ impl<E: Env> Runner<E> {
         let n = acc[0];
         let mean = |v: f64| if n > 0.0 { v / n } else { nan };
         let ranks = self.comm().size() as f64;
-        Ok((mean(acc[1]), mean(acc[2]), acc[3..3 + nt].iter().map(|&v| mean(v)).collect(), acc[3 + nt..].iter().map(|v| v / ranks).collect()))
+        Ok((
+            mean(acc[1]),
+            mean(acc[2]),
+            acc[3..3 + nt].iter().map(|&v| mean(v)).collect(),
+            acc[3 + nt..].iter().map(|v| v / ranks).collect(),
+        ))
     }
 
     /// Whether rank 0 says stop (every rank gets rank 0's answer).

@@ -63,8 +63,7 @@ impl Normalizer {
         if let Some(c) = config.clip.filter(|c| c.is_nan() || *c <= 0.0) {
             return Err(Error::Config { field: "normalizer.clip".into(), msg: format!("must be positive, got {c}") });
         }
-        let mut n =
-            Normalizer { config, mean: vec![0.0; dim], var: vec![1.0; dim], count: 0, denom: vec![0.0; dim], scratch: Vec::new() };
+        let mut n = Normalizer { config, mean: vec![0.0; dim], var: vec![1.0; dim], count: 0, denom: vec![0.0; dim], scratch: Vec::new() };
         n.refresh();
         Ok(n)
     }
