@@ -169,6 +169,8 @@ pub struct Runner<E: Env> {
     last_checkpoint: Option<PathBuf>,
     /// Iteration of the last numbered checkpoint, on every rank (only rank 0 writes it).
     saved_iteration: Option<usize>,
+    /// Mean return over all ranks' recent episodes after the last iteration (NaN before).
+    last_mean_return: f64,
     steps_this_call: u64,
 }
 
@@ -207,6 +209,7 @@ impl<E: Env> Runner<E> {
             metrics: None,
             last_checkpoint: None,
             saved_iteration: None,
+            last_mean_return: f64::NAN,
             steps_this_call: 0,
         })
     }
@@ -362,7 +365,7 @@ impl<E: Env> Runner<E> {
                 bar.abandon();
                 return Err(self.annotate(e));
             }
-            let (ret, ..) = self.episode_means()?;
+            let ret = self.last_mean_return; // reduced over ranks once, in `iterate`
             let sps = self.total_steps_this_call(start);
             bar.set_position(self.iteration as u64);
             bar.set_message(format!("{sps:.0} steps/s, return {ret:.1}"));
@@ -486,6 +489,7 @@ impl<E: Env> Runner<E> {
             }
         }
         let (mean_return, mean_length, terms, metrics) = self.episode_means()?;
+        self.last_mean_return = mean_return;
         let t2 = Instant::now();
         let n = self.steps_per_iteration();
         self.iteration += 1;
