@@ -105,6 +105,12 @@ pub struct Commands {
     /// (π·0.2²/2 ≈ 6 % of the default ranges' draws, against 2 % with no dead band).
     /// Default 0.2.
     pub min_lin_vel_xy: f32,
+    /// Probability that a drawn (non-standing) command is a corner of the command box:
+    /// every component at one end of its range, each end equally likely. Uniform draws
+    /// almost never give full speed on all three axes at once, and those are the commands
+    /// a policy falls on when it starts them from rest. 0 draws no corners and leaves the
+    /// random stream as it was without this field. Default 0.1 (8 corners, 1.25 % each).
+    pub rel_corner_envs: f32,
 }
 
 impl Default for Commands {
@@ -116,6 +122,7 @@ impl Default for Commands {
             resampling_time_range: (3.0, 5.0),
             rel_standing_envs: 0.05,
             min_lin_vel_xy: 0.2,
+            rel_corner_envs: 0.1,
         }
     }
 }
@@ -299,6 +306,13 @@ pub(crate) fn validate<P>(cfg: &LeggedConfig<P>) -> Result<()> {
     ])?;
     if !(cfg.commands.min_lin_vel_xy >= 0.0) {
         return bad("commands.min_lin_vel_xy", format!("must be ≥ 0, got {}", cfg.commands.min_lin_vel_xy));
+    }
+    for (field, p) in
+        [("commands.rel_standing_envs", cfg.commands.rel_standing_envs), ("commands.rel_corner_envs", cfg.commands.rel_corner_envs)]
+    {
+        if !(0.0..=1.0).contains(&p) {
+            return bad(field, format!("must be a probability in [0, 1], got {p}"));
+        }
     }
     if cfg.commands.resampling_time_range.0 <= 0.0 {
         return bad("commands.resampling_time_range", "must be positive".into());

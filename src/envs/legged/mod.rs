@@ -120,6 +120,12 @@ pub trait Task: Send + Sized {
     fn level_change(&self, core: &LeggedCore<Self::Params>) -> LevelChange {
         core.distance_level_change()
     }
+    /// Names of the task's own metrics ([`Env::metric_names`], after `terrain_level`).
+    fn metric_names(&self) -> &'static [&'static str] {
+        &[]
+    }
+    /// Writes the current values of [`Task::metric_names`].
+    fn metrics_into(&self, _core: &LeggedCore<Self::Params>, _out: &mut [f32]) {}
 }
 
 /// The state every legged task shares; tasks read it (and draw from its RNG).
@@ -232,6 +238,11 @@ impl<P> LeggedCore<P> {
             (cmd[0], cmd[1]) = (0.0, 0.0);
         }
         let stand = self.rng.random::<f32>() < c.rel_standing_envs;
+        if !stand && c.rel_corner_envs > 0.0 && self.rng.random::<f32>() < c.rel_corner_envs {
+            for (x, (lo, hi)) in cmd.iter_mut().zip([c.lin_vel_x, c.lin_vel_y, c.ang_vel_z]) {
+                *x = if self.rng.random::<bool>() { hi } else { lo };
+            }
+        }
         self.command = if stand { [0.0; 3] } else { cmd };
     }
 
@@ -416,6 +427,8 @@ pub struct LeggedEnv<T: Task> {
     priv_dim: usize,
     /// Range of the task observations inside the actor observation.
     task_range: std::ops::Range<usize>,
+    /// `terrain_level` (on grid terrain), then the task's metrics.
+    metric_names: Vec<&'static str>,
 }
 
 impl<T: Task> LeggedEnv<T> {
@@ -505,7 +518,8 @@ impl<T: Task> LeggedEnv<T> {
             noise_scale[task_range.end..].fill(n.height_scan * core.cfg.height_scan.scale);
         }
         core.noise_scale = noise_scale;
-        let mut env = LeggedEnv { core, task, obs_dim, priv_dim, task_range };
+        let metric_names = core.level.map(|_| "terrain_level").into_iter().chain(task.metric_names().iter().copied()).collect();
+        let mut env = LeggedEnv { core, task, obs_dim, priv_dim, task_range, metric_names };
         let mut obs = vec![0.0; env.obs_dim];
         env.reset_into(Some(0), &mut obs);
         Ok(env)
@@ -646,12 +660,17 @@ impl<T: Task> Env for LeggedEnv<T> {
         Some(self.core.max_steps)
     }
     fn metric_names(&self) -> &[&'static str] {
-        if self.core.level.is_some() { &["terrain_level"] } else { &[] }
+        &self.metric_names
     }
     fn metrics_into(&self, out: &mut [f32]) {
-        if let (Some(l), Some(o)) = (self.core.level, out.first_mut()) {
-            *o = l as f32;
-        }
+        let k = match (self.core.level, out.first_mut()) {
+            (Some(l), Some(o)) => {
+                *o = l as f32;
+                1
+            }
+            _ => 0,
+        };
+        self.task.metrics_into(&self.core, &mut out[k..]);
     }
     fn persistent_state(&self) -> Vec<f64> {
         self.core.level.map(|l| vec![l as f64]).unwrap_or_default()

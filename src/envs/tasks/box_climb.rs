@@ -114,7 +114,7 @@ impl Task for BoxClimb {
     fn default_config() -> BoxConfig {
         let mut c = BoxConfig {
             episode_length_s: 10.0,
-            commands: Commands { resampling_time_range: (0.5, 0.5), ..Commands::default() },
+            commands: Commands { resampling_time_range: (0.5, 0.5), rel_corner_envs: 0.0, ..Commands::default() },
             rewards: RewardWeights { feet_air_time: 0.1, flat_orientation_l2: 0.0, feet_step_edge: -1.0, ..RewardWeights::default() },
             curriculum: Curriculum { enabled: true, max_init_level: 3 },
             ..BoxConfig::default()

@@ -59,6 +59,7 @@ impl Task for Stairs {
                 resampling_time_range: (5.0, 8.0),
                 rel_standing_envs: 0.0,
                 min_lin_vel_xy: 0.0,
+                rel_corner_envs: 0.0,
             },
             rewards: RewardWeights { feet_air_time: 0.01, flat_orientation_l2: 0.0, feet_step_edge: -1.0, ..RewardWeights::default() },
             ..StairsConfig::default()

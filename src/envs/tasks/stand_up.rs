@@ -113,6 +113,7 @@ impl Task for StandUp {
                 resampling_time_range: (10.0, 10.0),
                 rel_standing_envs: 0.0,
                 min_lin_vel_xy: 0.0,
+                rel_corner_envs: 0.0,
             },
             rewards: RewardWeights { dof_torques_l2: -1e-4, action_rate_l2: -0.01, dof_acc_l2: -2.5e-7, ..RewardWeights::default() },
             ..StandUpConfig::default()
