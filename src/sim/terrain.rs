@@ -214,6 +214,26 @@ pub enum TileKind {
         /// Side of the central platform, m.
         platform: f32,
     },
+    /// A beam course along +x through the tile centre line: a start platform from the tile's
+    /// low-x edge, a beam, and an end platform to the high-x edge, all with their top at 0.
+    /// On tiles of difficulty at least `elevated_from` everything else is a pit `depth` deep
+    /// (with a floor), so stepping off is a fall; on easier tiles the ground is flat and the
+    /// course is only marked in the tile geometry (the virtual beam of the soft-constraint
+    /// phases of beam-walking-rl.md). The tile centre lies on the beam when the beam spans it.
+    Beam {
+        /// Beam width (y), m.
+        width: f32,
+        /// Beam length (x), m.
+        length: f32,
+        /// Start platform length (x), m; the end platform takes the rest of the tile.
+        platform_length: f32,
+        /// Width (y) of both platforms, m.
+        platform_width: f32,
+        /// Pit depth below the course top, m.
+        depth: f32,
+        /// Smallest difficulty with the pit.
+        elevated_from: f32,
+    },
 }
 
 /// A built tile and its resolved parameters.
@@ -249,6 +269,11 @@ pub enum TileGeometry {
     Obstacles { height: f32, count: usize, platform: f32 },
     /// A ring pit of `width` around a platform of side `platform`, `depth` deep.
     Gap { width: f32, platform: f32, depth: f32 },
+    /// A beam course along world +x on the line `y = centre_y` (world x, m): the start
+    /// platform spans `[start, tip)`, the beam `[tip, end)` (`width` wide), the end platform
+    /// `[end, stop)`; platforms are `platform_width` wide. `depth` is 0 on a flat (virtual)
+    /// course.
+    Beam { centre_y: f32, start: f32, tip: f32, end: f32, stop: f32, width: f32, platform_width: f32, depth: f32 },
 }
 
 impl Terrain {
@@ -363,6 +388,14 @@ enum Surface {
         outer: f32,
         depth: f32,
     },
+    /// A beam course over a pit (local x from the tile centre: beam on `[tip, end]`).
+    Beam {
+        tip: f32,
+        end: f32,
+        half_beam: f32,
+        half_platform: f32,
+        depth: f32,
+    },
     /// Vertex heights `h[i + j·(nx+1)]` (x index i, y index j), interpolated on parry's
     /// triangles; a heightfield collider.
     Field {
@@ -427,6 +460,11 @@ impl BuiltTile {
             Surface::Gap { inner, outer, depth } => {
                 let s = (x - ox).abs().max((y - oy).abs());
                 if s >= inner && s < outer { -depth } else { 0.0 }
+            }
+            Surface::Beam { tip, end, half_beam, half_platform, depth } => {
+                let (dx, dy) = ((x - ox), (y - oy).abs());
+                let half = if dx >= tip && dx < end { half_beam } else { half_platform };
+                if dy < half { 0.0 } else { -depth }
             }
             Surface::Field { nx, ny, cx, cy, ref h } => {
                 let fx = (x - (ox - 0.5 * length)) / cx;
@@ -526,6 +564,22 @@ fn validate_kind(p: &str, kind: &TileKind, length: f32, width: f32) -> Result<()
                 return Err(cfg_err(format!("{p}.size"), format!("sides {size:?} must lie in (0, {side}]")));
             }
             check_len(&format!("{p}.platform"), platform, false, side)?;
+        }
+        TileKind::Beam { width: bw, length: bl, platform_length, platform_width, depth, elevated_from } => {
+            check_len(&format!("{p}.width"), bw, true, width)?;
+            check_len(&format!("{p}.platform_width"), platform_width, true, width)?;
+            check_len(&format!("{p}.platform_length"), platform_length, true, length)?;
+            check_len(&format!("{p}.length"), bl, true, length)?;
+            if platform_length + bl >= length {
+                return Err(cfg_err(
+                    format!("{p}.length"),
+                    format!("platform_length + length = {} leaves no end platform in a tile {length} m long", platform_length + bl),
+                ));
+            }
+            check_len(&format!("{p}.depth"), depth, false, 10.0)?;
+            if !(elevated_from.is_finite()) {
+                return Err(cfg_err(format!("{p}.elevated_from"), "must be finite"));
+            }
         }
         TileKind::Gap { width: w, platform } => {
             check_range(&format!("{p}.width"), w, 0.0)?;
@@ -747,6 +801,23 @@ fn build_tile(g: &TerrainGrid, r: usize, c: usize, d: f32, kind: &TileKind) -> B
                 -GAP_DEPTH,
             )
         }
+        TileKind::Beam { width, length, platform_length, platform_width, depth, elevated_from } => {
+            let depth = if d >= elevated_from { depth } else { 0.0 };
+            let tip = platform_length - 0.5 * l;
+            let end = tip + length;
+            let geometry = TileGeometry::Beam {
+                centre_y: centre.y,
+                start: centre.x - 0.5 * l,
+                tip: centre.x + tip,
+                end: centre.x + end,
+                stop: centre.x + 0.5 * l,
+                width,
+                platform_width,
+                depth,
+            };
+            let surface = Surface::Beam { tip, end, half_beam: 0.5 * width, half_platform: 0.5 * platform_width, depth };
+            (geometry, surface, -depth)
+        }
         TileKind::Obstacles { height, count, size, platform } => {
             let height = lerp(height, d);
             let (nx, ny) = (cells(l), cells(w));
@@ -852,6 +923,13 @@ fn tile_colliders(out: &mut Vec<ColliderBuilder>, t: &BuiltTile, l: f32, w: f32)
             block(out, cx, cy, hx, hy, bottom, -depth);
             block(out, cx, cy, inner, inner, -depth, 0.0);
             ring(out, cx, cy, outer, hx, hy, -depth, 0.0);
+        }
+        Surface::Beam { tip, end, half_beam, half_platform, depth } => {
+            // the pit floor over the whole tile, then the platforms and the beam up to 0
+            block(out, cx, cy, hx, hy, bottom, -depth);
+            block_minmax(out, [cx - hx, cy - half_platform], [cx + tip, cy + half_platform], -depth, 0.0);
+            block_minmax(out, [cx + tip, cy - half_beam], [cx + end, cy + half_beam], -depth, 0.0);
+            block_minmax(out, [cx + end, cy - half_platform], [cx + hx, cy + half_platform], -depth, 0.0);
         }
         Surface::Field { nx, ny, h: ref heights, .. } => {
             // parry's heightfield is Y-up with rows along local z and columns along local x; the

@@ -459,3 +459,33 @@ pub fn draw_sweep_heatmap(title: &str, cells: &[SweepCell], lin_threshold: f64, 
     }
     im
 }
+
+/// Start poses of evaluation episodes as arrows (the beam task's out-of-distribution test,
+/// beam-walking-rl.md fig. 6): each `([dx, dy, yaw], success)` is an arrow from `(dx, dy)` (m,
+/// relative to the nominal start; +x, the direction of travel, points right, +y up) along the
+/// heading `yaw` (rad), green on success and red otherwise, over a square of half side `range`
+/// m with the in-distribution square (±0.1 m) outlined.
+pub fn draw_start_poses(title: &str, poses: &[([f32; 3], bool)], range: f32) -> Image {
+    let (size, margin, top) = (420i64, 40i64, 30i64);
+    let mut im = Image::new((size + 2 * margin) as usize, (size + top + margin) as usize, [255, 255, 255]);
+    im.text(margin, 8, title, 1, INK);
+    let px = |v: f32| (v + range) / (2.0 * range) * size as f32;
+    let (ox, oy) = (margin as f32, top as f32);
+    im.fill_rect(margin, top, size, size, [246, 246, 246]);
+    // the training range ±0.1 m, when it fits
+    if range > 0.1 {
+        let (a, b) = (px(-0.1), px(0.1));
+        for (x0, y0, x1, y1) in [(a, a, b, a), (b, a, b, b), (b, b, a, b), (a, b, a, a)] {
+            im.line(ox + x0, oy + size as f32 - y0, ox + x1, oy + size as f32 - y1, 1.0, AXIS);
+        }
+    }
+    let len = 0.12 * size as f32;
+    for &([dx, dy, yaw], ok) in poses {
+        let (x, y) = (ox + px(dx), oy + size as f32 - px(dy));
+        let c: Rgb = if ok { [40, 150, 60] } else { [210, 50, 40] };
+        im.arrow(x, y, x + len * yaw.cos(), y - len * yaw.sin(), 1.0, 5.0, c);
+    }
+    let lab = format!("x, y in ±{range} m; arrows: heading; grey square: training starts ±0.1 m");
+    im.text(margin, top + size + 10, &lab, 1, INK);
+    im
+}

@@ -241,3 +241,23 @@ fn sweep_heatmap_shows_the_holes() {
     let diag = cell_px(1, 1, 0, 13, 8);
     assert!(diag.iter().all(|&c| c < 90), "cross {diag:?}");
 }
+
+/// The start-pose arrows: a success is drawn green and a failure red, each from its start
+/// point along its heading, on the (dx right, dy up) square.
+#[test]
+fn start_pose_arrows_sit_where_the_starts_are() {
+    let poses = [([0.2f32, 0.2, 0.0], true), ([-0.2f32, -0.2, std::f32::consts::FRAC_PI_2], false)];
+    let im = super::plot::draw_start_poses("t", &poses, 0.25);
+    // geometry: square of 420 px from (40, 30); (dx, dy) → (40 + (dx + r)/(2r)·420, 30 + 420 − …)
+    let at = |dx: f32, dy: f32, ax: f32, ay: f32| {
+        let x = 40.0 + (dx + 0.25) / 0.5 * 420.0 + ax;
+        let y = 30.0 + 420.0 - (dy + 0.25) / 0.5 * 420.0 + ay;
+        im.get(x.round() as usize, y.round() as usize).unwrap()
+    };
+    // the success points right (+x): green 20 px to its right, nothing green to its left
+    assert_eq!(at(0.2, 0.2, 20.0, 0.0), [40, 150, 60]);
+    assert_ne!(at(0.2, 0.2, -20.0, 0.0), [40, 150, 60]);
+    // the failure points up (+y, yaw π/2): red 20 px above it
+    assert_eq!(at(-0.2, -0.2, 0.0, -20.0), [210, 50, 40]);
+    assert_ne!(at(-0.2, -0.2, 20.0, 0.0), [210, 50, 40]);
+}

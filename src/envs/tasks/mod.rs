@@ -1,11 +1,13 @@
 //! Locomotion tasks on the shared [`crate::envs::legged::LeggedEnv`]: each a
 //! [`crate::envs::legged::Task`] with its config, reward terms and evaluation.
 
+pub mod beam;
 pub mod box_climb;
 pub mod stairs;
 pub mod stand_up;
 pub mod walk;
 
+pub use beam::{Beam, BeamConfig, BeamEnv};
 pub use box_climb::{BoxClimb, BoxConfig, BoxEnv};
 pub use stairs::{Stairs, StairsConfig, StairsEnv};
 pub use stand_up::{StandUp, StandUpConfig, StandUpEnv};

@@ -23,7 +23,13 @@ fn every_kind() -> Vec<TileKind> {
         TileKind::Box { height: (0.1, 0.5), size: 2.0 },
         TileKind::Obstacles { height: (0.05, 0.2), count: 20, size: (1.0, 2.0), platform: 3.0 },
         TileKind::Gap { width: (0.1, 0.8), platform: 3.0 },
+        beam(),
     ]
+}
+
+/// The beam course with its pit from difficulty 0.5 on (rows 1 and 2 of 3).
+fn beam() -> TileKind {
+    TileKind::Beam { width: 0.1, length: 2.0, platform_length: 2.0, platform_width: 1.5, depth: 0.5, elevated_from: 0.5 }
 }
 
 fn grid(kinds: Vec<TileKind>, rows: usize) -> TerrainGrid {
@@ -307,7 +313,7 @@ fn malformed_configs_name_the_field() {
         (Box::new(|g| g.tile_length = -1.0), "terrain.tile_length"),
         (Box::new(|g| g.tile_width = f32::NAN), "terrain.tile_width"),
         (Box::new(|g| g.border = f32::INFINITY), "terrain.border"),
-        (Box::new(|g| g.column = Some(9)), "terrain.column"),
+        (Box::new(|g| g.column = Some(10)), "terrain.column"),
         (Box::new(|g| g.tiles.clear()), "terrain.tiles"),
         (Box::new(|g| g.tiles.iter_mut().for_each(|t| t.proportion = 0.0)), "terrain.tiles"),
         (Box::new(|g| g.tiles[2].proportion = -1.0), "terrain.tiles[2].proportion"),
@@ -332,6 +338,27 @@ fn malformed_configs_name_the_field() {
         ),
         (Box::new(|g| g.tiles[8].kind = TileKind::Gap { width: (0.1, 3.0), platform: 3.0 }), "terrain.tiles[8].kind.width"),
         (Box::new(|g| g.tiles[8].kind = TileKind::Gap { width: (0.1, 0.5), platform: -3.0 }), "terrain.tiles[8].kind.platform"),
+        (
+            Box::new(|g| {
+                g.tiles[9].kind =
+                    TileKind::Beam { width: 0.1, length: 6.0, platform_length: 2.0, platform_width: 1.5, depth: 0.5, elevated_from: 1.0 }
+            }),
+            "terrain.tiles[9].kind.length",
+        ),
+        (
+            Box::new(|g| {
+                g.tiles[9].kind =
+                    TileKind::Beam { width: 0.0, length: 2.0, platform_length: 2.0, platform_width: 1.5, depth: 0.5, elevated_from: 1.0 }
+            }),
+            "terrain.tiles[9].kind.width",
+        ),
+        (
+            Box::new(|g| {
+                g.tiles[9].kind =
+                    TileKind::Beam { width: 0.1, length: 2.0, platform_length: 2.0, platform_width: 1.5, depth: -0.5, elevated_from: 1.0 }
+            }),
+            "terrain.tiles[9].kind.depth",
+        ),
     ];
     for (i, (edit, field)) in cases.iter().enumerate() {
         let mut g = base();
@@ -362,4 +389,30 @@ fn collider_counts_and_height_cost() {
         }
     }
     eprintln!("height(): {:.1} ns per call (checksum {s})", t0.elapsed().as_nanos() as f64 / 1e6);
+}
+
+#[test]
+fn beam_course_geometry_and_heights() {
+    let m = built(vec![beam()], 3);
+    // row 0 (difficulty 0) is flat with the course only marked; rows 1 and 2 have the pit
+    for (row, depth) in [(0, 0.0), (1, 0.5), (2, 0.5)] {
+        let t = m.tile(row, 0).unwrap();
+        let TileGeometry::Beam { centre_y, start, tip, end, stop, width, platform_width, depth: d } = t.geometry else { panic!() };
+        let x0 = row as f32 * 8.0;
+        assert_eq!((centre_y, start, tip, end, stop), (4.0, x0, x0 + 2.0, x0 + 4.0, x0 + 8.0));
+        assert_eq!((width, platform_width, d), (0.1, 1.5, depth));
+        // start platform, beam, end platform at 0; beside the beam and the platforms the pit
+        for (x, y, h) in [
+            (x0 + 1.0, 4.7, 0.0),
+            (x0 + 3.0, 4.04, 0.0),
+            (x0 + 3.0, 3.96, 0.0),
+            (x0 + 3.0, 4.06, -depth),
+            (x0 + 3.0, 3.0, -depth),
+            (x0 + 6.0, 3.3, 0.0),
+            (x0 + 6.0, 4.8, -depth),
+            (x0 + 1.0, 0.5, -depth),
+        ] {
+            assert_eq!(m.height(x, y), h, "row {row} ({x}, {y})");
+        }
+    }
 }
