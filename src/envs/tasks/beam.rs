@@ -14,8 +14,9 @@
 //!   beam terms keep the narrowest soft width.
 //!
 //! An episode promotes its env one level ([`Task::level_change`]) when it ran at least 90 % of
-//! its length without a fall, its mean `track_x_vel` kernel reached `promote_tracking` and
-//! (phase 2) at least `promote_inside` of its stance-foot steps were inside the soft beam.
+//! its length without a fall, its mean `track_x_vel` kernel reached `promote_tracking`, its
+//! mean distance from the centre line stayed within `promote_cross_track` and (phase 2) at
+//! least `promote_inside` of its stance-foot steps were inside the soft beam.
 //! Nothing moves an env down and phase 3 is final, so the soft width only shrinks and never
 //! goes below `soft_width.1`. `Env/phase` and `Env/soft_beam_width` are the env means.
 //!
@@ -35,7 +36,17 @@
 //! `x_e = −d`: the paper's conventions (§3.1).
 //!
 //! # Rewards
-//! The terms of the paper's table 1, by name ([`BEAM_TERMS`], weights in [`BeamWeights`]).
+//! The terms of the paper's table 1, by name ([`BEAM_TERMS`], weights in [`BeamWeights`]),
+//! and with `only_positive_rewards` (legged_gym's flag, on by default as in the legged_gym
+//! code base the table's names come from) a last term `negative_reward_clip` =
+//! `max(0, −Σ others)`, so that the step reward is the sum of the table's terms clipped at 0
+//! and still the sum of the logged terms. Without it the penalties outweigh the tracking
+//! reward of a young policy and ending the episode early pays (measured: episodes shrank).
+//! The clip also removes the gradient of any penalty on a step that is clipped anyway, so the
+//! feet terms are kept small against the tracking reward: `feet_inside_beam` is the *share* of
+//! stance feet outside the beam and `feet_near_center` their *mean squared* distance to the
+//! centre line (the table gives names and weights, not formulas; summed absolute distances
+//! clipped every step of phase 2, where a Go2's feet stand about 14 cm off its centre line).
 
 use crate::envs::legged::{Commands, EpisodeOutcome, LeggedConfig, LeggedCore, LeggedEnv, LevelChange, Spawn, Task, run_episodes};
 use crate::envs::{Env, derive_seed};
@@ -72,19 +83,23 @@ pub struct BeamWeights {
     pub dof_acc: f32,
     /// `Σ_stance ‖v_foot,xy‖²`. −0.05.
     pub foot_slip: f32,
-    /// 1 while a trunk, thigh or calf touches anything. −100.
+    /// 1 while a trunk, thigh or calf touches anything. −1 (legged_gym's; the table's −100
+    /// makes every knee contact cost a hundred full tracking rewards, and under
+    /// `only_positive_rewards` a step that is clipped anyway costs nothing more: measured in
+    /// `docs/results.md`, collisions grew during training).
     pub collision: f32,
     /// `Σ (a_t − a_{t−1})²`. −0.001.
     pub action_rate: f32,
     /// Joint-limit excess, rad, summed. −10.
     pub dof_pos_limits: f32,
-    /// `Σ (a_t − a_{t−1})²`, 0 on the first step of an episode. −0.05.
+    /// `Σ (q*_t − q*_{t−1})²` of the joint targets `q* = q0 + action_scale·a`, rad²; 0 on the
+    /// first step of an episode. −0.05.
     pub action_smoothness_1: f32,
-    /// `Σ (a_t − 2a_{t−1} + a_{t−2})²`, 0 on the first two steps. −0.05.
+    /// `Σ (q*_t − 2q*_{t−1} + q*_{t−2})²`, rad²; 0 on the first two steps. −0.05.
     pub action_smoothness_2: f32,
-    /// Number of stance feet outside the (soft) beam width. −2.
+    /// Share of the stance feet outside the (soft) beam width. −2.
     pub feet_inside_beam: f32,
-    /// `Σ_stance |y_foot − c|`, m. −8.
+    /// Mean over the stance feet of `(y_foot − c)²`, m². −8.
     pub feet_near_center: f32,
     /// Number of stance feet off the course: farther than half the platform width from the
     /// centre line, or (elevated course) below its top. −0.4.
@@ -107,7 +122,7 @@ impl Default for BeamWeights {
             dof_vel: -1e-4,
             dof_acc: -5e-8,
             foot_slip: -0.05,
-            collision: -100.0,
+            collision: -1.0,
             action_rate: -1e-3,
             dof_pos_limits: -10.0,
             action_smoothness_1: -0.05,
@@ -120,8 +135,9 @@ impl Default for BeamWeights {
     }
 }
 
-/// Reward terms of the beam task, in the order of [`BeamWeights`].
-pub const BEAM_TERMS: [&str; 20] = [
+/// Reward terms of the beam task, in the order of [`BeamWeights`], then
+/// `negative_reward_clip`.
+pub const BEAM_TERMS: [&str; 21] = [
     "track_x_vel",
     "move_forward_x",
     "lin_vel_z",
@@ -142,6 +158,7 @@ pub const BEAM_TERMS: [&str; 20] = [
     "feet_near_center",
     "swing_contact",
     "y_distance",
+    "negative_reward_clip",
 ];
 
 /// Parameters of the beam task (`[env.task]`).
@@ -158,6 +175,9 @@ pub struct BeamParams {
     pub promote_tracking: f32,
     /// Share of stance-foot steps inside the soft beam needed to shrink it. Default 0.9.
     pub promote_inside: f32,
+    /// Largest mean `|y_base − c|` over an episode that still promotes, m: the robot must
+    /// hold the centre line before the feet terms start. Default 0.15.
+    pub promote_cross_track: f32,
     /// Start position noise around the start platform's centre, ± m in x and y. Default 0.1.
     pub spawn_xy: f32,
     /// Start heading noise, ± rad. Default 0.1.
@@ -167,6 +187,8 @@ pub struct BeamParams {
     pub fall_margin: f32,
     /// The table-1 weights.
     pub weights: BeamWeights,
+    /// Clip the step reward at 0 (see the module docs). Default true.
+    pub only_positive_rewards: bool,
 }
 
 impl Default for BeamParams {
@@ -177,10 +199,12 @@ impl Default for BeamParams {
             soft_levels: 8,
             promote_tracking: 0.6,
             promote_inside: 0.9,
+            promote_cross_track: 0.15,
             spawn_xy: 0.1,
             spawn_yaw: 0.1,
             fall_margin: 0.05,
             weights: BeamWeights::default(),
+            only_positive_rewards: true,
         }
     }
 }
@@ -306,6 +330,7 @@ pub struct Beam {
     steps: usize,
     /// Episode accumulators for the curriculum.
     sum_track: f32,
+    sum_cross: f32,
     stance_steps: u32,
     inside_steps: u32,
     fell: bool,
@@ -410,6 +435,9 @@ impl Task for Beam {
                 return Err(bad(f, format!("must lie in [0, 1], got {v}")));
             }
         }
+        if !(p.promote_cross_track > 0.0) {
+            return Err(bad("task.promote_cross_track", format!("must be positive, got {}", p.promote_cross_track)));
+        }
         for (f, v) in [("task.spawn_xy", p.spawn_xy), ("task.spawn_yaw", p.spawn_yaw), ("task.fall_margin", p.fall_margin)] {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(bad(f, format!("must be ≥ 0, got {v}")));
@@ -435,6 +463,7 @@ impl Task for Beam {
             last_x: 0.0,
             steps: 0,
             sum_track: 0.0,
+            sum_cross: 0.0,
             stance_steps: 0,
             inside_steps: 0,
             fell: false,
@@ -469,7 +498,7 @@ impl Task for Beam {
         self.start_pose = [dx, dy, yaw];
         self.last_x = x;
         self.steps = 0;
-        self.sum_track = 0.0;
+        (self.sum_track, self.sum_cross) = (0.0, 0.0);
         (self.stance_steps, self.inside_steps) = (0, 0);
         self.fell = false;
         (self.front, self.rear) = (FootStats::default(), FootStats::default());
@@ -495,21 +524,28 @@ impl Task for Beam {
         let slip: f32 = fv.iter().zip(&core.contacts).filter(|(_, c)| **c).map(|(v, _)| v.x * v.x + v.y * v.y).sum();
         let nj = core.nj;
         let (a, a1, a2) = (&core.action, &core.history[..nj], &core.history[nj..2 * nj]);
-        let smooth1: f32 = if self.steps >= 1 { a.iter().zip(a1).map(|(x, y)| (x - y).powi(2)).sum() } else { 0.0 };
-        let smooth2: f32 = if self.steps >= 2 { a.iter().zip(a1).zip(a2).map(|((x, y), z)| (x - 2.0 * y + z).powi(2)).sum() } else { 0.0 };
+        // on the joint targets q0 + scale·a (walk-these-ways' definition), not the raw actions
+        let k2 = core.sim.config().action_scale.powi(2);
+        let smooth1: f32 = if self.steps >= 1 { k2 * a.iter().zip(a1).map(|(x, y)| (x - y).powi(2)).sum::<f32>() } else { 0.0 };
+        let smooth2: f32 =
+            if self.steps >= 2 { k2 * a.iter().zip(a1).zip(a2).map(|((x, y), z)| (x - 2.0 * y + z).powi(2)).sum::<f32>() } else { 0.0 };
         let c = &self.course;
         let half_soft = 0.5 * self.stage.soft_width;
         let beam_on = self.stage.phase >= 2;
-        let (mut outside, mut near, mut off) = (0.0f32, 0.0f32, 0.0f32);
+        let (mut outside, mut near, mut off, mut stance) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
         for (p, &contact) in core.feet_pos.iter().zip(&core.contacts) {
             if !contact {
                 continue;
             }
             let dy = (p.y - c.centre_y).abs();
+            stance += 1.0;
             outside += (dy > half_soft) as u8 as f32;
-            near += dy;
+            near += dy * dy;
             off += (dy > 0.5 * c.platform_width || (c.depth > 0.0 && p.z < -core.cfg.task.fall_margin)) as u8 as f32;
         }
+        // shares and means over the stance feet (0 with none on the ground)
+        let per_foot = 1.0 / stance.max(1.0);
+        let (outside, near) = (outside * per_foot, near * per_foot);
         let beam = if beam_on { 1.0 } else { 0.0 };
         values.copy_from_slice(&[
             w.track_x_vel * track,
@@ -532,8 +568,14 @@ impl Task for Beam {
             w.feet_near_center * beam * near,
             w.swing_contact * off,
             w.y_distance * (b.position.y - c.centre_y).abs(),
+            0.0,
         ]);
+        if core.cfg.task.only_positive_rewards {
+            let total: f32 = values[..BEAM_TERMS.len() - 1].iter().sum();
+            values[BEAM_TERMS.len() - 1] = (-total).max(0.0);
+        }
         self.sum_track += track;
+        self.sum_cross += (b.position.y - c.centre_y).abs();
     }
 
     fn after_step(&mut self, core: &mut LeggedCore<BeamParams>) {
@@ -567,8 +609,13 @@ impl Task for Beam {
         }
         let ran = self.steps as f32 * core.policy_dt >= 0.9 * core.cfg.episode_length_s;
         let tracking = self.sum_track / self.steps.max(1) as f32;
+        let cross = self.sum_cross / self.steps.max(1) as f32;
         let inside = self.inside_steps as f32 / self.stance_steps.max(1) as f32;
-        let ok = ran && !self.fell && tracking >= p.promote_tracking && (self.stage.phase == 1 || inside >= p.promote_inside);
+        let ok = ran
+            && !self.fell
+            && tracking >= p.promote_tracking
+            && cross <= p.promote_cross_track
+            && (self.stage.phase == 1 || inside >= p.promote_inside);
         if ok { LevelChange::Up } else { LevelChange::Stay }
     }
 

@@ -3,7 +3,7 @@
 use super::*;
 use crate::envs::{VecEnv, check_env};
 use crate::sim::BaseState;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rapier3d::prelude::Rotation;
 
 fn cfg() -> BeamConfig {
@@ -80,16 +80,18 @@ fn the_curriculum_stages_and_a_soft_width_that_only_shrinks() {
     c.curriculum.enabled = true;
     let mut e = BeamEnv::new(c).unwrap();
     let steps = (0.95 * e.config().episode_length_s / e.core().policy_dt) as usize;
-    let script = |e: &BeamEnv, tracking: f32, inside: f32, fell: bool| {
+    let script_cross = |e: &BeamEnv, tracking: f32, inside: f32, fell: bool, cross: f32| {
         let mut b = Beam::new(e.core()).unwrap();
         b.stage = e.config().task.stage(e.core().level.unwrap());
         b.steps = steps;
         b.sum_track = tracking * steps as f32;
+        b.sum_cross = cross * steps as f32;
         b.stance_steps = 1000;
         b.inside_steps = (inside * 1000.0) as u32;
         b.fell = fell;
         b.level_change(e.core())
     };
+    let script = |e: &BeamEnv, tracking: f32, inside: f32, fell: bool| script_cross(e, tracking, inside, fell, 0.05);
     let mut widths = vec![];
     let mut level = 0;
     for episode in 0..40 {
@@ -98,6 +100,7 @@ fn the_curriculum_stages_and_a_soft_width_that_only_shrinks() {
         widths.push(e.task().stage().soft_width);
         assert_eq!(script(&e, 0.4, 1.0, false), LevelChange::Stay, "poor tracking holds the level");
         assert_eq!(script(&e, 0.9, 1.0, true), LevelChange::Stay, "a fall holds the level");
+        assert_eq!(script_cross(&e, 0.9, 1.0, false, 0.3), LevelChange::Stay, "drifting off the centre line holds the level");
         let feet_out = script(&e, 0.9, 0.5, false);
         assert_eq!(feet_out, if level == 0 { LevelChange::Up } else { LevelChange::Stay }, "level {level}");
         if script(&e, 0.9, 0.95, false) == LevelChange::Up {
@@ -166,6 +169,20 @@ fn beam_env_passes_check_env_is_reproducible_and_rejects_bad_params() {
         out
     };
     assert!(trace(1) == trace(2), "1- and 2-thread beam rollouts differ");
+    // only_positive_rewards: random actions earn net penalties, the clip makes the reward 0
+    let mut e = BeamEnv::new(cfg()).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    let (mut clipped, mut min) = (0, f32::INFINITY);
+    for _ in 0..100 {
+        let a: Vec<f32> = (0..12).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let st = e.step(&a);
+        min = min.min(st.reward);
+        clipped += (st.info.terms[BEAM_TERMS.len() - 1] > 0.0) as usize;
+        if st.terminated || st.truncated {
+            e.reset(None);
+        }
+    }
+    assert!(min > -1e-6 && clipped > 10, "min reward {min}, {clipped} clipped steps");
     type Edit = Box<dyn Fn(&mut BeamConfig)>;
     let cases: Vec<(Edit, &str)> = vec![
         (Box::new(|c| c.task.soft_width = (0.03, 0.4)), "task.soft_width"),
@@ -200,4 +217,32 @@ fn a_standing_policy_fails_the_evaluation_and_the_figures_are_consistent() {
     assert!(r.front_foot_to_centre_cm.0.is_nan(), "no successful run, no foot statistics");
     assert!(r.runs.iter().all(|run| run.start[0].abs() <= 0.25 && run.start[2].abs() <= 0.25));
     assert!(r.runs.windows(2).any(|w| w[0].start != w[1].start), "starts are drawn per episode");
+}
+
+#[test]
+fn the_feet_terms_follow_the_soft_width_and_are_off_in_phase_1() {
+    let term = |name: &str| BEAM_TERMS.iter().position(|t| *t == name).unwrap();
+    let (inside, near) = (term("feet_inside_beam"), term("feet_near_center"));
+    let mut values = vec![];
+    for level in [0, 1, 8] {
+        let mut e = env_at(level);
+        let c = *e.task().course();
+        place(&mut e, 0.5 * (c.start + c.tip), c.centre_y, 0.0);
+        let mut st = e.step(&[0.0; 12]);
+        for _ in 0..5 {
+            st = e.step(&[0.0; 12]);
+        }
+        let dt = e.core().policy_dt;
+        // the default stance: every foot on the ground, 10–20 cm beside the centre line
+        let dys: Vec<f32> = e.core().feet_pos.iter().map(|p| (p.y - c.centre_y).abs()).collect();
+        assert!(e.core().contacts.iter().all(|&b| b) && dys.iter().all(|&d| d > 0.08 && d < 0.2), "{dys:?}");
+        let mean_sq = dys.iter().map(|d| d * d).sum::<f32>() / 4.0;
+        values.push((level, st.info.terms[inside] / dt, st.info.terms[near] / dt, mean_sq));
+    }
+    let w = BeamWeights::default();
+    let close = |a: f32, b: f32| (a - b).abs() < 1e-4 * (1.0 + b.abs());
+    // phase 1: off; 40 cm: every foot inside, the centring pull only; 3 cm: every foot outside
+    assert!(values[0].1 == 0.0 && values[0].2 == 0.0, "{values:?}");
+    assert!(values[1].1 == 0.0 && close(values[1].2, w.feet_near_center * values[1].3), "{values:?}");
+    assert!(close(values[2].1, w.feet_inside_beam) && close(values[2].2, w.feet_near_center * values[2].3), "{values:?}");
 }
