@@ -294,8 +294,11 @@ impl Course {
 /// Running sums of a foot's distance to the centre line, m.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct FootStats {
+    /// Samples (stance-foot steps).
     pub n: u64,
+    /// Σ distance, m.
     pub sum: f64,
+    /// Σ distance², m².
     pub sum_sq: f64,
 }
 
@@ -326,7 +329,7 @@ pub struct Beam {
     stage: Stage,
     /// Base x at the previous step (for `move_forward_x`).
     last_x: f32,
-    /// Actions of the two previous steps exist (for the smoothness terms).
+    /// Policy steps of this episode (the smoothness terms start at 1 and 2).
     steps: usize,
     /// Episode accumulators for the curriculum.
     sum_track: f32,
