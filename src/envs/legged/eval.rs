@@ -3,9 +3,11 @@
 //! run them per difficulty level ([`evaluate_levels`]).
 
 use super::{EpisodeStats, LeggedConfig, LeggedEnv, Task};
+use crate::envs::Step;
 use crate::envs::{Env, derive_seed};
 use crate::sim::{Terrain, TileGeometry};
 use crate::{Error, Result};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// How one evaluation episode ended.
@@ -34,29 +36,39 @@ pub fn run_episodes<T: Task>(
     let n = envs.len();
     let Some(first) = envs.first() else { return Ok(Vec::new()) };
     let (od, ad, nt) = (first.observation_space().dim(), first.action_space().dim(), first.reward_terms().len());
-    let mut alive: Vec<usize> = (0..n).collect();
+    let mut alive = vec![true; n];
+    let mut left = n;
     let mut out = vec![EpisodeOutcome::default(); n];
     let mut batch = vec![0.0f32; n * od];
     let mut actions = vec![0.0f32; n * ad];
-    let mut terms = vec![0.0f32; nt];
-    while !alive.is_empty() {
-        let m = alive.len();
-        for (k, &i) in alive.iter().enumerate() {
-            batch[k * od..(k + 1) * od].copy_from_slice(&obs[i * od..(i + 1) * od]);
+    while left > 0 {
+        let mut m = 0;
+        for i in (0..n).filter(|&i| alive[i]) {
+            batch[m * od..(m + 1) * od].copy_from_slice(&obs[i * od..(i + 1) * od]);
+            m += 1;
         }
         policy(&batch[..m * od], &mut actions[..m * ad])?;
-        let mut still = Vec::with_capacity(m);
-        for (k, &i) in alive.iter().enumerate() {
-            let o = &mut obs[i * od..(i + 1) * od];
-            let st = envs[i].step_into(&actions[k * ad..(k + 1) * ad], o, &mut terms);
+        // the envs step in parallel, each alone (so the result is the same whatever the
+        // thread count); `stop` then runs in env order
+        let mut running: Vec<(usize, &mut LeggedEnv<T>, &mut [f32])> =
+            envs.iter_mut().zip(obs.chunks_mut(od)).enumerate().filter(|(i, _)| alive[*i]).map(|(i, (e, o))| (i, e, o)).collect();
+        let steps: Vec<(usize, Step)> = running
+            .par_iter_mut()
+            .enumerate()
+            .map(|(k, (i, e, o))| {
+                let mut terms = vec![0.0f32; nt];
+                (*i, e.step_into(&actions[k * ad..(k + 1) * ad], o, &mut terms))
+            })
+            .collect();
+        drop(running);
+        for (i, st) in steps {
             let stopped = !st.terminated && stop(i, &envs[i]);
             if st.terminated || st.truncated || stopped {
                 out[i] = EpisodeOutcome { stats: envs[i].stats(), fell: st.terminated, stopped, mass: envs[i].mass() };
-            } else {
-                still.push(i);
+                alive[i] = false;
+                left -= 1;
             }
         }
-        alive = still;
     }
     Ok(out)
 }

@@ -98,6 +98,10 @@ pub trait Task: Send + Sized {
     }
     /// Writes the task observations (noise-free).
     fn write_obs(&self, _core: &LeggedCore<Self::Params>, _out: &mut [f32]) {}
+    /// Half-widths of the uniform noise added to the task observations when
+    /// `observation_noise` is on (raw units, `out` has [`Task::obs_dim`] entries, all 0 by
+    /// default).
+    fn obs_noise_into(&self, _core: &LeggedCore<Self::Params>, _out: &mut [f32]) {}
     /// Name and meaning of the task observations (one [`ObsTerm`] in the env's layout).
     fn obs_note(&self) -> (&'static str, &'static str) {
         ("task_obs", "task-specific observations")
@@ -517,6 +521,7 @@ impl<T: Task> LeggedEnv<T> {
         if core.cfg.height_scan.actor {
             noise_scale[task_range.end..].fill(n.height_scan * core.cfg.height_scan.scale);
         }
+        task.obs_noise_into(&core, &mut noise_scale[task_range.clone()]);
         core.noise_scale = noise_scale;
         let metric_names = core.level.map(|_| "terrain_level").into_iter().chain(task.metric_names().iter().copied()).collect();
         let mut env = LeggedEnv { core, task, obs_dim, priv_dim, task_range, metric_names };
@@ -538,6 +543,10 @@ impl<T: Task> LeggedEnv<T> {
     }
     pub fn task(&self) -> &T {
         &self.task
+    }
+    /// Mutable task (scripted evaluations: e.g. the beam task's perception in the loop).
+    pub fn task_mut(&mut self) -> &mut T {
+        &mut self.task
     }
     /// The simulation, for rendering and inspection.
     pub fn sim(&self) -> &QuadrupedSim {

@@ -53,9 +53,14 @@ use crate::envs::{Env, derive_seed};
 use crate::sim::Terrain;
 use crate::sim::terrain::{TerrainGrid, TileGeometry, TileKind, TileSpec};
 use crate::{Error, Result};
+use perception::BeamPerception;
 use rand::Rng;
 use rapier3d::prelude::Vector;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+#[path = "beam_perception.rs"]
+pub mod perception;
 
 /// Weights of the table-1 terms (beam-walking-rl.md's scales; the env multiplies by dt).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -185,6 +190,14 @@ pub struct BeamParams {
     /// On the elevated course, a foot centre this far below the course top is a fall, m.
     /// Default 0.05.
     pub fall_margin: f32,
+    /// Half-widths of the uniform noise on the 4-D state `(θ_h rad, δ_ct m, x_t m, x_e m)`
+    /// when `observation_noise` is on: the perception CNN's error, so that a policy trained
+    /// on the exact state meets it. Default: the shipped CNN's held-out RMSE times √3 (the
+    /// uniform noise of the same standard deviation; `docs/results.md`).
+    pub state_noise: [f32; 4],
+    /// The perception model `evaluate_all` runs in the loop: a file saved by the
+    /// `beam_perception` example, or `None` for the model shipped with the library.
+    pub perception_model: Option<std::path::PathBuf>,
     /// The table-1 weights.
     pub weights: BeamWeights,
     /// Clip the step reward at 0 (see the module docs). Default true.
@@ -203,6 +216,8 @@ impl Default for BeamParams {
             spawn_xy: 0.1,
             spawn_yaw: 0.1,
             fall_margin: 0.05,
+            state_noise: [0.04636419, 0.049176306, 0.012740113, 0.02310611],
+            perception_model: None,
             weights: BeamWeights::default(),
             only_positive_rewards: true,
         }
@@ -342,6 +357,9 @@ pub struct Beam {
     rear: FootStats,
     /// Start pose relative to the start platform's centre: `(dx, dy, yaw)`.
     start_pose: [f32; 3],
+    /// When set, the task observation is this module's estimate from the rendered depth
+    /// images instead of the exact state.
+    perception: Option<Arc<BeamPerception>>,
 }
 
 /// The beam environment.
@@ -374,6 +392,11 @@ impl Beam {
     /// Whether a foot has dropped below the top of an elevated course.
     pub fn off_course(&self, core: &LeggedCore<BeamParams>) -> bool {
         self.course.depth > 0.0 && core.feet_pos.iter().any(|p| p.z < -core.cfg.task.fall_margin)
+    }
+    /// Puts a perception module in the loop from the next observation on (`None`: the exact
+    /// state). [`evaluate`] checks that its camera range is the task's `d_camera`.
+    pub fn set_perception(&mut self, perception: Option<Arc<BeamPerception>>) {
+        self.perception = perception;
     }
     /// The 4-D beam state of the current base pose.
     pub fn beam_state(&self, core: &LeggedCore<BeamParams>) -> [f32; 4] {
@@ -441,7 +464,10 @@ impl Task for Beam {
         if !(p.promote_cross_track > 0.0) {
             return Err(bad("task.promote_cross_track", format!("must be positive, got {}", p.promote_cross_track)));
         }
-        for (f, v) in [("task.spawn_xy", p.spawn_xy), ("task.spawn_yaw", p.spawn_yaw), ("task.fall_margin", p.fall_margin)] {
+        let noise = p.state_noise.iter().map(|&v| ("task.state_noise", v));
+        for (f, v) in
+            [("task.spawn_xy", p.spawn_xy), ("task.spawn_yaw", p.spawn_yaw), ("task.fall_margin", p.fall_margin)].into_iter().chain(noise)
+        {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(bad(f, format!("must be ≥ 0, got {v}")));
             }
@@ -473,6 +499,7 @@ impl Task for Beam {
             front: FootStats::default(),
             rear: FootStats::default(),
             start_pose: [0.0; 3],
+            perception: None,
         })
     }
 
@@ -484,7 +511,15 @@ impl Task for Beam {
         4
     }
     fn write_obs(&self, core: &LeggedCore<BeamParams>, out: &mut [f32]) {
-        out.copy_from_slice(&self.beam_state(core));
+        let state = match &self.perception {
+            // cannot fail: the renders have the model's own shape
+            Some(p) => p.perceive(&core.sim).expect("perception renders match the model"),
+            None => self.beam_state(core),
+        };
+        out.copy_from_slice(&state);
+    }
+    fn obs_noise_into(&self, core: &LeggedCore<BeamParams>, out: &mut [f32]) {
+        out.copy_from_slice(&core.cfg.task.state_noise);
     }
     fn obs_note(&self) -> (&'static str, &'static str) {
         ("beam_state", "θ_h rad, δ_ct m, x_t m, x_e m (beam-walking-rl.md §3.1, clipped to ±d_camera)")
@@ -642,11 +677,52 @@ pub struct BeamRun {
     pub fell: bool,
     /// Policy steps run.
     pub steps: usize,
+    /// Per-step trace, for the first [`TRACED_RUNS`] runs (not written to eval.json).
+    #[serde(skip)]
+    pub trace: Option<BeamTrace>,
 }
 
-/// Evaluation figures of the beam task (`eval.json`).
+/// Runs of [`evaluate`] that carry a [`BeamTrace`] (the paper's figs. 5 and 7 draw 100).
+pub const TRACED_RUNS: usize = 100;
+
+/// What an evaluation run did, step by step (after each policy step; the step that ends an
+/// episode by a fall is not recorded).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BeamTrace {
+    /// Episode time, s.
+    pub t: Vec<f32>,
+    /// Body state `(v_x m/s, p_y m, p_z m, roll rad, pitch rad, yaw rad)`: world-frame forward
+    /// velocity, base offset from the beam centre line, base height above the course top, and
+    /// the ZYX Euler angles of the base.
+    pub body: Vec<[f32; 6]>,
+    /// Feet `(x − tip, y − centre_y)`, m, in leg order FR, FL, RR, RL.
+    pub feet: Vec<[[f32; 2]; 4]>,
+}
+
+impl BeamTrace {
+    fn record(&mut self, e: &BeamEnv) {
+        let (core, c) = (e.core(), e.task().course());
+        let b = core.sim.base_state();
+        let q = b.orientation;
+        let roll = (2.0 * (q.w * q.x + q.y * q.z)).atan2(1.0 - 2.0 * (q.x * q.x + q.y * q.y));
+        let pitch = (2.0 * (q.w * q.y - q.z * q.x)).clamp(-1.0, 1.0).asin();
+        let yaw = (2.0 * (q.w * q.z + q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z));
+        self.t.push(core.step_count as f32 * core.policy_dt);
+        self.body.push([b.lin_vel.x, b.position.y - c.centre_y, b.position.z, roll, pitch, yaw]);
+        let mut feet = [[0.0; 2]; 4];
+        for (f, p) in feet.iter_mut().zip(&core.feet_pos) {
+            *f = [p.x - c.tip, p.y - c.centre_y];
+        }
+        self.feet.push(feet);
+    }
+}
+
+/// Evaluation figures of the beam task with one source of the 4-D state.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct BeamEval {
+    /// Where the policy's 4-D state came from: `exact` (the geometry) or `perception` (the
+    /// CNN on the rendered depth images).
+    pub state: String,
     /// Episodes run (out-of-distribution starts on the elevated course).
     pub episodes: usize,
     /// Start ranges: ± m in x and y, ± rad in yaw.
@@ -666,15 +742,22 @@ pub struct BeamEval {
 /// ±`start_xy` m and ±`start_yaw` rad around the start platform's centre (the paper's
 /// out-of-distribution test: 0.25, 0.25), with randomization, noise and the curriculum off;
 /// an episode succeeds when all four feet stand on the end platform. Env `i` resets with
-/// `derive_seed(seed, i)`; envs are run in batches of 64.
+/// `derive_seed(seed, i)`; envs are run in batches of 64. With `perception`, the policy sees
+/// that module's estimate from the rendered depth images instead of the exact state.
 pub fn evaluate(
     cfg: &BeamConfig,
     episodes: usize,
     start_xy: f32,
     start_yaw: f32,
     seed: u64,
+    perception: Option<Arc<BeamPerception>>,
     mut policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
 ) -> Result<BeamEval> {
+    if let Some(p) = &perception
+        && p.d_camera != cfg.task.d_camera
+    {
+        return Err(bad("task.d_camera", format!("{} m, but the perception model was trained for {} m", cfg.task.d_camera, p.d_camera)));
+    }
     let mut cfg = cfg.clone();
     cfg.randomization.enabled = false;
     cfg.observation_noise = false;
@@ -682,7 +765,8 @@ pub fn evaluate(
     cfg.task.spawn_xy = start_xy;
     cfg.task.spawn_yaw = start_yaw;
     let top = cfg.task.soft_levels + 1;
-    let mut out = BeamEval { episodes, start_xy, start_yaw, ..BeamEval::default() };
+    let state = if perception.is_some() { "perception" } else { "exact" };
+    let mut out = BeamEval { state: state.into(), episodes, start_xy, start_yaw, ..BeamEval::default() };
     let (mut front, mut rear) = (FootStats::default(), FootStats::default());
     let mut first = 0;
     while first < episodes {
@@ -692,18 +776,25 @@ pub fn evaluate(
         for i in first..first + n {
             let mut e = BeamEnv::with_index(cfg.clone(), 0)?;
             e.set_level(top);
+            e.task_mut().set_perception(perception.clone());
             obs.extend(e.reset(Some(derive_seed(seed, i as u64))));
             envs.push(e);
         }
-        let res: Vec<EpisodeOutcome> = run_episodes(&mut envs, obs, &mut policy, |_, e| e.task().crossed(e.core()))?;
-        for (e, o) in envs.iter().zip(&res) {
+        let mut traces: Vec<Option<BeamTrace>> = (first..first + n).map(|i| (i < TRACED_RUNS).then(BeamTrace::default)).collect();
+        let res: Vec<EpisodeOutcome> = run_episodes(&mut envs, obs, &mut policy, |i, e| {
+            if let Some(t) = traces[i].as_mut() {
+                t.record(e);
+            }
+            e.task().crossed(e.core())
+        })?;
+        for ((e, o), trace) in envs.iter().zip(&res).zip(traces) {
             let success = o.stopped;
             if success {
                 let (f, r) = e.task().foot_stats();
                 front.merge(&f);
                 rear.merge(&r);
             }
-            out.runs.push(BeamRun { start: e.task().start_pose(), success, fell: o.fell, steps: e.core().step_count });
+            out.runs.push(BeamRun { start: e.task().start_pose(), success, fell: o.fell, steps: e.core().step_count, trace });
         }
         first += n;
     }
@@ -717,6 +808,37 @@ pub fn evaluate(
     out.front_foot_to_centre_cm = cm(&front);
     out.rear_foot_to_centre_cm = cm(&rear);
     Ok(out)
+}
+
+/// The evaluation of `eval.json`: the same starts (seed `seed`) with the exact state and with
+/// the perception CNN in the loop (`task.perception_model`, or the shipped model), and the
+/// CNN's own error figures.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BeamReport {
+    pub exact_state: BeamEval,
+    pub perception_in_the_loop: BeamEval,
+    /// The model's file (`shipped` for the library's) and its held-out error.
+    pub perception_model: String,
+    pub perception_error: Option<perception::PerceptionReport>,
+}
+
+/// Runs [`evaluate`] twice (exact state, then perception in the loop) from the same starts.
+pub fn evaluate_both(
+    cfg: &BeamConfig,
+    episodes: usize,
+    start_xy: f32,
+    start_yaw: f32,
+    seed: u64,
+    mut policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
+) -> Result<BeamReport> {
+    let (model, name) = match &cfg.task.perception_model {
+        Some(path) => (BeamPerception::load(path)?, path.display().to_string()),
+        None => (BeamPerception::shipped()?, "shipped".to_string()),
+    };
+    let perception_error = model.report.clone();
+    let exact_state = evaluate(cfg, episodes, start_xy, start_yaw, seed, None, &mut policy)?;
+    let perception_in_the_loop = evaluate(cfg, episodes, start_xy, start_yaw, seed, Some(Arc::new(model)), &mut policy)?;
+    Ok(BeamReport { exact_state, perception_in_the_loop, perception_model: name, perception_error })
 }
 
 #[cfg(test)]

@@ -207,7 +207,7 @@ fn beam_env_passes_check_env_is_reproducible_and_rejects_bad_params() {
 fn a_standing_policy_fails_the_evaluation_and_the_figures_are_consistent() {
     // zero actions hold the default pose at the start: no crossing, no fall
     let c = cfg();
-    let r = evaluate(&c, 3, 0.25, 0.25, 5, |_, a| {
+    let r = evaluate(&c, 3, 0.25, 0.25, 5, None, |_, a| {
         a.fill(0.0);
         Ok(())
     })
@@ -217,6 +217,14 @@ fn a_standing_policy_fails_the_evaluation_and_the_figures_are_consistent() {
     assert!(r.front_foot_to_centre_cm.0.is_nan(), "no successful run, no foot statistics");
     assert!(r.runs.iter().all(|run| run.start[0].abs() <= 0.25 && run.start[2].abs() <= 0.25));
     assert!(r.runs.windows(2).any(|w| w[0].start != w[1].start), "starts are drawn per episode");
+    // every run (fewer than TRACED_RUNS) carries its trace: one row per step, standing still
+    for run in &r.runs {
+        let t = run.trace.as_ref().expect("traced");
+        assert!(t.t.len() >= run.steps - 1 && t.t.len() == t.body.len() && t.t.len() == t.feet.len());
+        let last = t.body[t.body.len() - 1];
+        assert!(last[0].abs() < 0.2 && last[2] > 0.2 && (last[5] - run.start[2]).abs() < 0.1, "{last:?} from {:?}", run.start);
+        assert!(t.feet[0][0][0] < 0.0, "the front feet start before the beam tip");
+    }
 }
 
 #[test]
