@@ -87,8 +87,8 @@ fn trace_pictures(e: &BeamEval, suffix: &str, dir: &std::path::Path) -> legged_r
         traces.iter().flat_map(move |t| legs.map(|l| t.feet.iter().map(|f| (f[l][0] as f64, 100.0 * f[l][1] as f64)).collect()))
     };
     let chart = Chart {
-        title: format!("feet over the course, {} runs, {} state (x from the beam tip; beam ±5 cm)", traces.len(), e.state),
-        x_label: "x − beam tip (m)".into(),
+        title: format!("feet over the course, {} runs, {} state (x from the beam tip; beam +/-5 cm)", traces.len(), e.state),
+        x_label: "x - beam tip (m)".into(),
         series: vec![runs_series("front feet: y (cm)", feet([0, 1])), runs_series("rear feet: y (cm)", feet([2, 3]))],
         auto_log_y: false,
     };

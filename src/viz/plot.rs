@@ -485,7 +485,7 @@ pub fn draw_start_poses(title: &str, poses: &[([f32; 3], bool)], range: f32) -> 
         let c: Rgb = if ok { [40, 150, 60] } else { [210, 50, 40] };
         im.arrow(x, y, x + len * yaw.cos(), y - len * yaw.sin(), 1.0, 5.0, c);
     }
-    let lab = format!("x, y in ±{range} m; arrows: heading; grey square: training starts ±0.1 m");
+    let lab = format!("x, y in +/-{range} m; arrows: heading; grey square: training starts +/-0.1 m");
     im.text(margin, top + size + 10, &lab, 1, INK);
     im
 }

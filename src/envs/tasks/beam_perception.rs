@@ -431,7 +431,7 @@ impl BeamPerception {
     /// The 4-D states of `n` samples of images (`[n × image_len]`).
     pub fn predict(&self, images: &[f32]) -> Result<Vec<[f32; 4]>> {
         let len = self.config.image_len();
-        if images.len() % len != 0 {
+        if !images.len().is_multiple_of(len) {
             return Err(Error::invalid(
                 "BeamPerception::predict",
                 format!("{} image floats is not a multiple of {len} (mounts × height × width)", images.len()),
