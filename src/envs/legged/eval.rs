@@ -3,8 +3,7 @@
 //! run them per difficulty level ([`evaluate_levels`]).
 
 use super::{EpisodeStats, LeggedConfig, LeggedEnv, Task};
-use crate::envs::Step;
-use crate::envs::{Env, derive_seed};
+use crate::envs::{Env, Step, derive_seed};
 use crate::sim::{Terrain, TileGeometry};
 use crate::{Error, Result};
 use rayon::prelude::*;

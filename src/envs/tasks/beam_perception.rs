@@ -399,7 +399,9 @@ impl BeamPerception {
         Ok(BeamPerception { config, d_camera, net, report: None })
     }
 
-    /// The shipped model ([`SHIPPED`]).
+    /// The model shipped with the library (`assets/perception/beam_depth_cnn.safetensors`,
+    /// compiled in): trained by `cargo run --release --example beam_perception` with the
+    /// defaults (seed 0) on the default beam config; its figures are in `docs/results.md`.
     pub fn shipped() -> Result<Self> {
         Self::from_checkpoint(&Checkpoint::from_bytes(SHIPPED)?)
     }
