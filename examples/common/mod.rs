@@ -33,8 +33,9 @@ pub struct Args {
     /// Root of the run directories.
     #[arg(long, default_value = "runs")]
     pub out: PathBuf,
-    /// A TOML file with `[runner]`, `[ppo]` (and, for tasks, `[env]`) tables; missing fields
-    /// keep the library defaults, missing `[env]` entries keep the example's.
+    /// A TOML file with `[runner]`, `[ppo]` (and, for tasks, `[env]`) tables; every entry it
+    /// does not give keeps the example's recipe (a file with only `[env.task]` changes only
+    /// the task parameters).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Evaluate this checkpoint instead of training.
@@ -151,6 +152,10 @@ pub fn merge_table(base: &mut toml::Table, over: toml::Table) {
     }
 }
 
+fn bad_config(p: &std::path::Path, e: impl std::fmt::Display) -> legged_rl::Error {
+    legged_rl::Error::Format { path: p.into(), location: "file".into(), msg: e.to_string() }
+}
+
 /// What an example uses for the flags that were not given.
 #[derive(Clone, Copy)]
 pub struct Defaults {
@@ -165,12 +170,14 @@ impl Args {
     pub fn train_config(&self, default: TrainConfig, d: Defaults) -> Result<TrainConfig> {
         let mut cfg = match &self.config {
             Some(p) => {
-                let mut c = TrainConfig::from_toml_file(p)?;
-                // the file's [env] entries override the example's, table by table
-                let mut env = default.env;
-                merge_table(&mut env, std::mem::take(&mut c.env));
-                c.env = env;
-                c
+                // read alone first, so that a bad file is an error naming its line
+                TrainConfig::from_toml_file(p)?;
+                let text = std::fs::read_to_string(p).map_err(|e| legged_rl::Error::Io { path: p.clone(), source: e })?;
+                let given: toml::Table = toml::from_str(&text).map_err(|e| bad_config(p, e))?;
+                // only what the file gives overrides the example's recipe, table by table
+                let mut merged = toml::Table::try_from(&default).map_err(|e| bad_config(p, e))?;
+                merge_table(&mut merged, given);
+                merged.try_into().map_err(|e: toml::de::Error| bad_config(p, e))?
             }
             None => default,
         };
