@@ -170,9 +170,9 @@ impl Args {
     pub fn train_config(&self, default: TrainConfig, d: Defaults) -> Result<TrainConfig> {
         let mut cfg = match &self.config {
             Some(p) => {
-                // read alone first, so that a bad file is an error naming its line
-                TrainConfig::from_toml_file(p)?;
                 let text = std::fs::read_to_string(p).map_err(|e| legged_rl::Error::Io { path: p.clone(), source: e })?;
+                // parsed alone first, so that a bad file is an error naming its line
+                TrainConfig::from_toml_str(&text, p)?;
                 let given: toml::Table = toml::from_str(&text).map_err(|e| bad_config(p, e))?;
                 // only what the file gives overrides the example's recipe, table by table
                 let mut merged = toml::Table::try_from(&default).map_err(|e| bad_config(p, e))?;

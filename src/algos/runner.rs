@@ -123,7 +123,12 @@ impl TrainConfig {
     pub fn from_toml_file(path: impl AsRef<Path>) -> Result<Self> {
         let p = path.as_ref();
         let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
-        toml::from_str(&text).map_err(|e| Error::Format {
+        Self::from_toml_str(&text, p)
+    }
+
+    /// Parses `text`, the contents of file `p`: errors name `p` and the line at fault.
+    pub fn from_toml_str(text: &str, p: &Path) -> Result<Self> {
+        toml::from_str(text).map_err(|e| Error::Format {
             path: p.into(),
             location: e.span().map_or("file".into(), |s| format!("line {}", text[..s.start.min(text.len())].matches('\n').count() + 1)),
             msg: e.message().to_string(),

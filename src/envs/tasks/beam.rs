@@ -195,7 +195,7 @@ pub struct BeamParams {
     /// on the exact state meets it. Default: the shipped CNN's held-out RMSE times √3 (the
     /// uniform noise of the same standard deviation; `docs/results.md`).
     pub state_noise: [f32; 4],
-    /// The perception model `evaluate_all` runs in the loop: a file saved by the
+    /// The perception model [`evaluate_both`] runs in the loop: a file saved by the
     /// `beam_perception` example, or `None` for the model shipped with the library.
     pub perception_model: Option<std::path::PathBuf>,
     /// The table-1 weights.
