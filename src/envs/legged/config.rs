@@ -105,11 +105,13 @@ pub struct Commands {
     /// (π·0.2²/2 ≈ 6 % of the default ranges' draws, against 2 % with no dead band).
     /// Default 0.2.
     pub min_lin_vel_xy: f32,
-    /// Probability that a drawn (non-standing) command is a corner of the command box:
-    /// every component at one end of its range, each end equally likely. Uniform draws
-    /// almost never give full speed on all three axes at once, and those are the commands
-    /// a policy falls on when it starts them from rest. 0 draws no corners and leaves the
-    /// random stream as it was without this field. Default 0.1 (8 corners, 1.25 % each).
+    /// Probability that a drawn (non-standing) command is an extreme of the command box:
+    /// one of its eight corners (every component at one end of its range) or a turn in
+    /// place at either end of the yaw range, (0, 0, lo) and (0, 0, hi); the ten equally
+    /// likely. Uniform draws almost never give full speed on all three axes at once, and
+    /// full-rate pure turns only through the dead band; those are the commands a policy
+    /// falls on, or stands through, when it starts them from rest. 0 draws no extremes and
+    /// leaves the random stream as it was without this field. Default 0.1 (1 % each).
     pub rel_corner_envs: f32,
 }
 

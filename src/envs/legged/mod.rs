@@ -243,9 +243,16 @@ impl<P> LeggedCore<P> {
         }
         let stand = self.rng.random::<f32>() < c.rel_standing_envs;
         if !stand && c.rel_corner_envs > 0.0 && self.rng.random::<f32>() < c.rel_corner_envs {
-            for (x, (lo, hi)) in cmd.iter_mut().zip([c.lin_vel_x, c.lin_vel_y, c.ang_vel_z]) {
-                *x = if self.rng.random::<bool>() { hi } else { lo };
-            }
+            // one of ten extremes: the eight corners (bits of `k` pick the ends) or, for
+            // k = 8, 9, a turn in place at either end of the yaw range
+            let k = self.rng.random_range(0..10u32);
+            let ranges = [c.lin_vel_x, c.lin_vel_y, c.ang_vel_z];
+            let end = |(lo, hi): (f32, f32), high: bool| if high { hi } else { lo };
+            cmd = if k < 8 {
+                std::array::from_fn(|i| end(ranges[i], k >> i & 1 == 1))
+            } else {
+                [0.0, 0.0, end(c.ang_vel_z, k == 9)]
+            };
         }
         self.command = if stand { [0.0; 3] } else { cmd };
     }

@@ -309,16 +309,17 @@ fn reset_from_a_motion_frame_gives_that_frames_amp_observation() {
 #[test]
 fn slow_planar_commands_become_turns_in_place() {
     // default ranges: vx ∈ ±1, vy ∈ ±0.5, yaw ∈ ±1, dead band 0.2 m/s, 5 % standing,
-    // 10 % of the other draws at a corner
+    // 10 % of the other draws at an extreme (8 corners, 2 full-rate turns in place)
     let mut env = WalkEnv::new(WalkConfig::default()).unwrap();
     env.reset(Some(7));
-    let (n, mut turns, mut stands, mut slow, mut corners) = (20_000, 0, 0, 0, 0);
+    let (n, mut turns, mut stands, mut slow, mut corners, mut full_turns) = (20_000, 0, 0, 0, 0, 0);
     for _ in 0..n {
         env.core_mut().sample_velocity_command();
         let c = env.command();
         let v = c[0].hypot(c[1]);
         if v == 0.0 && c[2] != 0.0 {
             turns += 1;
+            full_turns += (c[2].abs() == 1.0) as usize;
         } else if c == [0.0; 3] {
             stands += 1;
         } else if v < 0.2 {
@@ -328,11 +329,14 @@ fn slow_planar_commands_become_turns_in_place() {
         }
     }
     assert_eq!(slow, 0, "no planar command below the dead band survives");
-    // P(turn) = 0.95 · 0.9 · π·0.2²/2 ≈ 0.0537, P(stand) = 0.05, P(corner) = 0.95 · 0.1
-    let (pt, ps, pc) = (turns as f64 / n as f64, stands as f64 / n as f64, corners as f64 / n as f64);
-    assert!((pt - 0.0537).abs() < 0.006, "turns in place: {pt}");
+    // P(turn) = 0.95 · (0.9 · π·0.2²/2 + 0.1 · 0.2) ≈ 0.0727 of which full rate 0.95 · 0.1 · 0.2
+    // = 0.019, P(stand) = 0.05, P(corner) = 0.95 · 0.1 · 0.8 = 0.076
+    let f = |k: usize| k as f64 / n as f64;
+    let (pt, pf, ps, pc) = (f(turns), f(full_turns), f(stands), f(corners));
+    assert!((pt - 0.0727).abs() < 0.006, "turns in place: {pt}");
+    assert!((pf - 0.019).abs() < 0.004, "full-rate turns in place: {pf}");
     assert!((ps - 0.05).abs() < 0.006, "standing: {ps}");
-    assert!((pc - 0.095).abs() < 0.008, "corners: {pc}");
+    assert!((pc - 0.076).abs() < 0.007, "corners: {pc}");
     // with the dead band off, slow commands come back and turns in place are gone
     let cfg = WalkConfig {
         commands: crate::envs::legged::Commands { min_lin_vel_xy: 0.0, rel_corner_envs: 0.0, ..Default::default() },
@@ -351,18 +355,22 @@ fn slow_planar_commands_become_turns_in_place() {
 }
 
 #[test]
-fn corner_commands_visit_all_eight_corners_of_the_box() {
+fn extreme_commands_visit_all_eight_corners_and_both_full_turns() {
     let mut env = WalkEnv::new(WalkConfig::default()).unwrap();
     env.reset(Some(3));
-    let mut seen = std::collections::BTreeSet::new();
+    let (mut seen, mut turns) = (std::collections::BTreeSet::new(), std::collections::BTreeSet::new());
     for _ in 0..5_000 {
         env.core_mut().sample_velocity_command();
         let c = env.command();
         if c[0].abs() == 1.0 && c[1].abs() == 0.5 && c[2].abs() == 1.0 {
             seen.insert((c[0] > 0.0, c[1] > 0.0, c[2] > 0.0));
         }
+        if c[0] == 0.0 && c[1] == 0.0 && c[2].abs() == 1.0 {
+            turns.insert(c[2] > 0.0);
+        }
     }
     assert_eq!(seen.len(), 8, "{seen:?}");
+    assert_eq!(turns.len(), 2, "{turns:?}");
     let cfg =
         WalkConfig { commands: crate::envs::legged::Commands { rel_corner_envs: 1.5, ..Default::default() }, ..WalkConfig::default() };
     let e = WalkEnv::new(cfg).err().expect("must be rejected").to_string();
