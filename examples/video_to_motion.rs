@@ -90,7 +90,9 @@ fn pipeline(args: &Args, robot: &Robot, synthetic: bool) -> Result<VideoPipeline
         cfg.names.back = v[1].clone();
         cfg.names.feet = v[2..].to_vec();
     }
-    if synthetic && args.config.is_none() {
+    // the synthetic scene's geometry (keypoint surface offsets, toe-centre height), unless
+    // the config sets its own
+    if synthetic && cfg.surface_offsets.is_empty() && cfg.clean.stance_height == 0.0 {
         let p = SyntheticVideo::pipeline(robot);
         (cfg.surface_offsets, cfg.clean.stance_height) = (p.surface_offsets, p.clean.stance_height);
     }
@@ -244,12 +246,13 @@ fn main() -> std::process::ExitCode {
             std::fs::write(&p, json).map_err(|e| Error::Io { path: p, source: e })?;
         }
         println!(
-            "pipeline: {} frames, {} detections under the p-cutoff, {} without depth, {} outliers rejected, {} values filled, {} toe-frames lifted out of the ground (deepest {:.1} mm), {} IK failures, scale {:.3}",
+            "pipeline: {} frames, {} detections under the p-cutoff, {} without depth, {} outliers rejected, {} values filled, {} foot frames locked, {} toe-frames lifted out of the ground (deepest {:.1} mm), {} IK failures, scale {:.3}",
             report.frames,
             report.below_p_cutoff,
             report.no_depth,
             report.clean.outliers,
             report.clean.filled,
+            report.clean.locked,
             report.retarget.ground_clamped,
             1000.0 * report.retarget.max_penetration,
             report.retarget.ik_failures,

@@ -328,6 +328,53 @@ pub fn amplify_foot_clearance(points: &mut [[f32; 3]], ground: &Plane, factor: f
     }
 }
 
+/// Foot locking (planted feet held still), in the ground frame (`z` = height above the
+/// ground). A run of at least `min_frames` consecutive frames whose height is below
+/// `level + height` is a stance candidate; the frames of the run within `radius`
+/// (horizontally) of the run's median position are the planted ones, and when there are at
+/// least `min_frames` of them each is replaced by their mean: the foot does not move while
+/// it carries weight, so averaging over the stance removes the per-frame noise there
+/// without blurring the swing. Frames outside the runs (swing, and lift-off / touch-down
+/// frames farther than `radius`) are untouched, as are missing (`NaN`) frames, which break
+/// a run. Returns the number of frames locked.
+pub fn lock_planted_feet(track: &mut [[f32; 3]], level: f32, height: f32, radius: f32, min_frames: usize) -> usize {
+    let min_frames = min_frames.max(2);
+    let low = |p: &[f32; 3]| p.iter().all(|v| v.is_finite()) && p[2] < level + height;
+    let mut locked = 0;
+    let mut t = 0;
+    while t < track.len() {
+        if !low(&track[t]) {
+            t += 1;
+            continue;
+        }
+        let start = t;
+        while t < track.len() && low(&track[t]) {
+            t += 1;
+        }
+        let run = start..t;
+        if run.len() < min_frames {
+            continue;
+        }
+        let mid = |k: usize| median(&mut track[run.clone()].iter().map(|p| p[k]).collect::<Vec<_>>()).unwrap_or(f32::NAN);
+        let (mx, my) = (mid(0), mid(1));
+        let planted: Vec<usize> = run.filter(|&i| (track[i][0] - mx).hypot(track[i][1] - my) <= radius).collect();
+        if planted.len() < min_frames {
+            continue;
+        }
+        let mut mean = [0.0f64; 3];
+        for &i in &planted {
+            for k in 0..3 {
+                mean[k] += track[i][k] as f64 / planted.len() as f64;
+            }
+        }
+        for &i in &planted {
+            track[i] = mean.map(|v| v as f32);
+        }
+        locked += planted.len();
+    }
+    locked
+}
+
 #[cfg(test)]
 #[path = "filter_tests.rs"]
 mod tests;

@@ -125,3 +125,42 @@ fn clearance_amplification_scales_swing_height_and_leaves_stance_alone() {
     amplify_foot_clearance(&mut p, &tilted, 2.0);
     assert!((tilted.distance(p[0]) - 2.0 * d0).abs() < 1e-6);
 }
+
+#[test]
+fn planted_feet_are_held_at_their_stance_mean_and_the_swing_is_untouched() {
+    // a foot that stands at x = 0 (frames 0..8), swings to x = 0.2 (8..14, 5 cm up), stands
+    // again (14..22); stance frames carry ±4 mm noise; frame 8 is a low lift-off frame 3 cm
+    // along (a candidate, but outside the radius), frame 17 is missing
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let mut track: Vec<[f32; 3]> = Vec::new();
+    for t in 0..22 {
+        let n = |rng: &mut ChaCha8Rng| rng.random_range(-0.004..0.004f32);
+        track.push(match t {
+            0..8 => [n(&mut rng), 0.1 + n(&mut rng), 0.02 + n(&mut rng)],
+            8 => [0.03, 0.1, 0.025],
+            9..14 => [0.03 * (t - 8) as f32 + 0.03, 0.1, 0.07],
+            _ => [0.2 + n(&mut rng), 0.1 + n(&mut rng), 0.02 + n(&mut rng)],
+        });
+    }
+    track[17] = [NAN; 3];
+    let before = track.clone();
+    let locked = lock_planted_feet(&mut track, 0.02, 0.02, 0.02, 3);
+    // 8 frames of the first stance; the second is split by the gap into 3 and 4 frames
+    assert_eq!(locked, 8 + 3 + 4);
+    let mean = |r: std::ops::Range<usize>, k: usize| r.clone().map(|i| before[i][k]).sum::<f32>() / r.len() as f32;
+    for t in 0..8 {
+        for k in 0..3 {
+            assert!((track[t][k] - mean(0..8, k)).abs() < 1e-6, "frame {t}");
+        }
+    }
+    assert!((track[14][0] - mean(14..17, 0)).abs() < 1e-6 && (track[20][0] - mean(18..22, 0)).abs() < 1e-6);
+    assert_eq!(&track[8..14], &before[8..14], "lift-off and swing untouched");
+    assert!(track[17][0].is_nan(), "a missing frame stays missing");
+    // the locked stance is within the noise of the truth, closer than the raw frames on average
+    let raw: f32 = (0..8).map(|t| before[t][0].hypot(before[t][1] - 0.1)).sum::<f32>() / 8.0;
+    assert!(track[0][0].hypot(track[0][1] - 0.1) < raw);
+    // runs shorter than min_frames are left alone
+    let mut short = before[..3].to_vec();
+    assert_eq!(lock_planted_feet(&mut short, 0.02, 0.02, 0.02, 4), 0);
+    assert_eq!(short, before[..3].to_vec());
+}

@@ -13,7 +13,9 @@
 //!   of a track or across a gap longer than `max_gap`.
 
 use super::camera_data::{DepthMap, Intrinsics, Pose};
-use super::filter::{Plane, SavitzkyGolay, amplify_foot_clearance, fit_ground_plane, interpolate_gaps, median, reject_temporal_outliers};
+use super::filter::{
+    Plane, SavitzkyGolay, amplify_foot_clearance, fit_ground_plane, interpolate_gaps, lock_planted_feet, median, reject_temporal_outliers,
+};
 use super::keypoints::KeypointTracks;
 use super::retarget::BodyKeypoints;
 use crate::error::{Error, Result};
@@ -149,10 +151,24 @@ pub struct CleanConfig {
     pub smooth_window: usize,
     /// Savitzky–Golay polynomial degree. Default 2.
     pub smooth_order: usize,
+    /// Savitzky–Golay window (odd) for the points that are not feet (front, back), frames;
+    /// 0 = `smooth_window`; unused when `smooth_window` turns smoothing off. The trunk moves smoothly, and its two points set the base
+    /// pitch and yaw that every foot is seen through, so it takes a wider window than a
+    /// swinging foot. Default 15 (0.5 s at 30 fps; measured in docs/results.md).
+    pub body_smooth_window: usize,
     /// Fraction of the foot points taken as stance when fitting the ground. Default 0.4.
     pub stance_fraction: f32,
     /// Swing-foot height above the ground is multiplied by this. Default 1 (off).
     pub clearance_factor: f32,
+    /// Foot locking ([`lock_planted_feet`]): a foot keypoint lower than this above its
+    /// stance level (`stance_height`) for at least `foot_lock_min_frames` frames is a
+    /// stance candidate, m; 0 = no locking. Default 0.02.
+    pub foot_lock_height: f32,
+    /// Candidate frames farther than this from the run's median position (lift-off,
+    /// touch-down) are not locked, m. Default 0.03.
+    pub foot_lock_radius: f32,
+    /// Shortest stance that is locked, frames. Default 3.
+    pub foot_lock_min_frames: usize,
     /// Height of a planted foot's keypoint above the ground, m: the fitted plane runs
     /// through the stance keypoints, and the ground lies this far below it. A toe centre
     /// (what the retargeting takes, and what the synthetic video tracks) is the foot
@@ -168,8 +184,12 @@ impl Default for CleanConfig {
             max_gap: 10,
             smooth_window: 5,
             smooth_order: 2,
+            body_smooth_window: 15,
             stance_fraction: 0.4,
             clearance_factor: 1.0,
+            foot_lock_height: 0.02,
+            foot_lock_radius: 0.03,
+            foot_lock_min_frames: 3,
             stance_height: 0.0,
         }
     }
@@ -186,20 +206,25 @@ pub struct CleanReport {
     pub filled: usize,
     /// Coordinates still missing at the end.
     pub missing_out: usize,
+    /// Foot frames held at their stance position by foot locking.
+    pub locked: usize,
     /// The ground plane `[a, b, c]` (`z = a·x + b·y + c`) in the input frame.
     pub ground: [f32; 3],
 }
 
 /// Cleans lifted points `[T][N]` in place: temporal outlier rejection, gap filling and
 /// smoothing per coordinate; the ground plane from the points `feet` (indices into N); the
-/// points moved into the ground frame (module doc); swing clearance amplified. Errors when a
+/// points moved into the ground frame (module doc); planted feet locked; swing clearance
+/// amplified. Errors when a
 /// foot index is out of range, the smoothing window is invalid, or no ground can be fitted.
 pub fn clean(points: &mut [Vec<[f32; 3]>], feet: &[usize], cfg: &CleanConfig) -> Result<CleanReport> {
     let n_n = points.first().map_or(0, |r| r.len());
     if let Some(&bad) = feet.iter().find(|&&f| f >= n_n) {
         return Err(Error::invalid("lift::clean", format!("foot index {bad} of {n_n} points")));
     }
-    let sg = if cfg.smooth_window > 1 { Some(SavitzkyGolay::new(cfg.smooth_window, cfg.smooth_order)?) } else { None };
+    let filter = |w: usize| if w > 1 { SavitzkyGolay::new(w, cfg.smooth_order).map(Some) } else { Ok(None) };
+    let sg_feet = filter(cfg.smooth_window)?;
+    let sg_body = if sg_feet.is_none() || cfg.body_smooth_window == 0 { sg_feet.clone() } else { filter(cfg.body_smooth_window)? };
     let mut rep = CleanReport::default();
     for n in 0..n_n {
         for k in 0..3 {
@@ -207,7 +232,7 @@ pub fn clean(points: &mut [Vec<[f32; 3]>], feet: &[usize], cfg: &CleanConfig) ->
             rep.missing_in += s.iter().filter(|v| !v.is_finite()).count();
             rep.outliers += reject_temporal_outliers(&mut s, cfg.outlier_half_window, cfg.outlier_threshold);
             rep.filled += interpolate_gaps(&mut s, cfg.max_gap);
-            if let Some(sg) = &sg {
+            if let Some(sg) = if feet.contains(&n) { &sg_feet } else { &sg_body } {
                 s = sg.smooth(&s);
             }
             rep.missing_out += s.iter().filter(|v| !v.is_finite()).count();
@@ -228,6 +253,16 @@ pub fn clean(points: &mut [Vec<[f32; 3]>], feet: &[usize], cfg: &CleanConfig) ->
     for r in points.iter_mut() {
         for p in r.iter_mut() {
             *p = to_ground_frame(&plane, *p);
+        }
+    }
+    if cfg.foot_lock_height > 0.0 {
+        for &f in feet {
+            let mut track: Vec<[f32; 3]> = points.iter().map(|r| r[f]).collect();
+            rep.locked +=
+                lock_planted_feet(&mut track, cfg.stance_height, cfg.foot_lock_height, cfg.foot_lock_radius, cfg.foot_lock_min_frames);
+            for (r, p) in points.iter_mut().zip(track) {
+                r[f] = p;
+            }
         }
     }
     // swing clearance is measured from the stance level

@@ -87,11 +87,11 @@ fn a_noise_free_video_gives_the_clip_back_within_1_cm() {
 }
 
 #[test]
-fn the_goal_noise_level_is_recovered_within_2_5_cm_and_0_08_rad() {
+fn the_goal_noise_level_is_recovered_within_2_cm_and_0_08_rad() {
     // the noise level: 1 px track noise, 10 % dropouts, 2 % depth noise (with hand
-    // shake, flying pixels, outliers and drift at their defaults), through the files on disk.
-    // The goal is 2 cm and 0.08 rad; measured 2.11 cm and 0.068 rad (docs/results.md), so
-    // the foot bound here is what is reached, not the goal
+    // shake, flying pixels, outliers and drift at their defaults), through the files on disk;
+    // the goal's bounds. Measured 1.75 cm and 0.057 rad on this clip with foot locking and
+    // the wider trunk window (2.00 cm and 0.062 rad without them; docs/results.md)
     let robot = go2();
     let clip = trot(&robot);
     let v = SyntheticVideo::default().film(&clip, &robot, &KeypointRetarget::default()).unwrap();
@@ -103,7 +103,7 @@ fn the_goal_noise_level_is_recovered_within_2_5_cm_and_0_08_rad() {
     let err = recovery_error(&clip, &out, rep.first_frame as f64 / 30.0);
     println!("goal-noise recovery: {err:?}, report {rep:?}");
     assert!(rep.below_p_cutoff > 0 && rep.clean.filled > 0, "the noise must exercise the cutoff and the gap filling: {rep:?}");
-    assert!(err.foot_error_cm <= 2.5, "{err:?}");
+    assert!(err.foot_error_cm <= 2.0, "{err:?}");
     assert!(err.joint_rmse <= 0.08, "{err:?}");
     // frames at either end that lack a keypoint (dropped, or occluded by the body) have
     // nothing to fill them from and are trimmed

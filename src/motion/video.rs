@@ -124,13 +124,22 @@ impl VideoInputs {
 }
 
 /// Writes a synthetic video in the folder layout of the module doc (`tracks.csv` as a
-/// DeepLabCut analysis file, depth as 16-bit millimetre PNGs) and returns the folder.
+/// DeepLabCut analysis file, depth as 16-bit millimetre PNGs; numbered maps left from an
+/// earlier, longer video are removed) and returns the folder.
 pub fn write_dir(video: &SyntheticOutput, dir: &Path) -> Result<PathBuf> {
     let ddir = dir.join("depth");
     std::fs::create_dir_all(&ddir).map_err(|e| Error::io(&ddir, e))?;
     video.tracks.write_dlc_csv(&dir.join("tracks.csv"), DlcCoords::XyLikelihood)?;
     for (t, m) in video.depth.iter().enumerate() {
         m.write_png(&ddir.join(format!("{t:06}.png")), DepthMap::MILLIMETRES)?;
+    }
+    // maps of an earlier, longer video in the same folder would be read as this one's
+    for t in video.depth.len().. {
+        let stale = ddir.join(format!("{t:06}.png"));
+        if !stale.exists() {
+            break;
+        }
+        std::fs::remove_file(&stale).map_err(|e| Error::io(&stale, e))?;
     }
     video.intrinsics.write(&dir.join("intrinsics.json"))?;
     video.trajectory.write_tum(&dir.join("trajectory.txt"))?;

@@ -248,11 +248,7 @@ impl<P> LeggedCore<P> {
             let k = self.rng.random_range(0..10u32);
             let ranges = [c.lin_vel_x, c.lin_vel_y, c.ang_vel_z];
             let end = |(lo, hi): (f32, f32), high: bool| if high { hi } else { lo };
-            cmd = if k < 8 {
-                std::array::from_fn(|i| end(ranges[i], k >> i & 1 == 1))
-            } else {
-                [0.0, 0.0, end(c.ang_vel_z, k == 9)]
-            };
+            cmd = if k < 8 { std::array::from_fn(|i| end(ranges[i], k >> i & 1 == 1)) } else { [0.0, 0.0, end(c.ang_vel_z, k == 9)] };
         }
         self.command = if stand { [0.0; 3] } else { cmd };
     }
