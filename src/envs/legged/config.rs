@@ -107,7 +107,8 @@ pub struct Commands {
     pub min_lin_vel_xy: f32,
     /// Probability that a drawn (non-standing) command is an extreme of the command box:
     /// one of its eight corners (every component at one end of its range) or a turn in
-    /// place at either end of the yaw range, (0, 0, lo) and (0, 0, hi); the ten equally
+    /// place at either end of the yaw range, (0, 0, lo) and (0, 0, hi) (planar velocity at
+    /// the value of its range nearest zero when a range excludes zero); the ten equally
     /// likely. Uniform draws almost never give full speed on all three axes at once, and
     /// full-rate pure turns only through the dead band; those are the commands a policy
     /// falls on, or stands through, when it starts them from rest. 0 draws no extremes and

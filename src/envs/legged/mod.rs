@@ -244,11 +244,17 @@ impl<P> LeggedCore<P> {
         let stand = self.rng.random::<f32>() < c.rel_standing_envs;
         if !stand && c.rel_corner_envs > 0.0 && self.rng.random::<f32>() < c.rel_corner_envs {
             // one of ten extremes: the eight corners (bits of `k` pick the ends) or, for
-            // k = 8, 9, a turn in place at either end of the yaw range
+            // k = 8, 9, a turn at either end of the yaw range with the planar velocity at its
+            // value nearest zero (a turn in place when the ranges hold zero)
             let k = self.rng.random_range(0..10u32);
             let ranges = [c.lin_vel_x, c.lin_vel_y, c.ang_vel_z];
             let end = |(lo, hi): (f32, f32), high: bool| if high { hi } else { lo };
-            cmd = if k < 8 { std::array::from_fn(|i| end(ranges[i], k >> i & 1 == 1)) } else { [0.0, 0.0, end(c.ang_vel_z, k == 9)] };
+            let nearest_zero = |(lo, hi): (f32, f32)| 0.0f32.clamp(lo, hi);
+            cmd = if k < 8 {
+                std::array::from_fn(|i| end(ranges[i], k >> i & 1 == 1))
+            } else {
+                [nearest_zero(c.lin_vel_x), nearest_zero(c.lin_vel_y), end(c.ang_vel_z, k == 9)]
+            };
         }
         self.command = if stand { [0.0; 3] } else { cmd };
     }

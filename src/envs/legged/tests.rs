@@ -371,6 +371,26 @@ fn extreme_commands_visit_all_eight_corners_and_both_full_turns() {
     }
     assert_eq!(seen.len(), 8, "{seen:?}");
     assert_eq!(turns.len(), 2, "{turns:?}");
+    // a forward-only range has no turn in place: the "turn" extremes keep vx at its lowest
+    let cfg = WalkConfig {
+        commands: crate::envs::legged::Commands {
+            lin_vel_x: (0.5, 1.0),
+            rel_standing_envs: 0.0,
+            rel_corner_envs: 1.0,
+            ..Default::default()
+        },
+        ..WalkConfig::default()
+    };
+    let mut env = WalkEnv::new(cfg).unwrap();
+    env.reset(Some(3));
+    let mut turns = 0;
+    for _ in 0..500 {
+        env.core_mut().sample_velocity_command();
+        let c = env.command();
+        assert!((0.5..=1.0).contains(&c[0]), "{c:?} leaves the box");
+        turns += (c[1] == 0.0) as usize;
+    }
+    assert!((60..140).contains(&turns), "{turns} of 500 draws are the two turns (expected 100)");
     let cfg =
         WalkConfig { commands: crate::envs::legged::Commands { rel_corner_envs: 1.5, ..Default::default() }, ..WalkConfig::default() };
     let e = WalkEnv::new(cfg).err().expect("must be rejected").to_string();
