@@ -254,3 +254,37 @@ fn the_feet_terms_follow_the_soft_width_and_are_off_in_phase_1() {
     assert!(values[1].1 == 0.0 && close(values[1].2, w.feet_near_center * values[1].3), "{values:?}");
     assert!(close(values[2].1, w.feet_inside_beam) && close(values[2].2, w.feet_near_center * values[2].3), "{values:?}");
 }
+
+#[test]
+fn beam_training_is_the_same_on_one_and_two_threads() {
+    // three PPO iterations of 4 envs with the curriculum on (levels, soft width and the
+    // state noise in play): every parameter bit and every env's level agree
+    use crate::algos::{Runner, TrainConfig};
+    use crate::nets::Module;
+    let run = |threads: usize| {
+        let mut c = TrainConfig::default();
+        c.runner.num_envs = 4;
+        c.runner.progress = false;
+        c.runner.threads = threads;
+        c.runner.max_iterations = Some(3);
+        c.ppo.update_threads = threads;
+        c.ppo.num_steps_per_env = 8;
+        c.ppo.actor_hidden_dims = vec![16];
+        c.ppo.critic_hidden_dims = vec![16];
+        let mut cfg = Beam::default_config();
+        cfg.episode_length_s = 0.5;
+        let mut r = Runner::new(c, |i| BeamEnv::with_index(cfg.clone(), i).unwrap()).unwrap();
+        let bits = |r: &Runner<BeamEnv>| -> Vec<Vec<u32>> {
+            r.ppo.policy.named_tensors().into_iter().map(|(_, t)| t.data().iter().map(|v| v.to_bits()).collect()).collect()
+        };
+        let init = bits(&r);
+        r.learn().unwrap();
+        let params = bits(&r);
+        assert!(params != init, "the updates changed nothing");
+        let levels: Vec<Option<usize>> = (0..4).map(|i| r.env.env(i).unwrap().core().level).collect();
+        (params, levels)
+    };
+    let (a, b) = (run(1), run(2));
+    assert!(a.0 == b.0, "1- and 2-thread beam training took different steps");
+    assert_eq!(a.1, b.1);
+}
