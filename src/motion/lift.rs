@@ -152,9 +152,10 @@ pub struct CleanConfig {
     /// Savitzky–Golay polynomial degree. Default 2.
     pub smooth_order: usize,
     /// Savitzky–Golay window (odd) for the points that are not feet (front, back), frames;
-    /// 0 = `smooth_window`; unused when `smooth_window` turns smoothing off. The trunk moves smoothly, and its two points set the base
-    /// pitch and yaw that every foot is seen through, so it takes a wider window than a
-    /// swinging foot. Default 15 (0.5 s at 30 fps; measured in docs/results.md).
+    /// 0 = `smooth_window`; unused when `smooth_window` turns smoothing off. The trunk
+    /// moves smoothly, and its two points set the base pitch and yaw that every foot is
+    /// seen through, so it takes a wider window than a swinging foot. Default 15 (0.5 s at
+    /// 30 fps; measured in docs/results.md).
     pub body_smooth_window: usize,
     /// Fraction of the foot points taken as stance when fitting the ground. Default 0.4.
     pub stance_fraction: f32,
@@ -215,8 +216,8 @@ pub struct CleanReport {
 /// Cleans lifted points `[T][N]` in place: temporal outlier rejection, gap filling and
 /// smoothing per coordinate; the ground plane from the points `feet` (indices into N); the
 /// points moved into the ground frame (module doc); planted feet locked; swing clearance
-/// amplified. Errors when a
-/// foot index is out of range, the smoothing window is invalid, or no ground can be fitted.
+/// amplified. Errors when a foot index is out of range, the smoothing window is invalid, or
+/// no ground can be fitted.
 pub fn clean(points: &mut [Vec<[f32; 3]>], feet: &[usize], cfg: &CleanConfig) -> Result<CleanReport> {
     let n_n = points.first().map_or(0, |r| r.len());
     if let Some(&bad) = feet.iter().find(|&&f| f >= n_n) {

@@ -257,8 +257,9 @@ fn the_feet_terms_follow_the_soft_width_and_are_off_in_phase_1() {
 
 #[test]
 fn beam_training_is_the_same_on_one_and_two_threads() {
-    // three PPO iterations of 4 envs with the curriculum on (levels, soft width and the
-    // state noise in play): every parameter bit and every env's level agree
+    // three PPO iterations of 4 envs, curriculum and state noise on, 0.1 s episodes (so
+    // every env resets several times per iteration and its level rule runs): every
+    // parameter bit and every env's level agree
     use crate::algos::{Runner, TrainConfig};
     use crate::nets::Module;
     let run = |threads: usize| {
@@ -272,7 +273,7 @@ fn beam_training_is_the_same_on_one_and_two_threads() {
         c.ppo.actor_hidden_dims = vec![16];
         c.ppo.critic_hidden_dims = vec![16];
         let mut cfg = Beam::default_config();
-        cfg.episode_length_s = 0.5;
+        cfg.episode_length_s = 0.1;
         let mut r = Runner::new(c, |i| BeamEnv::with_index(cfg.clone(), i).unwrap()).unwrap();
         let bits = |r: &Runner<BeamEnv>| -> Vec<Vec<u32>> {
             r.ppo.policy.named_tensors().into_iter().map(|(_, t)| t.data().iter().map(|v| v.to_bits()).collect()).collect()
