@@ -119,6 +119,7 @@ fn main() -> std::process::ExitCode {
         video: RolloutVideo { seconds: 10.0, command: Some([0.5, 0.0, 0.0]), ..RolloutVideo::default() },
         pictures,
         // the elevated course (the last row)
+        tune: |_| {},
         prepare: |env| {
             let top = env.config().task.soft_levels + 1;
             env.set_level(top);

@@ -31,6 +31,7 @@ fn main() -> std::process::ExitCode {
         video: RolloutVideo { seconds: 10.0, command: None, ..RolloutVideo::default() },
         // row 5 of 10 (5 → 40 cm): a 24 cm box
         pictures: |_, _| Ok(()),
+        tune: |_| {},
         prepare: |env| {
             env.set_level(5);
         },

@@ -32,6 +32,7 @@ fn main() -> std::process::ExitCode {
         video: RolloutVideo { seconds: 10.0, command: Some([0.6, 0.0, 0.0]), ..RolloutVideo::default() },
         // the 15 cm flight (row 4 of 5 → 25 cm in 2.5 cm steps) of a stairs-up column
         pictures: |_, _| Ok(()),
+        tune: |_| {},
         prepare: |env| {
             env.set_level(4);
         },

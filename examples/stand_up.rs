@@ -30,6 +30,7 @@ fn main() -> std::process::ExitCode {
         print,
         video: RolloutVideo { seconds: 8.0, command: None, ..RolloutVideo::default() },
         pictures: |_, _| Ok(()),
+        tune: |_| {},
         prepare: |_| {},
     };
     common::report(example.run(common::Args::parse()))

@@ -22,6 +22,7 @@ mod common;
 use clap::Parser;
 use common::Defaults;
 use common::legged::TaskExample;
+use legged_rl::algos::SymmetryConfig;
 use legged_rl::envs::tasks::walk::{self, SOLVED_LIN_VEL_ERROR, SOLVED_YAW_RATE_ERROR, SweepResult, Walk};
 use legged_rl::viz::{RolloutVideo, draw_sweep_heatmap};
 
@@ -48,6 +49,9 @@ fn main() -> std::process::ExitCode {
         print,
         // 10 s walking forward at 0.5 m/s
         video: RolloutVideo { command: Some([0.5, 0.0, 0.0]), ..RolloutVideo::default() },
+        // left–right symmetry augmentation (issue 16): every command and its mirror image are
+        // learned from the same data
+        tune: |c| c.ppo.symmetry = Some(SymmetryConfig::default()),
         prepare: |_| {},
         pictures: |r, dir| {
             let cells: Vec<_> = r.per_command.iter().map(|&(c, lin, yaw, fell, _)| (c, lin, yaw, fell)).collect();

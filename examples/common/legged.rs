@@ -154,6 +154,9 @@ pub struct TaskExample<T: Task, R> {
     pub print: fn(&R),
     /// The rollout: what to film (the command, length).
     pub video: RolloutVideo,
+    /// Changes the task makes to [`recipe`] before the command line's config applies (walk:
+    /// symmetry augmentation).
+    pub tune: fn(&mut TrainConfig),
     /// Prepares the filmed env (e.g. puts it on a terrain level) before the rollout starts.
     pub prepare: fn(&mut LeggedEnv<T>),
     /// Draws pictures of the figures into the run folder, beside `eval.json`.
@@ -188,7 +191,9 @@ impl<T: Task, R: Serialize> TaskExample<T, R> {
     /// Trains one run (this process's part of it over `comm`); the summary and the final
     /// checkpoint.
     fn train_one(&self, args: &Args, comm: &Arc<dyn Comm>) -> Result<(Summary, Checkpoint)> {
-        let cfg = args.train_config(recipe::<T>(), Defaults { ..self.defaults })?;
+        let mut base = recipe::<T>();
+        (self.tune)(&mut base);
+        let cfg = args.train_config(base, Defaults { ..self.defaults })?;
         let tcfg = task_config::<T>(&cfg)?;
         LeggedEnv::<T>::new(tcfg.clone())?; // fail early, with the config error, before spawning envs
         let runner = Runner::new_distributed(cfg, comm.clone(), |i| LeggedEnv::<T>::with_index(tcfg.clone(), i).expect("checked above"))?;

@@ -4,8 +4,9 @@
 //! of the minibatch's rows, so the chunk gradients add up to the minibatch gradient.
 
 use super::policy::{ActionKind, ActorCritic, Seq};
-use super::ppo::{PpoConfig, categorical_kl_values};
+use super::ppo::{PpoConfig, SymmetryConfig, categorical_kl_values};
 use super::rollout::{self, RolloutStorage};
+use crate::envs::Mirror;
 use crate::nets::dist::{categorical_entropy, categorical_log_prob, gaussian_entropy, gaussian_kl_values, gaussian_log_prob};
 use crate::nets::{Grads, Tape, Tensor, Var};
 use crate::{Error, Result};
@@ -16,6 +17,16 @@ pub(crate) struct Chunk {
     pub rows: Vec<usize>,
     pub envs: Vec<usize>,
     pub adv: Vec<f32>,
+}
+
+/// The mirrored side of a rollout for symmetry (see [`super::ppo::SymmetryConfig`]): the
+/// normalized mirrored observations `[T·N × obs_dim]` and critic observations (empty when the
+/// critic reads `nobs`), row for row with the stored ones.
+pub(crate) struct Mirrored {
+    pub cfg: SymmetryConfig,
+    pub mirror: Mirror,
+    pub nobs: Vec<f32>,
+    pub ncobs: Vec<f32>,
 }
 
 /// What a chunk hands back: its gradients and its share of the statistics (losses already
@@ -29,6 +40,7 @@ pub(crate) struct ChunkOut {
     pub approx_kl_sum: f64,
     pub clip_sum: f64,
     pub max_ratio_dev: f64,
+    pub symmetry_loss: f64,
 }
 
 /// Cuts a minibatch into chunks. Feed-forward: by blocks of `block` local envs (row `t·N +
@@ -72,7 +84,9 @@ fn col(v: &[f32], rows: &[usize]) -> Vec<f32> {
 }
 
 /// Forward, loss, non-finite check and backward of one chunk. `weight` = chunk rows /
-/// minibatch rows; `k` names the minibatch in errors.
+/// minibatch rows; `k` names the minibatch in errors. With `sym` and data augmentation the
+/// chunk's rows are followed by their mirror images (`2r` rows on the tape, every loss a
+/// mean over both halves).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn chunk_pass(
     policy: &ActorCritic,
@@ -80,6 +94,7 @@ pub(crate) fn chunk_pass(
     cfg: &PpoConfig,
     nobs: &[f32],
     ncobs: &[f32],
+    sym: Option<&Mirrored>,
     c: &Chunk,
     weight: f32,
     tape: &mut Tape<f32>,
@@ -102,13 +117,28 @@ pub(crate) fn chunk_pass(
     let (aseq, cseq) = if policy.is_recurrent() { (Some(seq(&a0)), Some(seq(&c0))) } else { (None, None) };
 
     tape.clear();
-    rollout::gather_rows(nobs, st.obs_dim, rows, &mut buf);
+    let aug = sym.filter(|m| m.cfg.use_data_augmentation);
+    // rows on the tape: the chunk's, then (augmented) their mirror images
+    let ra = if aug.is_some() { 2 * r } else { r };
+    let gather2 = |src: &[f32], m: Option<&[f32]>, w: usize, buf: &mut Vec<f32>| {
+        rollout::gather_rows(src, w, rows, buf);
+        if let Some(m) = m {
+            let mut more = Vec::new();
+            rollout::gather_rows(m, w, rows, &mut more);
+            buf.extend_from_slice(&more);
+        }
+    };
+    gather2(nobs, aug.map(|m| &m.nobs[..]), st.obs_dim, &mut buf);
     let out = policy.actor_tape(tape, buf.clone(), aseq.as_ref())?;
     let (lp, ent) = match policy.action {
         ActionKind::Continuous(a) => {
             let ls = policy.dist.as_ref().ok_or_else(|| Error::invalid("ppo", "continuous policy without a Gaussian head"))?.log_std(tape);
             rollout::gather_rows(&st.actions, a, rows, &mut buf);
-            let x = tape.constant(Tensor::new(&[r, a], buf.clone())?);
+            if let Some(m) = aug {
+                let orig = buf.clone();
+                m.mirror.action.extend_rows(&orig, &mut buf);
+            }
+            let x = tape.constant(Tensor::new(&[ra, a], buf.clone())?);
             (gaussian_log_prob(tape, out, ls, x)?, gaussian_entropy(tape, ls)?)
         }
         ActionKind::Discrete(_) => {
@@ -116,12 +146,16 @@ pub(crate) fn chunk_pass(
             (categorical_log_prob(tape, out, &idx)?, categorical_entropy(tape, out)?)
         }
     };
-    let cobs_src = if st.critic_dim > 0 { ncobs } else { nobs };
-    rollout::gather_rows(cobs_src, policy.critic_dim, rows, &mut buf);
+    let (cobs_src, cobs_m) = match st.critic_dim > 0 {
+        true => (ncobs, aug.map(|m| &m.ncobs[..])),
+        false => (nobs, aug.map(|m| &m.nobs[..])),
+    };
+    gather2(cobs_src, cobs_m, policy.critic_dim, &mut buf);
     let values = policy.critic_tape(tape, buf.clone(), cseq.as_ref())?;
 
-    // KL(old‖new) of this chunk, summed over its rows.
-    let new_out = tape.value(out).data();
+    // KL(old‖new) of this chunk, summed over its (original) rows.
+    let out_dim = tape.value(out).shape()[1];
+    let new_out = &tape.value(out).data()[..r * out_dim];
     let kl = match policy.action {
         ActionKind::Continuous(a) => {
             rollout::gather_rows(&st.dist_params, 2 * a, rows, &mut buf);
@@ -138,11 +172,33 @@ pub(crate) fn chunk_pass(
         }
     };
 
-    let cst = |tape: &mut Tape<f32>, v: Vec<f32>| -> Result<Var> { Ok(tape.constant(Tensor::new(&[r, 1], v)?)) };
+    let sym_target = sym.map(|m| {
+        let mut t = Vec::new();
+        m.mirror.action.extend_rows(new_out, &mut t);
+        t
+    });
+    // the mirrored rows carry the originals' targets
+    let twice = |v: Vec<f32>| if aug.is_some() { [v.clone(), v].concat() } else { v };
+    let cst = |tape: &mut Tape<f32>, v: Vec<f32>| -> Result<Var> { Ok(tape.constant(Tensor::new(&[ra, 1], twice(v))?)) };
     let old_lp = cst(tape, col(&st.log_probs, rows))?;
     let adv = cst(tape, c.adv.clone())?;
     let old_v = cst(tape, col(&st.values, rows))?;
     let ret = cst(tape, col(&st.returns, rows))?;
+    // the mirror loss mean((μ(m(o)) − m(μ(o)))²), target held constant
+    let mut symmetry = None;
+    if let (Some(m), Some(target)) = (sym, sym_target) {
+        let mirrored = match aug {
+            Some(_) => tape.slice(out, 0, r, 2 * r)?,
+            None => {
+                rollout::gather_rows(&m.nobs, st.obs_dim, rows, &mut buf);
+                policy.actor_tape(tape, buf.clone(), None)?
+            }
+        };
+        let t = tape.constant(Tensor::new(&[r, out_dim], target)?);
+        let d = tape.sub(mirrored, t)?;
+        let sq = tape.square(d);
+        symmetry = Some(tape.mean(sq));
+    }
     // ρ = exp(log π − log π_old); L_s = mean(max(−Aρ, −A·clip(ρ, 1 ± ε)))
     let d = tape.sub(lp, old_lp)?;
     let ratio = tape.exp(d);
@@ -171,7 +227,13 @@ pub(crate) fn chunk_pass(
     let wv = tape.mul_scalar(vl, cfg.value_loss_coef as f32);
     let we = tape.mul_scalar(entropy, -cfg.entropy_coef as f32);
     let loss = tape.add(surrogate, wv)?;
-    let loss = tape.add(loss, we)?;
+    let mut loss = tape.add(loss, we)?;
+    if let (Some(m), Some(l)) = (sym, symmetry) {
+        if m.cfg.use_mirror_loss {
+            let wl = tape.mul_scalar(l, m.cfg.mirror_loss_coeff as f32);
+            loss = tape.add(loss, wl)?;
+        }
+    }
     let loss = tape.mul_scalar(loss, weight);
     let scalar = |tape: &Tape<f32>, v: Var| tape.value(v).data()[0];
     if !scalar(tape, loss).is_finite() {
@@ -191,8 +253,9 @@ pub(crate) fn chunk_pass(
         approx_kl_sum: 0.0,
         clip_sum: 0.0,
         max_ratio_dev: 0.0,
+        symmetry_loss: symmetry.map_or(0.0, |l| scalar(tape, l) as f64 * w),
     };
-    for &q in tape.value(ratio).data() {
+    for &q in &tape.value(ratio).data()[..r] {
         let q = q as f64;
         o.approx_kl_sum += (q - 1.0) - q.ln();
         o.clip_sum += ((q - 1.0).abs() > cfg.clip_param) as u8 as f64;

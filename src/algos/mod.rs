@@ -18,7 +18,7 @@ pub use amp::{Amp, AmpConfig, AmpStats, Discriminator};
 pub use comm::MpiComm;
 pub use comm::{Comm, Local, Shard};
 pub use policy::{ActionKind, ActorCritic, InferScratch};
-pub use ppo::{Ppo, PpoConfig, Schedule, TimeoutBootstrap, UpdateStats};
+pub use ppo::{Ppo, PpoConfig, Schedule, SymmetryConfig, TimeoutBootstrap, UpdateStats};
 pub use rollout::RolloutStorage;
 pub use runner::{Runner, RunnerConfig, Summary, TrainConfig, evaluate};
 

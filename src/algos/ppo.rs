@@ -24,6 +24,7 @@ use super::comm::{self, Shard};
 use super::loss;
 use super::policy::{ActionKind, ActorCritic, InferScratch};
 use super::rollout::{self, RolloutStorage};
+use crate::envs::Mirror;
 
 /// Every minibatch is computed as this many fixed chunks (blocks of envs, see
 /// `loss::split`) whose gradients are summed in order, so one and two update threads give
@@ -117,6 +118,35 @@ pub struct PpoConfig {
     /// Threads computing the gradient chunks of a minibatch (the result does not depend on
     /// it). Default 1.
     pub update_threads: usize,
+    /// Left–right symmetry (rsl_rl's `symmetry_cfg`, the `[ppo.symmetry]` table); needs an env
+    /// with a mirror ([`crate::envs::Env::mirror`]). Default absent: off.
+    pub symmetry: Option<SymmetryConfig>,
+}
+
+/// How PPO uses the env's left–right mirror (Mittal et al. 2024, rsl_rl's symmetry
+/// extension). With `use_data_augmentation` every minibatch is doubled by the mirrored
+/// transitions — mirrored observations, critic observations and actions, with the
+/// advantages, returns, old values and old log-probabilities of the originals — so the
+/// policy learns each command and its mirror image from the same data. With
+/// `use_mirror_loss` the loss gains `mirror_loss_coeff · mean((μ(m(o)) − m(μ(o)))²)`, the
+/// actor's mean on mirrored observations against the mirrored mean (held constant).
+/// With neither, the mirror loss is only measured (`UpdateStats::symmetry_loss`). The
+/// adaptive learning rate, KL and ratio statistics read the original rows only.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SymmetryConfig {
+    /// Add the mirrored transitions to every minibatch. Default true.
+    pub use_data_augmentation: bool,
+    /// Add the mirror loss. Default false.
+    pub use_mirror_loss: bool,
+    /// Weight of the mirror loss. Default 0.1.
+    pub mirror_loss_coeff: f64,
+}
+
+impl Default for SymmetryConfig {
+    fn default() -> Self {
+        SymmetryConfig { use_data_augmentation: true, use_mirror_loss: false, mirror_loss_coeff: 0.1 }
+    }
 }
 
 impl Default for PpoConfig {
@@ -149,6 +179,7 @@ impl Default for PpoConfig {
             rnn_num_layers: 1,
             timeout_bootstrap: TimeoutBootstrap::FinalObs,
             update_threads: 1,
+            symmetry: None,
         }
     }
 }
@@ -166,6 +197,14 @@ impl PpoConfig {
                 "num_mini_batches",
                 format!("{mb} minibatches need at least as many {} ({rows})", if self.rnn_type.is_some() { "envs" } else { "transitions" }),
             );
+        }
+        if let Some(sym) = &self.symmetry {
+            if self.rnn_type.is_some() {
+                return bad("symmetry", "is not supported with a recurrent policy (rnn_type)".into());
+            }
+            if !(sym.mirror_loss_coeff >= 0.0 && sym.mirror_loss_coeff.is_finite()) {
+                return bad("symmetry.mirror_loss_coeff", format!("must be ≥ 0 and finite, got {}", sym.mirror_loss_coeff));
+            }
         }
         for (f, v) in [("gamma", self.gamma), ("lam", self.lam)] {
             if !(0.0..=1.0).contains(&v) {
@@ -208,6 +247,9 @@ pub struct UpdateStats {
     pub learning_rate: f64,
     /// Mean pre-clip gradient norm (all groups).
     pub grad_norm: f64,
+    /// `mean((μ(m(o)) − m(μ(o)))²)` over the minibatches, with the env's mirror `m` (0
+    /// without symmetry): how far the actor is from mirror-symmetric.
+    pub symmetry_loss: f64,
     /// `max |ρ − 1|` on the first minibatch: 0 up to rounding when collection and update
     /// see the same policy (pitfalls P4, P5).
     pub first_ratio_dev: f64,
@@ -234,6 +276,7 @@ pub struct Ppo {
     last_ev: f64,
     shard: Shard,
     grad_buf: Vec<f32>,
+    mirror: Option<Mirror>,
 }
 
 impl Ppo {
@@ -292,7 +335,28 @@ impl Ppo {
             last_ev: f64::NAN,
             shard,
             grad_buf: Vec::new(),
+            mirror: None,
         })
+    }
+
+    /// Gives the learner the env's left–right mirror, which `config.symmetry` uses. Errors
+    /// when its widths do not match the observation, critic observation or action, or when
+    /// the actions are discrete.
+    pub fn set_mirror(&mut self, mirror: Mirror) -> Result<()> {
+        let st = &self.storage;
+        let ActionKind::Continuous(a) = self.policy.action else {
+            return Err(Error::Config { field: "ppo.symmetry".into(), msg: "needs continuous actions".into() });
+        };
+        mirror.obs.check(st.obs_dim, "observation mirror")?;
+        mirror.action.check(a, "action mirror")?;
+        if st.critic_dim > 0 {
+            let p = mirror.privileged.as_ref().ok_or_else(|| {
+                Error::invalid("Ppo::set_mirror", "the critic reads a privileged observation that the mirror does not map")
+            })?;
+            p.check(st.critic_dim, "privileged observation mirror")?;
+        }
+        self.mirror = Some(mirror);
+        Ok(())
     }
 
     /// Where this learner's envs sit among the job's (one process: all of them).
@@ -491,6 +555,26 @@ impl Ppo {
         if st.critic_dim > 0 {
             self.policy.normalize_critic_obs(&st.critic_obs, &mut ncobs)?;
         }
+        let sym = match (&cfg.symmetry, &self.mirror) {
+            (None, _) => None,
+            (Some(_), None) => {
+                return Err(Error::Config {
+                    field: "ppo.symmetry".into(),
+                    msg: "is set but the learner was given no mirror (Ppo::set_mirror)".into(),
+                });
+            }
+            (Some(c), Some(m)) => {
+                let (mut raw, mut obs, mut cobs) = (Vec::new(), Vec::new(), Vec::new());
+                m.obs.extend_rows(&st.obs, &mut raw);
+                self.policy.normalize_obs(&raw, &mut obs)?;
+                if let (true, Some(p)) = (st.critic_dim > 0, &m.privileged) {
+                    raw.clear();
+                    p.extend_rows(&st.critic_obs, &mut raw);
+                    self.policy.normalize_critic_obs(&raw, &mut cobs)?;
+                }
+                Some(loss::Mirrored { cfg: c.clone(), mirror: m.clone(), nobs: obs, ncobs: cobs })
+            }
+        };
         let recurrent = self.policy.is_recurrent();
         let world = self.shard.comm.size();
         // (local rows, local envs of a recurrent minibatch, rows of the minibatch on all ranks)
@@ -525,7 +609,7 @@ impl Ppo {
         };
         let mut stats = UpdateStats::default();
         for (k, (rows, envs, all)) in batches.iter().enumerate() {
-            let mb = self.minibatch_step(&cfg, rows, envs, *all, &nobs, &ncobs, k)?;
+            let mb = self.minibatch_step(&cfg, rows, envs, *all, &nobs, &ncobs, sym.as_ref(), k)?;
             after_step(self.learning_rate)?;
             if k == 0 {
                 stats.first_ratio_dev = mb.first_ratio_dev;
@@ -537,6 +621,7 @@ impl Ppo {
             stats.approx_kl += mb.approx_kl;
             stats.clip_fraction += mb.clip_fraction;
             stats.grad_norm += mb.grad_norm;
+            stats.symmetry_loss += mb.symmetry_loss;
         }
         let m = batches.len() as f64;
         for v in [
@@ -547,6 +632,7 @@ impl Ppo {
             &mut stats.approx_kl,
             &mut stats.clip_fraction,
             &mut stats.grad_norm,
+            &mut stats.symmetry_loss,
         ] {
             *v /= m;
         }
@@ -577,6 +663,7 @@ impl Ppo {
         all_rows: usize,
         nobs: &[f32],
         ncobs: &[f32],
+        sym: Option<&loss::Mirrored>,
         k: usize,
     ) -> Result<UpdateStats> {
         let st = &self.storage;
@@ -590,7 +677,7 @@ impl Ppo {
         let total = all_rows as f32;
         let policy = &self.policy;
         let run = |(c, tape): (&loss::Chunk, &mut Tape<f32>)| {
-            loss::chunk_pass(policy, st, cfg, nobs, ncobs, c, c.rows.len() as f32 / total, tape, k)
+            loss::chunk_pass(policy, st, cfg, nobs, ncobs, sym, c, c.rows.len() as f32 / total, tape, k)
         };
         let mut tapes = std::mem::take(&mut self.tapes);
         tapes.resize_with(chunks.len(), Tape::new);
@@ -612,6 +699,7 @@ impl Ppo {
             mb.kl += o.kl_sum;
             mb.approx_kl += o.approx_kl_sum;
             mb.clip_fraction += o.clip_sum;
+            mb.symmetry_loss += o.symmetry_loss;
             mb.first_ratio_dev = mb.first_ratio_dev.max(o.max_ratio_dev);
             match &mut grads {
                 Some(g) => g.accumulate(o.grads),
@@ -622,9 +710,9 @@ impl Ppo {
         if self.shard.is_distributed() {
             let comm = self.shard.comm.as_ref();
             comm::all_reduce_grads(comm, &self.policy, &mut grads, &mut self.grad_buf)?;
-            let mut s = [mb.value_loss, mb.surrogate_loss, mb.entropy, mb.kl, mb.approx_kl, mb.clip_fraction];
+            let mut s = [mb.value_loss, mb.surrogate_loss, mb.entropy, mb.kl, mb.approx_kl, mb.clip_fraction, mb.symmetry_loss];
             comm.all_reduce_sum_f64(&mut s)?;
-            [mb.value_loss, mb.surrogate_loss, mb.entropy, mb.kl, mb.approx_kl, mb.clip_fraction] = s;
+            [mb.value_loss, mb.surrogate_loss, mb.entropy, mb.kl, mb.approx_kl, mb.clip_fraction, mb.symmetry_loss] = s;
         }
         let r = all_rows as f64;
         mb.kl /= r;

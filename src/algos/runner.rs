@@ -198,7 +198,12 @@ impl<E: Env> Runner<E> {
         let env = VecEnv::new_at((first..first + rc.num_envs).map(make_env).collect(), rc.seed, rc.threads, first)?;
         let action = ActionKind::from_space(env.action_space())?;
         let critic_dim = env.privileged_space().map(|s| s.dim());
-        let ppo = Ppo::new_sharded(config.ppo.clone(), env.obs_dim(), critic_dim, action, rc.num_envs, rc.seed, shard)?;
+        let mut ppo = Ppo::new_sharded(config.ppo.clone(), env.obs_dim(), critic_dim, action, rc.num_envs, rc.seed, shard)?;
+        if config.ppo.symmetry.is_some() {
+            let mirror =
+                env.mirror().map_err(|e| Error::Config { field: "ppo.symmetry".into(), msg: format!("the env has no mirror: {e}") })?;
+            ppo.set_mirror(mirror)?;
+        }
         Ok(Runner {
             config,
             env,
@@ -521,6 +526,7 @@ impl<E: Env> Runner<E> {
                 stats.mean_std,
                 stats.learning_rate,
                 stats.grad_norm,
+                stats.symmetry_loss,
             ]
             .iter()
             .map(|v| format!("{v}"))
@@ -669,7 +675,7 @@ impl<E: Env> Runner<E> {
 }
 
 /// Columns of `metrics.csv` before the `Episode/<term>` ones.
-pub const METRIC_COLUMNS: [&str; 18] = [
+pub const METRIC_COLUMNS: [&str; 19] = [
     "iteration",
     "steps",
     "wall_s",
@@ -688,6 +694,7 @@ pub const METRIC_COLUMNS: [&str; 18] = [
     "mean_std",
     "learning_rate",
     "grad_norm",
+    "symmetry_loss",
 ];
 
 fn progress_bar(show: bool, target: usize, at: usize) -> indicatif::ProgressBar {

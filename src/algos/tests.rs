@@ -221,3 +221,61 @@ fn config_round_trips_through_toml_and_rejects_unknown_fields() {
     let e = Ppo::new(PpoConfig { num_mini_batches: 100, ..Default::default() }, 3, None, ActionKind::Continuous(1), 2, 0).err().unwrap();
     assert!(e.to_string().contains("num_mini_batches"), "{e}");
 }
+
+/// With the identity as the "mirror", data augmentation only repeats every row, which leaves
+/// every mean, and so the update, unchanged up to rounding: the augmented rows carry the
+/// originals' targets and the chunk weights count each transition once.
+#[test]
+fn augmentation_by_the_identity_mirror_changes_nothing() {
+    let run = |sym: bool| {
+        let mut c = small(8, 16);
+        c.ppo.symmetry = sym.then(SymmetryConfig::default);
+        let mut r = Runner::new(c, |_| Pendulum::new()).unwrap();
+        if sym {
+            let id = crate::envs::SignedPerm::identity;
+            r.ppo.set_mirror(crate::envs::Mirror { obs: id(3), privileged: None, action: id(1) }).unwrap();
+        }
+        let s = r.iterate(std::time::Instant::now()).unwrap();
+        (r.ppo.policy.named_tensors(), s)
+    };
+    let ((pa, sa), (pb, sb)) = (run(false), run(true));
+    let mut worst = 0.0f32;
+    for ((_, a), (_, b)) in pa.iter().zip(&pb) {
+        for (x, y) in a.data().iter().zip(b.data()) {
+            worst = worst.max((x - y).abs());
+        }
+    }
+    assert!(worst < 1e-4, "parameters differ by {worst}");
+    assert!((sa.value_loss - sb.value_loss).abs() < 1e-4 * sa.value_loss.abs().max(1.0), "{} vs {}", sa.value_loss, sb.value_loss);
+    assert!((sa.kl - sb.kl).abs() < 1e-6 + 1e-3 * sa.kl, "{} vs {}", sa.kl, sb.kl);
+    assert_eq!(sb.symmetry_loss, 0.0, "the identity is a symmetry of every policy");
+}
+
+/// On Pendulum (θ → −θ, u → −u is an exact symmetry), training on the augmented batches
+/// leaves the policy much closer to mirror-symmetric than training on the collected ones.
+#[test]
+fn augmentation_makes_the_pendulum_policy_symmetric() {
+    let run = |aug: bool| {
+        let mut c = small(8, 32);
+        c.ppo.symmetry = Some(SymmetryConfig { use_data_augmentation: aug, ..SymmetryConfig::default() });
+        let mut r = Runner::new(c, |_| Pendulum::new()).unwrap();
+        let mut last = 0.0;
+        for _ in 0..20 {
+            last = r.iterate(std::time::Instant::now()).unwrap().symmetry_loss;
+        }
+        last
+    };
+    let (plain, aug) = (run(false), run(true));
+    assert!(plain > 0.0 && aug < 0.3 * plain, "mirror loss: {aug} with augmentation, {plain} without");
+}
+
+#[test]
+fn symmetry_needs_an_env_with_a_mirror_and_a_feed_forward_policy() {
+    let mut c = small(4, 8);
+    c.ppo.symmetry = Some(SymmetryConfig::default());
+    let e = Runner::new(c.clone(), |_| CartPole::new()).err().unwrap();
+    assert!(e.to_string().contains("ppo.symmetry"), "{e}");
+    c.ppo.rnn_type = Some(RnnKind::Gru);
+    let e = Runner::new(c, |_| Pendulum::new()).err().unwrap();
+    assert!(e.to_string().contains("ppo.symmetry") && e.to_string().contains("recurrent"), "{e}");
+}

@@ -34,6 +34,72 @@ impl ObsTerm {
     }
 }
 
+/// A signed permutation of a vector: `out[i] = sign[i] · x[src[i]]`. The left–right mirror of
+/// an observation or an action is one (velocities and angles about the sagittal plane change
+/// sign, left and right entries swap).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SignedPerm {
+    pub src: Vec<usize>,
+    pub sign: Vec<f32>,
+}
+
+impl SignedPerm {
+    /// The identity on `dim` values.
+    pub fn identity(dim: usize) -> Self {
+        SignedPerm { src: (0..dim).collect(), sign: vec![1.0; dim] }
+    }
+
+    pub fn dim(&self) -> usize {
+        self.src.len()
+    }
+
+    /// Sets `out[at + i] = sign · x[at + src]` for a sub-block starting at `at` (positions
+    /// relative to the block).
+    pub fn set(&mut self, at: usize, block: &[(usize, f32)]) {
+        for (i, &(src, sign)) in block.iter().enumerate() {
+            self.src[at + i] = at + src;
+            self.sign[at + i] = sign;
+        }
+    }
+
+    /// Errors unless it maps `dim` values to `dim` values and applying it twice is the
+    /// identity (a mirror is its own inverse); `what` names it.
+    pub fn check(&self, dim: usize, what: &str) -> crate::Result<()> {
+        let bad = |msg: String| Err(crate::Error::invalid("mirror", format!("{what}: {msg}")));
+        if self.src.len() != dim || self.sign.len() != dim {
+            return bad(format!("has {} entries and {} signs for a vector of {dim}", self.src.len(), self.sign.len()));
+        }
+        for i in 0..dim {
+            let j = self.src[i];
+            if j >= dim || self.src[j] != i || self.sign[i] * self.sign[j] != 1.0 {
+                return bad(format!("entry {i} (from {j}) is not its own inverse"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Applies the permutation to every row of `x` (`[rows × dim]`), appending to `out`.
+    pub fn extend_rows(&self, x: &[f32], out: &mut Vec<f32>) {
+        let d = self.dim();
+        out.reserve(x.len());
+        for row in x.chunks_exact(d) {
+            out.extend(self.src.iter().zip(&self.sign).map(|(&j, &s)| s * row[j]));
+        }
+    }
+}
+
+/// The left–right mirror of an env (reflection in the robot's sagittal plane): how it maps
+/// the policy observation, the privileged observation (when the env has one) and the action.
+/// A learner uses it for symmetry augmentation (`algos::SymmetryConfig`): when the env's
+/// dynamics and rewards are mirror-symmetric, the mirrored transition is as likely and as
+/// rewarded as the one collected.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mirror {
+    pub obs: SignedPerm,
+    pub privileged: Option<SignedPerm>,
+    pub action: SignedPerm,
+}
+
 /// The set of valid observations or actions of an env.
 ///
 /// Both kinds are carried as a flat `&[f32]`:
@@ -271,6 +337,12 @@ pub trait Env: Send {
         vec![ObsTerm::new("obs", 0, self.observation_space().dim(), 1.0, "the env's observation vector")]
     }
 
+    /// The env's left–right mirror (see [`Mirror`]), for symmetry augmentation. The default is
+    /// an error: an env has none unless it says so.
+    fn mirror(&self) -> crate::Result<Mirror> {
+        Err(crate::Error::Unsupported("this env defines no left–right mirror".into()))
+    }
+
     /// Time between two actions (the control period), s; `None` for envs without physical
     /// time. Expert transitions for AMP are sampled at this spacing.
     fn control_dt(&self) -> Option<f64> {
@@ -336,6 +408,9 @@ impl<E: Env + ?Sized> Env for Box<E> {
     }
     fn privileged_space(&self) -> Option<Space> {
         (**self).privileged_space()
+    }
+    fn mirror(&self) -> crate::Result<Mirror> {
+        (**self).mirror()
     }
     fn reward_terms(&self) -> &[&'static str] {
         (**self).reward_terms()

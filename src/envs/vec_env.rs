@@ -335,6 +335,10 @@ impl<E: Env> VecEnv<E> {
     pub fn action_space(&self) -> &Space {
         &self.act_space
     }
+    /// The envs' left–right mirror (that of env 0; every env of a vector is built alike).
+    pub fn mirror(&self) -> crate::Result<crate::envs::Mirror> {
+        self.slots[0].env.mirror()
+    }
     /// Privileged observation space, if the envs have one.
     pub fn privileged_space(&self) -> Option<&Space> {
         self.priv_space.as_ref()

@@ -31,7 +31,7 @@ use serde::{Deserialize, Serialize};
 
 pub use actuator::{MotorModel, Pd};
 pub use camera::{Camera, Hit, HitKind, Scene, depth_image};
-pub use robot::{JointInfo, Robot, RobotConfig};
+pub use robot::{JointInfo, Robot, RobotConfig, RobotMirror};
 pub use sensors::{SensorNoise, SensorReadings};
 pub use terrain::{Terrain, TerrainGrid, TerrainMap, Tile, TileGeometry, TileKind, TileSpec};
 pub use urdf::{MassProps, PhysicsModel};

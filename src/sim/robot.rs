@@ -370,6 +370,80 @@ impl Robot {
     }
 }
 
+/// The robot's left–right mirror image in its sagittal plane (base frame `y → −y`), found from
+/// the geometry at the default pose: joint `i`'s image is joint `joint_partner[i]`, and a
+/// displacement `q` of joint `i` reflects to `joint_sign[i] · q` of its partner; foot `f`'s
+/// image is foot `foot_partner[f]`. Joints and feet on the plane are their own partners.
+/// Every partner map is an involution.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RobotMirror {
+    pub joint_partner: Vec<usize>,
+    pub joint_sign: Vec<f32>,
+    pub foot_partner: Vec<usize>,
+}
+
+/// How far (m) a joint or foot may sit from the reflection of its partner.
+const MIRROR_POSITION_TOL: f64 = 5e-3;
+
+impl Robot {
+    /// The left–right mirror of the robot (see [`RobotMirror`]). The partner of a joint is
+    /// the joint whose position at the default pose is the reflection of its own (within
+    /// 5 mm); its sign is +1 when the partner's axis is the reflected axis (a reflection maps
+    /// an axis `(x, y, z)` to `(−x, y, −z)`), −1 when it is the opposite one. Errors, naming
+    /// the joint or foot, when the robot or its default pose is not mirror-symmetric.
+    pub fn mirror(&self) -> Result<RobotMirror> {
+        let frames = self.link_frames(&self.default_pose());
+        let reflect = |v: DVec3| DVec3::new(v.x, -v.y, v.z);
+        let not_sym = |what: String| Error::Unsupported(format!("{}: not left–right symmetric: {what}", self.path.display()));
+        let partner = |points: &[DVec3], i: usize, name: &str| -> Result<usize> {
+            let target = reflect(points[i]);
+            points
+                .iter()
+                .position(|p| (*p - target).length() <= MIRROR_POSITION_TOL)
+                .ok_or_else(|| not_sym(format!("no joint or foot at the mirror image of `{name}` ({:.4?})", target.to_array())))
+        };
+        let (mut pos, mut axes) = (Vec::new(), Vec::new());
+        for j in &self.joints {
+            let f = frames[self.tree.joints[j.tree_index].child];
+            pos.push(f.pos);
+            axes.push(f.rot * self.tree.joints[j.tree_index].axis);
+        }
+        let (mut joint_partner, mut joint_sign) = (Vec::new(), Vec::new());
+        for (i, j) in self.joints.iter().enumerate() {
+            let k = partner(&pos, i, &j.name)?;
+            let image = DVec3::new(-axes[i].x, axes[i].y, -axes[i].z);
+            let d = image.dot(axes[k]);
+            let sign = if d > 0.999 {
+                1.0
+            } else if d < -0.999 {
+                -1.0
+            } else {
+                return Err(not_sym(format!("the axis of `{}` is not the mirror image of the axis of `{}`", self.joints[k].name, j.name)));
+            };
+            if (self.joints[k].default - sign * j.default).abs() > 1e-3 {
+                return Err(not_sym(format!(
+                    "default pose: `{}` = {} rad but the mirror of `{}` = {} rad is {} rad",
+                    self.joints[k].name,
+                    self.joints[k].default,
+                    j.name,
+                    j.default,
+                    sign * j.default
+                )));
+            }
+            joint_partner.push(k);
+            joint_sign.push(sign);
+        }
+        let feet: Vec<DVec3> = self.feet.iter().map(|&f| frames[f].pos).collect();
+        let foot_partner = (0..feet.len()).map(|f| partner(&feet, f, &self.tree.links[self.feet[f]])).collect::<Result<Vec<_>>>()?;
+        for (i, &k) in joint_partner.iter().enumerate() {
+            if joint_partner[k] != i {
+                return Err(not_sym(format!("`{}` and `{}` do not mirror each other", self.joints[i].name, self.joints[k].name)));
+            }
+        }
+        Ok(RobotMirror { joint_partner, joint_sign, foot_partner })
+    }
+}
+
 /// The leg prefixes of the common quadruped naming, in leg order.
 const LEG_PREFIXES: [&str; 4] = ["FR", "FL", "RR", "RL"];
 

@@ -109,6 +109,17 @@ impl Env for Pendulum {
         &Self::TERMS
     }
 
+    /// `θ → −θ`, `u → −u`: the observation `(cos θ, sin θ, θ̇)` maps to `(cos θ, −sin θ, −θ̇)`
+    /// and the torque changes sign; dynamics and reward are unchanged by it.
+    fn mirror(&self) -> crate::Result<crate::envs::Mirror> {
+        use crate::envs::SignedPerm;
+        Ok(crate::envs::Mirror {
+            obs: SignedPerm { src: vec![0, 1, 2], sign: vec![1.0, -1.0, -1.0] },
+            privileged: None,
+            action: SignedPerm { src: vec![0], sign: vec![-1.0] },
+        })
+    }
+
     fn max_episode_steps(&self) -> Option<usize> {
         self.max_steps
     }

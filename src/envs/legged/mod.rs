@@ -40,7 +40,7 @@ pub use eval::{EpisodeOutcome, LevelResult, evaluate_levels, max_height_with_suc
 pub use rewards::{EXTRA_REGULARIZERS, STANDARD_TERMS, near_step_edge, standard_terms_and};
 pub use stats::EpisodeStats;
 
-use crate::envs::{Env, ObsTerm, Space, Step};
+use crate::envs::{Env, Mirror, ObsTerm, SignedPerm, Space, Step};
 use crate::motion::MotionLibrary;
 use crate::sim::terrain::TileGeometry;
 use crate::sim::{BaseState, QuadrupedSim, SimStatus, Terrain};
@@ -105,6 +105,12 @@ pub trait Task: Send + Sized {
     /// Name and meaning of the task observations (one [`ObsTerm`] in the env's layout).
     fn obs_note(&self) -> (&'static str, &'static str) {
         ("task_obs", "task-specific observations")
+    }
+    /// The left–right mirror of the task observations: entry `i` of the mirrored vector is
+    /// `sign · obs[src]` for the `i`-th pair `(src, sign)`; `None` when the task has no mirror
+    /// (then the env has none). The default covers tasks without observations of their own.
+    fn mirror_obs(&self) -> Option<Vec<(usize, f32)>> {
+        (self.obs_dim() == 0).then(Vec::new)
     }
     /// Starts an episode: resets the task's own state and says where the robot stands.
     fn reset(&mut self, core: &mut LeggedCore<Self::Params>) -> Spawn {
@@ -670,6 +676,57 @@ impl<T: Task> Env for LeggedEnv<T> {
     }
     fn privileged_space(&self) -> Option<Space> {
         Some(Space::uniform(self.priv_dim, -f32::INFINITY, f32::INFINITY))
+    }
+    /// Reflection in the base's x–z plane: `v_y`, `ω_x`, `ω_z`, `g_y`, the commanded `v_y`
+    /// and yaw rate change sign; joints (positions, velocities, past actions, the action)
+    /// map to their mirror joints with [`crate::sim::Robot::mirror`]'s signs; feet (contacts
+    /// and forces) to their mirror feet; scan rows `j ↦ ny − 1 − j`; the task's entries by
+    /// [`Task::mirror_obs`]. Errors when the robot is not symmetric or the task has no mirror.
+    fn mirror(&self) -> Result<Mirror> {
+        let c = &self.core;
+        let (nj, nf) = (c.nj, c.nf);
+        let rm = c.sim.robot().mirror()?;
+        let joints: Vec<(usize, f32)> = rm.joint_partner.iter().zip(&rm.joint_sign).map(|(&k, &s)| (k, s)).collect();
+        let hs = &c.cfg.height_scan;
+        let scan: Vec<(usize, f32)> = (0..hs.len()).map(|k| (k / hs.ny * hs.ny + hs.ny - 1 - k % hs.ny, 1.0)).collect();
+        let task = self
+            .task
+            .mirror_obs()
+            .ok_or_else(|| Error::Unsupported(format!("task `{}` defines no mirror of its observations", T::NAME)))?;
+        if task.len() != self.task_range.len() {
+            return Err(Error::invalid(
+                "mirror",
+                format!("task `{}` mirrors {} of its {} observations", T::NAME, task.len(), self.task_range.len()),
+            ));
+        }
+        let mut obs = SignedPerm::identity(self.obs_dim);
+        let polar = [(0, 1.0), (1, -1.0), (2, 1.0)]; // a vector: y flips
+        obs.set(0, &polar); // base linear velocity
+        obs.set(3, &[(0, -1.0), (1, 1.0), (2, -1.0)]); // angular velocity: x and z flip
+        obs.set(6, &polar); // projected gravity
+        obs.set(9, &[(0, 1.0), (1, -1.0), (2, -1.0)]); // command vx, vy, yaw rate
+        for b in 0..(2 * nj + c.history.len()) / nj {
+            obs.set(12 + b * nj, &joints);
+        }
+        obs.set(self.task_range.start, &task);
+        if hs.actor {
+            obs.set(self.task_range.end, &scan);
+        }
+        let mut privileged = SignedPerm::identity(self.priv_dim);
+        privileged.src[..self.obs_dim].copy_from_slice(&obs.src);
+        privileged.sign[..self.obs_dim].copy_from_slice(&obs.sign);
+        let feet: Vec<(usize, f32)> = rm.foot_partner.iter().map(|&f| (f, 1.0)).collect();
+        privileged.set(self.obs_dim, &feet);
+        privileged.set(self.obs_dim + nf, &feet);
+        if hs.critic && !hs.actor {
+            privileged.set(self.obs_dim + 2 * nf + 3, &scan);
+        }
+        let mut action = SignedPerm::identity(nj);
+        action.set(0, &joints);
+        obs.check(self.obs_dim, "observation mirror")?;
+        privileged.check(self.priv_dim, "privileged observation mirror")?;
+        action.check(nj, "action mirror")?;
+        Ok(Mirror { obs, privileged: Some(privileged), action })
     }
     fn reward_terms(&self) -> &[&'static str] {
         self.task.reward_terms()

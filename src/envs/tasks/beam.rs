@@ -521,6 +521,11 @@ impl Task for Beam {
     fn obs_noise_into(&self, core: &LeggedCore<BeamParams>, out: &mut [f32]) {
         out.copy_from_slice(&core.cfg.task.state_noise);
     }
+    /// Heading and cross-track distance flip sign under the mirror; the distances along the
+    /// beam do not.
+    fn mirror_obs(&self) -> Option<Vec<(usize, f32)>> {
+        Some(vec![(0, -1.0), (1, -1.0), (2, 1.0), (3, 1.0)])
+    }
     fn obs_note(&self) -> (&'static str, &'static str) {
         ("beam_state", "θ_h rad, δ_ct m, x_t m, x_e m (beam-walking-rl.md §3.1, clipped to ±d_camera)")
     }

@@ -149,6 +149,9 @@ impl Task for StandUp {
     fn write_obs(&self, core: &LeggedCore<StandUpParams>, out: &mut [f32]) {
         out[0] = (self.held / core.cfg.task.hold_s).min(1.5);
     }
+    fn mirror_obs(&self) -> Option<Vec<(usize, f32)>> {
+        Some(vec![(0, 1.0)])
+    }
     fn obs_note(&self) -> (&'static str, &'static str) {
         ("hold_progress", "time the pose has been held / hold_s, capped at 1.5")
     }

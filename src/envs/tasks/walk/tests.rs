@@ -224,3 +224,70 @@ fn sweep_of_a_standing_policy() {
         assert!((yaw - (c[2] as f64).abs()).abs() < 0.05, "{c:?}: yaw {yaw}");
     }
 }
+
+/// Largest difference between the mirror image of a rollout (actions and observations
+/// mapped by `m`) and the rollout of the mirrored actions under the mirrored command, over
+/// `steps` steps from the default pose, with the true mirror `truth` giving the actions.
+fn mirror_mismatch(m: &crate::envs::Mirror, truth: &crate::envs::Mirror, steps: usize) -> f32 {
+    let mut cfg = short();
+    cfg.observation_noise = false;
+    cfg.randomization.enabled = false;
+    let mut a = WalkEnv::new(cfg.clone()).unwrap();
+    let mut b = WalkEnv::new(cfg).unwrap();
+    a.set_fixed_command(Some([0.5, 0.3, 0.4]));
+    b.set_fixed_command(Some([0.5, -0.3, -0.4]));
+    let (mut oa, mut ob) = (vec![0.0; OBS_DIM], vec![0.0; OBS_DIM]);
+    let (mut pa, mut pb) = (vec![0.0; PRIVILEGED_DIM], vec![0.0; PRIVILEGED_DIM]);
+    let mut terms = vec![0.0; STANDARD_TERMS.len()];
+    a.reset_into(Some(5), &mut oa);
+    b.reset_into(Some(5), &mut ob);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let p = m.privileged.as_ref().unwrap();
+    let mut worst = 0.0f32;
+    for _ in 0..steps {
+        let act: Vec<f32> = (0..12).map(|_| rng.random_range(-0.8..0.8)).collect();
+        let mut mirrored = Vec::new();
+        truth.action.extend_rows(&act, &mut mirrored);
+        let ra = a.step_into(&act, &mut oa, &mut terms).reward;
+        let rb = b.step_into(&mirrored, &mut ob, &mut terms).reward;
+        a.privileged_obs_into(&mut pa);
+        b.privileged_obs_into(&mut pb);
+        let (mut mo, mut mp) = (Vec::new(), Vec::new());
+        m.obs.extend_rows(&oa, &mut mo);
+        p.extend_rows(&pa, &mut mp);
+        // the continuous values (contact flags, 0 or 1, are compared through the forces)
+        let cont = mp.iter().zip(&pb).take(OBS_DIM).chain(mp.iter().zip(&pb).skip(OBS_DIM + 4));
+        for (x, y) in mo.iter().zip(&ob).chain(cont) {
+            worst = worst.max((x - y).abs());
+        }
+        worst = worst.max((ra - rb).abs() / ra.abs().max(0.01));
+    }
+    worst
+}
+
+#[test]
+fn the_mirror_maps_a_rollout_onto_the_mirrored_rollout() {
+    // The mirror is a symmetry of the dynamics: from the (symmetric) default pose, a robot
+    // driven by the mirrored actions under the mirrored command sees the mirrored
+    // observations, up to the solver's own asymmetry (it visits joints and contacts in one
+    // order): a few hundredths over ten steps (0.038 measured). A wrong sign (hip
+    // abduction kept) is off by more than 1.
+    let env = WalkEnv::new(short()).unwrap();
+    let m = env.mirror().unwrap();
+    assert_eq!(m.action.src, [3, 4, 5, 0, 1, 2, 9, 10, 11, 6, 7, 8], "FR ↔ FL, RR ↔ RL");
+    assert_eq!(m.action.sign, [-1.0, 1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0, 1.0], "hip abduction flips");
+    let p = m.privileged.as_ref().unwrap();
+    assert_eq!(&p.src[OBS_DIM..OBS_DIM + 4], &[OBS_DIM + 1, OBS_DIM, OBS_DIM + 3, OBS_DIM + 2], "foot contacts swap");
+    let good = mirror_mismatch(&m, &m, 10);
+    assert!(good < 0.05, "mirror vs mirrored rollout: {good}");
+    let mut wrong = m.clone();
+    for i in [0, 3, 6, 9] {
+        wrong.action.sign[i] = 1.0;
+        for b in 0..3 {
+            wrong.obs.sign[12 + 12 * b + i] = 1.0;
+        }
+    }
+    wrong.privileged.as_mut().unwrap().sign[..OBS_DIM].copy_from_slice(&wrong.obs.sign);
+    let bad = mirror_mismatch(&wrong, &wrong, 10);
+    assert!(bad > 10.0 * good && bad > 0.1, "a mirror that keeps the hip sign: {bad} (true mirror {good})");
+}
