@@ -16,6 +16,11 @@
 //! The recipe is Isaac Lab's Go2-flat PPO with 256 envs instead of 4096 (64 envs × 64 steps
 //! steps the envs faster but learned less per step: sweep errors 0.42 / 0.59 m/s, rad/s and
 //! 64 % falls after 5.1 M steps, against 0.39 / 0.57 and 53 % with 256 × 24).
+//! It adds left–right symmetry augmentation (`[ppo.symmetry]`, rsl_rl's symmetry extension):
+//! every minibatch also holds the mirror images of its transitions, so a command and its
+//! mirror image are learned alike. A robot without a mirror (an asymmetric URDF or default
+//! pose) trains without it, with a line saying why; `[ppo.symmetry]` with
+//! `use_data_augmentation = false` keeps only the measurement (`symmetry_loss` in metrics.csv).
 
 mod common;
 

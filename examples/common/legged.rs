@@ -4,8 +4,8 @@
 
 use super::{Args, Defaults, Job, maybe_resume, print_summary};
 use legged_rl::algos::{Comm, InferScratch, Local, Runner, Summary, TimeoutBootstrap, TrainConfig};
-use legged_rl::envs::derive_seed;
 use legged_rl::envs::legged::{LeggedConfig, LeggedEnv, Task};
+use legged_rl::envs::{Env, derive_seed};
 use legged_rl::motion::{MotionClip, MotionLibrary, Scenario, keyframe_clip, load_mocap_go2, manual_library};
 use legged_rl::nets::{Activation, Checkpoint};
 use legged_rl::sim::Robot;
@@ -193,9 +193,16 @@ impl<T: Task, R: Serialize> TaskExample<T, R> {
     fn train_one(&self, args: &Args, comm: &Arc<dyn Comm>) -> Result<(Summary, Checkpoint)> {
         let mut base = recipe::<T>();
         (self.tune)(&mut base);
-        let cfg = args.train_config(base, Defaults { ..self.defaults })?;
+        let mut cfg = args.train_config(base, Defaults { ..self.defaults })?;
         let tcfg = task_config::<T>(&cfg)?;
-        LeggedEnv::<T>::new(tcfg.clone())?; // fail early, with the config error, before spawning envs
+        let probe = LeggedEnv::<T>::new(tcfg.clone())?; // fail early, with the config error, before spawning envs
+        if cfg.ppo.symmetry.is_some() {
+            if let Err(e) = probe.mirror() {
+                // a user's robot need not be symmetric: train without the mirror, and say so
+                println!("symmetry augmentation off: {e}");
+                cfg.ppo.symmetry = None;
+            }
+        }
         let runner = Runner::new_distributed(cfg, comm.clone(), |i| LeggedEnv::<T>::with_index(tcfg.clone(), i).expect("checked above"))?;
         let mut runner = with_motion_prior(runner, &tcfg, args.motions.as_deref())?;
         maybe_resume(args, &mut runner)?;

@@ -344,3 +344,23 @@ fn multibody_model_builds_and_stands() {
     assert!(sim.base_state().position.z > 0.25);
     assert!((sim.joint_pos()[2] - q0[2]).abs() < 0.4);
 }
+
+#[test]
+fn the_mirror_pairs_left_and_right_legs_on_every_shipped_robot() {
+    // FR ↔ FL, RR ↔ RL; the hip abduction flips sign, thigh and calf keep it.
+    let pairs = [3, 4, 5, 0, 1, 2, 9, 10, 11, 6, 7, 8];
+    let signs = [-1.0, 1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0, 1.0];
+    for file in ["", "assets/robots/unitree_go2_description.toml", "assets/robots/legged_gym_a1.toml"] {
+        let cfg = if file.is_empty() { RobotConfig::default() } else { RobotConfig::from_file(Path::new(file)).unwrap() };
+        let m = Robot::load(&cfg).unwrap().mirror().unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(m.joint_partner, pairs, "{file}");
+        assert_eq!(m.joint_sign, signs, "{file}");
+        assert_eq!(m.foot_partner, [1, 0, 3, 2], "{file}");
+    }
+    // an asymmetric standing pose is refused, naming the joints
+    let mut cfg = RobotConfig::default();
+    cfg.default_pose = go2().default_pose();
+    cfg.default_pose[4] = 0.9; // FL thigh
+    let e = Robot::load(&cfg).unwrap().mirror().unwrap_err().to_string();
+    assert!(e.contains("FL_thigh_joint") && e.contains("FR_thigh_joint"), "{e}");
+}

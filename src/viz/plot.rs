@@ -350,7 +350,8 @@ fn chart(m: &Metrics, title: &str, columns: &[&str], log: bool) -> Option<Chart>
     (!series.is_empty()).then(|| Chart { title: title.into(), x_label: "iteration".into(), series, auto_log_y: log })
 }
 
-/// The charts of `curves.png`: those of the health columns present in `m`, then one per
+/// The charts of `curves.png`: those of the health columns present in `m` (`symmetry_loss`
+/// only when it is ever positive), then one per
 /// `Env/<name>` column (env-level scalars such as the mean terrain level).
 pub fn health_charts(m: &Metrics) -> Vec<Chart> {
     [
@@ -360,6 +361,10 @@ pub fn health_charts(m: &Metrics) -> Vec<Chart> {
         chart(m, "KL divergence", &["approx_kl", "kl"], true),
         chart(m, "mean_std", &["mean_std"], false),
         chart(m, "steps_per_s", &["steps_per_s"], false),
+        // only for runs with symmetry (the column is 0 otherwise)
+        m.column("symmetry_loss")
+            .filter(|ys| ys.iter().any(|&y| y > 0.0))
+            .and_then(|_| chart(m, "symmetry_loss", &["symmetry_loss"], true)),
     ]
     .into_iter()
     .flatten()
