@@ -196,12 +196,12 @@ impl<T: Task, R: Serialize> TaskExample<T, R> {
         let mut cfg = args.train_config(base, Defaults { ..self.defaults })?;
         let tcfg = task_config::<T>(&cfg)?;
         let probe = LeggedEnv::<T>::new(tcfg.clone())?; // fail early, with the config error, before spawning envs
-        if cfg.ppo.symmetry.is_some() {
-            if let Err(e) = probe.mirror() {
-                // a user's robot need not be symmetric: train without the mirror, and say so
-                println!("symmetry augmentation off: {e}");
-                cfg.ppo.symmetry = None;
-            }
+        if cfg.ppo.symmetry.is_some()
+            && let Err(e) = probe.mirror()
+        {
+            // a user's robot need not be symmetric: train without the mirror, and say so
+            println!("symmetry augmentation off: {e}");
+            cfg.ppo.symmetry = None;
         }
         let runner = Runner::new_distributed(cfg, comm.clone(), |i| LeggedEnv::<T>::with_index(tcfg.clone(), i).expect("checked above"))?;
         let mut runner = with_motion_prior(runner, &tcfg, args.motions.as_deref())?;

@@ -228,11 +228,11 @@ pub(crate) fn chunk_pass(
     let we = tape.mul_scalar(entropy, -cfg.entropy_coef as f32);
     let loss = tape.add(surrogate, wv)?;
     let mut loss = tape.add(loss, we)?;
-    if let (Some(m), Some(l)) = (sym, symmetry) {
-        if m.cfg.use_mirror_loss {
-            let wl = tape.mul_scalar(l, m.cfg.mirror_loss_coeff as f32);
-            loss = tape.add(loss, wl)?;
-        }
+    if let (Some(m), Some(l)) = (sym, symmetry)
+        && m.cfg.use_mirror_loss
+    {
+        let wl = tape.mul_scalar(l, m.cfg.mirror_loss_coeff as f32);
+        loss = tape.add(loss, wl)?;
     }
     let loss = tape.mul_scalar(loss, weight);
     let scalar = |tape: &Tape<f32>, v: Var| tape.value(v).data()[0];

@@ -358,8 +358,7 @@ fn the_mirror_pairs_left_and_right_legs_on_every_shipped_robot() {
         assert_eq!(m.foot_partner, [1, 0, 3, 2], "{file}");
     }
     // an asymmetric standing pose is refused, naming the joints
-    let mut cfg = RobotConfig::default();
-    cfg.default_pose = go2().default_pose();
+    let mut cfg = RobotConfig { default_pose: go2().default_pose(), ..RobotConfig::default() };
     cfg.default_pose[4] = 0.9; // FL thigh
     let e = Robot::load(&cfg).unwrap().mirror().unwrap_err().to_string();
     assert!(e.contains("FL_thigh_joint") && e.contains("FR_thigh_joint"), "{e}");
