@@ -91,6 +91,29 @@ fn two_ranks_match_one_process() {
     check(CartPole::new, "cartpole (Categorical)");
 }
 
+/// With symmetry augmentation (mirrored rows appended inside every env-block chunk) two
+/// ranks still take the optimizer steps of one process, bit for bit.
+#[test]
+fn two_ranks_match_one_process_with_symmetry() {
+    let cfg = |n| {
+        let mut c = config(n, 3);
+        c.ppo.symmetry = Some(crate::algos::SymmetryConfig { use_mirror_loss: true, ..Default::default() });
+        c
+    };
+    let mut one = Runner::new(cfg(8), |_| Pendulum::new()).unwrap();
+    one.learn().unwrap();
+    let expected = state(&one);
+    let ranks = on_ranks(2, |_, c| {
+        let mut r = Runner::new_distributed(cfg(4), c, |_| Pendulum::new()).unwrap();
+        r.learn().unwrap();
+        state(&r)
+    });
+    for (rank, (bits, _)) in ranks.iter().enumerate() {
+        let differ = bits.iter().zip(&expected.0).filter(|(a, b)| a != b).count();
+        assert_eq!(differ, 0, "rank {rank} differs from one process in {differ} of {} parameters", bits.len());
+    }
+}
+
 /// Recurrent policies and AMP keep every rank identical (the runner's hash check would
 /// fail the run otherwise), and a numbered checkpoint holds every rank's env states.
 #[test]
