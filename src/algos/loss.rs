@@ -123,9 +123,7 @@ pub(crate) fn chunk_pass(
     let gather2 = |src: &[f32], m: Option<&[f32]>, w: usize, buf: &mut Vec<f32>| {
         rollout::gather_rows(src, w, rows, buf);
         if let Some(m) = m {
-            let mut more = Vec::new();
-            rollout::gather_rows(m, w, rows, &mut more);
-            buf.extend_from_slice(&more);
+            rows.iter().for_each(|&i| buf.extend_from_slice(&m[i * w..(i + 1) * w]));
         }
     };
     gather2(nobs, aug.map(|m| &m.nobs[..]), st.obs_dim, &mut buf);

@@ -227,8 +227,8 @@ fn sweep_of_a_standing_policy() {
 
 /// Largest difference between the mirror image of a rollout (actions and observations
 /// mapped by `m`) and the rollout of the mirrored actions under the mirrored command, over
-/// `steps` steps from the default pose, with the true mirror `truth` giving the actions.
-fn mirror_mismatch(m: &crate::envs::Mirror, truth: &crate::envs::Mirror, steps: usize) -> f32 {
+/// `steps` steps from the default pose.
+fn mirror_mismatch(m: &crate::envs::Mirror, steps: usize) -> f32 {
     let mut cfg = short();
     cfg.observation_noise = false;
     cfg.randomization.enabled = false;
@@ -247,7 +247,7 @@ fn mirror_mismatch(m: &crate::envs::Mirror, truth: &crate::envs::Mirror, steps: 
     for _ in 0..steps {
         let act: Vec<f32> = (0..12).map(|_| rng.random_range(-0.8..0.8)).collect();
         let mut mirrored = Vec::new();
-        truth.action.extend_rows(&act, &mut mirrored);
+        m.action.extend_rows(&act, &mut mirrored);
         let ra = a.step_into(&act, &mut oa, &mut terms).reward;
         let rb = b.step_into(&mirrored, &mut ob, &mut terms).reward;
         a.privileged_obs_into(&mut pa);
@@ -278,7 +278,7 @@ fn the_mirror_maps_a_rollout_onto_the_mirrored_rollout() {
     assert_eq!(m.action.sign, [-1.0, 1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0, 1.0], "hip abduction flips");
     let p = m.privileged.as_ref().unwrap();
     assert_eq!(&p.src[OBS_DIM..OBS_DIM + 4], &[OBS_DIM + 1, OBS_DIM, OBS_DIM + 3, OBS_DIM + 2], "foot contacts swap");
-    let good = mirror_mismatch(&m, &m, 10);
+    let good = mirror_mismatch(&m, 10);
     assert!(good < 0.05, "mirror vs mirrored rollout: {good}");
     let mut wrong = m.clone();
     for i in [0, 3, 6, 9] {
@@ -288,6 +288,6 @@ fn the_mirror_maps_a_rollout_onto_the_mirrored_rollout() {
         }
     }
     wrong.privileged.as_mut().unwrap().sign[..OBS_DIM].copy_from_slice(&wrong.obs.sign);
-    let bad = mirror_mismatch(&wrong, &wrong, 10);
+    let bad = mirror_mismatch(&wrong, 10);
     assert!(bad > 10.0 * good && bad > 0.1, "a mirror that keeps the hip sign: {bad} (true mirror {good})");
 }
