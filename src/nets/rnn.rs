@@ -143,7 +143,8 @@ impl<T: Real> Rnn<T> {
     }
 
     /// One cell update of layer `k` given its input projection `gi = x·W_ihᵀ + b_ih`.
-    fn cell(&self, tape: &mut Tape<T>, k: usize, gi: Var, h: Var, c: Option<Var>) -> Result<(Var, Option<Var>)> {
+    /// Returns `(h', c', the layer's new state [B, per_layer·n])`.
+    fn cell(&self, tape: &mut Tape<T>, k: usize, gi: Var, h: Var, c: Option<Var>) -> Result<(Var, Option<Var>, Var)> {
         let l = &self.layers[k];
         let n = self.hidden;
         let (w_hh, b_hh) = (tape.param(&l.weight_hh), tape.param(&l.bias_hh));
@@ -151,21 +152,9 @@ impl<T: Real> Rnn<T> {
         // `split` gives a cell state exactly when the kind is LSTM.
         match c {
             Some(c) => {
-                let g = tape.add(gi, gh)?;
-                let (ig, fg, gg, og) = (
-                    tape.slice(g, 1, 0, n)?,
-                    tape.slice(g, 1, n, 2 * n)?,
-                    tape.slice(g, 1, 2 * n, 3 * n)?,
-                    tape.slice(g, 1, 3 * n, 4 * n)?,
-                );
-                let (i, f, g, o) = (tape.sigmoid(ig), tape.sigmoid(fg), tape.tanh(gg), tape.sigmoid(og));
-                // c' = f ⊙ c + i ⊙ g
-                let fc = tape.mul(f, c)?;
-                let ig = tape.mul(i, g)?;
-                let c2 = tape.add(fc, ig)?;
-                // h' = o ⊙ tanh(c')
-                let tc = tape.tanh(c2);
-                Ok((tape.mul(o, tc)?, Some(c2)))
+                // [h' | c'], the layout of the layer's state
+                let hc = tape.lstm_cell(gi, gh, c)?;
+                Ok((tape.slice(hc, 1, 0, n)?, Some(tape.slice(hc, 1, n, 2 * n)?), hc))
             }
             None => {
                 let part = |tape: &mut Tape<T>, v: Var, j: usize| tape.slice(v, 1, j * n, (j + 1) * n);
@@ -188,7 +177,8 @@ impl<T: Real> Rnn<T> {
                 // h' = (1 − z) ⊙ n + z ⊙ h, computed as n + z ⊙ (h − n)
                 let d = tape.sub(h, nn)?;
                 let zd = tape.mul(z, d)?;
-                Ok((tape.add(nn, zd)?, None))
+                let h2 = tape.add(nn, zd)?;
+                Ok((h2, None, h2))
             }
         }
     }
@@ -209,14 +199,13 @@ impl<T: Real> Rnn<T> {
         }
         self.check_state(tape.shape(state), xs[0], "Rnn::step (state vs [B, state_size])")?;
         let mut inp = x;
-        let mut parts = Vec::with_capacity(2 * self.layers.len());
+        let mut parts = Vec::with_capacity(self.layers.len());
         for (k, l) in self.layers.iter().enumerate() {
             let (w, b) = (tape.param(&l.weight_ih), tape.param(&l.bias_ih));
             let gi = tape.linear(inp, w, Some(b))?;
             let (h, c) = self.split(tape, state, k)?;
-            let (h2, c2) = self.cell(tape, k, gi, h, c)?;
-            parts.push(h2);
-            parts.extend(c2);
+            let (h2, _, layer_state) = self.cell(tape, k, gi, h, c)?;
+            parts.push(layer_state);
             inp = h2;
         }
         let new_state = if parts.len() == 1 { parts[0] } else { tape.concat(&parts, 1)? };
@@ -277,7 +266,7 @@ impl<T: Real> Rnn<T> {
                     }
                 }
                 let gi = tape.slice(gi_all, 0, rows.start, rows.end)?;
-                let (h2, c2) = self.cell(tape, k, gi, h, c)?;
+                let (h2, c2, _) = self.cell(tape, k, gi, h, c)?;
                 match valid.map(|v| &v[rows]).filter(|v| !v.iter().all(|&x| x)) {
                     Some(v) => {
                         let wide: Vec<bool> = (0..b * n).map(|i| v[i / n]).collect();

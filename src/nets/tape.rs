@@ -68,6 +68,8 @@ pub(crate) enum Op<T> {
     IndexRows { a: Var, idx: Vec<usize> },
     /// Per-row element `a[r, idx[r]]` of a 2-D `a`, output `[rows, 1]`.
     GatherCols { a: Var, idx: Vec<usize> },
+    /// The fused LSTM cell ([`Tape::lstm_cell`]): output `[B, 2n] = [h' | c']`.
+    LstmCell { gi: Var, gh: Var, c: Var, saved: super::ops::lstm::LstmSaved<T> },
     /// LayerNorm over the last axis with per-row mean and 1/σ kept for the backward.
     LayerNorm { x: Var, gamma: Var, beta: Var, mean: Vec<T>, rstd: Vec<T> },
     /// 2-D convolution, `x [N, C, H, W]`, `w [O, C, kh, kw]`, `b [O]`.

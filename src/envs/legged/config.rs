@@ -26,10 +26,17 @@ pub struct RewardWeights {
     pub dof_acc_l2: f32,
     /// `Σ (a − a_prev)²`. Default −0.01.
     pub action_rate_l2: f32,
-    /// `Σ_feet (t_air − threshold)` at each touchdown, only when `‖cmd_xy‖ > 0.1`. Default 0.25.
+    /// `Σ_feet (t_air − threshold)` at each touchdown, except under a standing command
+    /// (`‖cmd_xy‖ ≤ 0.1` and `|cmd_yaw| ≤ 0.1`). Default 0.25.
     pub feet_air_time: f32,
     /// Air-time threshold, s. Default 0.5.
     pub feet_air_time_threshold: f32,
+    /// Air-time threshold on turn-in-place commands (`‖cmd_xy‖ ≤ 0.1`, `|cmd_yaw| > 0.1`), s.
+    /// Default 0.2. Against the walking threshold every step shorter than 0.5 s costs reward,
+    /// and the first steps of a turn started from a standstill are short: with one threshold
+    /// a half-rate turn paid less than standing still, the optimum some seeds settled in
+    /// (docs/results.md, issue 16).
+    pub feet_air_time_turn_threshold: f32,
     /// `g_x² + g_y²` of the projected gravity. Default −2.5.
     pub flat_orientation_l2: f32,
     /// 1 while a thigh or calf touches the ground. Default −1.
@@ -71,6 +78,7 @@ impl Default for RewardWeights {
             action_rate_l2: -0.01,
             feet_air_time: 0.25,
             feet_air_time_threshold: 0.5,
+            feet_air_time_turn_threshold: 0.2,
             flat_orientation_l2: -2.5,
             undesired_contacts: -1.0,
             feet_step_edge: 0.0,

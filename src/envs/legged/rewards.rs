@@ -50,7 +50,7 @@ impl<P> LeggedCore<P> {
             r.dof_torques_l2 * self.dof_torques_l2(),
             r.dof_acc_l2 * self.dof_acc_l2(),
             r.action_rate_l2 * self.action_rate_l2(),
-            r.feet_air_time * self.feet_air_time(r.feet_air_time_threshold),
+            r.feet_air_time * self.feet_air_time(r.feet_air_time_threshold, r.feet_air_time_turn_threshold),
             r.flat_orientation_l2 * (self.gravity.x * self.gravity.x + self.gravity.y * self.gravity.y),
             r.undesired_contacts * if self.sim.leg_contact() { 1.0 } else { 0.0 },
         ];
@@ -114,14 +114,17 @@ impl<P> LeggedCore<P> {
         self.action.iter().zip(prev).map(|(x, y)| (x - y) * (x - y)).sum::<f32>()
     }
 
-    /// `Σ_feet (t_air − threshold)` over the feet that touched down this step; 0 when the
-    /// command asks to stand (planar speed and |yaw rate| both at most 0.1). Turning in place
-    /// is paid like walking: it needs steps too.
-    pub fn feet_air_time(&self, threshold: f32) -> f32 {
+    /// `Σ_feet (t_air − threshold)` over the feet that touched down this step (s); 0 when the
+    /// command asks to stand (planar speed and |yaw rate| both at most 0.1). A turn in place
+    /// (planar speed at most 0.1, |yaw rate| above) is paid like walking, since it needs
+    /// steps too, but against `turn_threshold`: see [`RewardWeights::feet_air_time_turn_threshold`].
+    pub fn feet_air_time(&self, threshold: f32, turn_threshold: f32) -> f32 {
         let c = self.command;
-        if c[0].hypot(c[1]) <= 0.1 && c[2].abs() <= 0.1 {
+        let planar_still = c[0].hypot(c[1]) <= 0.1;
+        if planar_still && c[2].abs() <= 0.1 {
             return 0.0;
         }
+        let threshold = if planar_still { turn_threshold } else { threshold };
         (0..self.nf).filter(|&f| self.first_contact[f]).map(|f| self.touchdown_air_time[f] - threshold).sum()
     }
 

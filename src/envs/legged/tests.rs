@@ -413,13 +413,18 @@ fn feet_air_time_pays_on_walking_and_turning_commands_but_not_on_standing() {
     c.first_contact.fill(false);
     (c.first_contact[0], c.first_contact[3]) = (true, true);
     (c.touchdown_air_time[0], c.touchdown_air_time[3]) = (0.7, 0.4);
-    let expect = (0.7 - 0.5) + (0.4 - 0.5);
-    for (cmd, paid) in
-        [([0.5, 0.0, 0.0], true), ([0.0, 0.0, 1.0], true), ([0.0, 0.0, -0.2], true), ([0.0, 0.0, 0.0], false), ([0.05, 0.05, 0.05], false)]
-    {
+    let walking = (0.7 - 0.5) + (0.4 - 0.5);
+    let turning = (0.7 - 0.2) + (0.4 - 0.2);
+    for (cmd, want) in [
+        ([0.5, 0.0, 0.0], walking),
+        ([0.5, 0.0, 1.0], walking),
+        ([0.0, 0.0, 1.0], turning),
+        ([0.05, 0.0, -0.2], turning),
+        ([0.0, 0.0, 0.0], 0.0),
+        ([0.05, 0.05, 0.05], 0.0),
+    ] {
         c.command = cmd;
-        let r = c.feet_air_time(0.5);
-        let want = if paid { expect } else { 0.0 };
+        let r = c.feet_air_time(0.5, 0.2);
         assert!((r - want).abs() < 1e-6, "command {cmd:?}: {r} against {want}");
     }
 }

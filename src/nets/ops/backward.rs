@@ -21,6 +21,7 @@ pub(crate) fn inputs<T>(op: &Op<T>) -> Vec<Var> {
             v
         }
         LayerNorm { x, gamma, beta, .. } => vec![*x, *gamma, *beta],
+        LstmCell { gi, gh, c, .. } => vec![*gi, *gh, *c],
         Concat { parts, .. } => parts.clone(),
         Unary { a, .. }
         | Clamp { a, .. }
@@ -231,6 +232,24 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
                     accumulate(grads, p, super::shape::slice_values(g, *axis, off, off + len)?);
                 }
                 off += len;
+            }
+        }
+        Op::LstmCell { gi, gh, c, saved } => {
+            let cv = val(*c);
+            let (rows, n) = (cv.rows(), cv.cols());
+            let (dpre, dc) = super::lstm::backward(g.data(), cv.data(), saved, rows, n);
+            // gi and gh enter as a sum: both get d(gi + gh)
+            let dpre = Tensor::from_parts(vec![rows, 4 * n], dpre);
+            if need(*gi) && need(*gh) {
+                accumulate(grads, *gi, dpre.clone());
+            }
+            if need(*gh) {
+                accumulate(grads, *gh, dpre);
+            } else if need(*gi) {
+                accumulate(grads, *gi, dpre);
+            }
+            if need(*c) {
+                accumulate(grads, *c, Tensor::from_parts(vec![rows, n], dc));
             }
         }
         Op::Slice { a, axis, start } => {
@@ -610,11 +629,12 @@ pub(crate) fn symbolic<T: Real>(tape: &mut Tape<T>, out: Var, g: Var, reach: &[b
             let d = tape.mul(oh, g)?;
             give!(a, d);
         }
-        Op::LayerNorm { .. } | Op::Conv2d { .. } | Op::MaxPool2d { .. } | Op::AvgPool2d { .. } => {
+        Op::LayerNorm { .. } | Op::LstmCell { .. } | Op::Conv2d { .. } | Op::MaxPool2d { .. } | Op::AvgPool2d { .. } => {
             return Err(Error::Unsupported(format!(
                 "second-order gradient through {} (no differentiable backward; keep it off the path from the inputs of grad_graph)",
                 match op {
                     Op::LayerNorm { .. } => "layer_norm",
+                    Op::LstmCell { .. } => "lstm_cell",
                     Op::Conv2d { .. } => "conv2d",
                     _ => "pooling",
                 }

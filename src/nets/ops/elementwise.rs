@@ -37,13 +37,11 @@ pub enum UnaryKind<T> {
 
 #[inline(always)]
 fn sigmoid<T: Real>(x: T) -> T {
-    // Split by sign so exp never overflows.
-    if x >= T::ZERO {
-        T::ONE / (T::ONE + (-x).fast_exp())
-    } else {
-        let e = x.fast_exp();
-        e / (T::ONE + e)
-    }
+    // Split by sign so exp never overflows: 1/(1 + e^{−x}) for x ≥ 0, e^x/(1 + e^x) below.
+    // Both sides are computed from e^{−|x|} and one is selected, so loops vectorize.
+    let e = (-x.abs()).fast_exp();
+    let (pos, neg) = (T::ONE / (T::ONE + e), e / (T::ONE + e));
+    if x >= T::ZERO { pos } else { neg }
 }
 #[inline(always)]
 fn softplus<T: Real>(x: T) -> T {

@@ -5,6 +5,7 @@ pub(crate) mod backward;
 pub mod conv;
 pub mod elementwise;
 pub mod linalg;
+pub(crate) mod lstm;
 pub mod reduce;
 pub mod shape;
 

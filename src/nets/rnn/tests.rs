@@ -272,3 +272,46 @@ fn learns_a_two_step_delay() {
         assert!(eval < 0.005, "{kind:?}: loss after training {eval} (best of last steps {last})");
     }
 }
+
+/// The unfused chain the fused cell replaces: gate slices of `gi + gh`, their activations,
+/// `c' = f⊙c + i⊙g`, `h = o⊙tanh(c')`; returns `[h | c']`.
+fn lstm_cell_unfused(tape: &mut Tape<f32>, gi: Var, gh: Var, c: Var, n: usize) -> Var {
+    let g = tape.add(gi, gh).unwrap();
+    let s: Vec<Var> = (0..4).map(|j| tape.slice(g, 1, j * n, (j + 1) * n).unwrap()).collect();
+    let (i, f, gg, o) = (tape.sigmoid(s[0]), tape.sigmoid(s[1]), tape.tanh(s[2]), tape.sigmoid(s[3]));
+    let fc = tape.mul(f, c).unwrap();
+    let ig = tape.mul(i, gg).unwrap();
+    let c2 = tape.add(fc, ig).unwrap();
+    let tc = tape.tanh(c2);
+    let h = tape.mul(o, tc).unwrap();
+    tape.concat(&[h, c2], 1).unwrap()
+}
+
+#[test]
+fn fused_lstm_cell_is_bit_identical_to_the_unfused_chain() {
+    let (b, n) = (37, 19);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let mut r = |len: usize, scale: f32| -> Vec<f32> { (0..len).map(|_| rng.random_range(-scale..scale)).collect() };
+    let (gi, gh, c, seed) = (r(b * 4 * n, 4.0), r(b * 4 * n, 4.0), r(b * n, 2.0), r(b * 2 * n, 1.0));
+    let run = |fused: bool| {
+        let mut tape = Tape::<f32>::new();
+        let vi = tape.leaf(Tensor::from_parts(vec![b, 4 * n], gi.clone()));
+        let vh = tape.leaf(Tensor::from_parts(vec![b, 4 * n], gh.clone()));
+        let vc = tape.leaf(Tensor::from_parts(vec![b, n], c.clone()));
+        let out = if fused { tape.lstm_cell(vi, vh, vc).unwrap() } else { lstm_cell_unfused(&mut tape, vi, vh, vc, n) };
+        let g = tape.backward_with(out, Tensor::from_parts(vec![b, 2 * n], seed.clone())).unwrap();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let grads: Vec<Vec<u32>> = [vi, vh, vc].iter().map(|v| bits(g.leaf_index(v.index()).unwrap().data())).collect();
+        (bits(tape.value(out).data()), grads)
+    };
+    let (fused, unfused) = (run(true), run(false));
+    assert_eq!(fused.0, unfused.0, "values differ");
+    for (k, name) in ["gi", "gh", "c"].iter().enumerate() {
+        assert_eq!(fused.1[k], unfused.1[k], "gradient of {name} differs");
+    }
+    // and the shapes are checked
+    let mut tape = Tape::<f32>::new();
+    let (a, cc) = (tape.constant(Tensor::zeros(&[2, 8])), tape.constant(Tensor::zeros(&[2, 3])));
+    let e = tape.lstm_cell(a, a, cc).unwrap_err().to_string();
+    assert!(e.contains("lstm_cell"), "{e}");
+}
