@@ -169,12 +169,13 @@ fn walk_rollouts_match_the_recorded_fingerprint() {
     // which the framework reproduced bit for bit; re-recorded when the command dead band and
     // the turn-in-place air-time reward changed the walk task (issue 16), and again when the
     // corner commands (`commands.rel_corner_envs`) changed its command draws, and when those
-    // draws took in the two full-rate turns in place. A deliberate change
+    // draws took in the two full-rate turns in place, and when turns in place got their own
+    // air-time threshold (`feet_air_time_turn_threshold`). A deliberate change
     // to the walk task's physics, observations, rewards or RNG use changes these; re-record
     // them then.
     let a = rollout_fingerprint(short(), 3, 300);
     let b = rollout_fingerprint(WalkConfig::default(), 2, 700);
-    assert_eq!((a, b), (0x52541f7dcad9ca6b, 0xb5d9f569851e676b), "walk rollouts changed: {a:#x} {b:#x}");
+    assert_eq!((a, b), (0x366fc416de37cdc, 0xa2e99617260b2cd3), "walk rollouts changed: {a:#x} {b:#x}");
 }
 
 #[test]
