@@ -49,47 +49,38 @@ impl ConvGeom {
     }
 }
 
-/// Unfolds image `x` (`[C, H, W]`) into `cols [C·kh·kw, oh·ow]`.
-fn im2col<T: Real>(g: &ConvGeom, x: &[T], cols: &mut [T]) {
-    let sp = g.spatial();
-    for c in 0..g.c {
-        for i in 0..g.kh {
-            for j in 0..g.kw {
-                let row = (c * g.kh + i) * g.kw + j;
-                let dst = &mut cols[row * sp..(row + 1) * sp];
-                for oy in 0..g.oh {
-                    let y = (oy * g.sh + i) as isize - g.ph as isize;
-                    for ox in 0..g.ow {
-                        let xx = (ox * g.sw + j) as isize - g.pw as isize;
-                        dst[oy * g.ow + ox] = if y >= 0 && (y as usize) < g.h && xx >= 0 && (xx as usize) < g.w {
-                            x[(c * g.h + y as usize) * g.w + xx as usize]
-                        } else {
-                            T::ZERO
-                        };
-                    }
-                }
-            }
-        }
-    }
+/// The output columns `ox` whose input column `ox·sw + j − pw` lies inside `0..w`.
+fn valid_cols(g: &ConvGeom, j: usize) -> std::ops::Range<usize> {
+    let lo = if g.pw > j { (g.pw - j).div_ceil(g.sw) } else { 0 };
+    let hi = if g.w + g.pw > j { ((g.w + g.pw - j - 1) / g.sw + 1).min(g.ow) } else { 0 };
+    lo.min(hi)..hi
 }
 
-/// Adds `cols [C·kh·kw, oh·ow]` back into image gradient `dx` (`[C, H, W]`): adjoint of im2col.
-fn col2im<T: Real>(g: &ConvGeom, cols: &[T], dx: &mut [T]) {
-    let sp = g.spatial();
+/// Unfolds the batch `x` (`[N, C, H, W]`) into `cols [C·kh·kw, N·oh·ow]`: column
+/// `n·oh·ow + oy·ow + ox` holds image n's patch at output pixel (oy, ox), zero where the
+/// patch covers padding.
+fn im2col<T: Real>(g: &ConvGeom, x: &[T], cols: &mut [T]) {
+    let (sp, img) = (g.spatial(), g.c * g.h * g.w);
+    let width = g.n * sp;
     for c in 0..g.c {
         for i in 0..g.kh {
             for j in 0..g.kw {
                 let row = (c * g.kh + i) * g.kw + j;
-                let src = &cols[row * sp..(row + 1) * sp];
-                for oy in 0..g.oh {
-                    let y = (oy * g.sh + i) as isize - g.ph as isize;
-                    if y < 0 || y as usize >= g.h {
-                        continue;
-                    }
-                    for ox in 0..g.ow {
-                        let xx = (ox * g.sw + j) as isize - g.pw as isize;
-                        if xx >= 0 && (xx as usize) < g.w {
-                            dx[(c * g.h + y as usize) * g.w + xx as usize] += src[oy * g.ow + ox];
+                let inside = valid_cols(g, j);
+                let dst = &mut cols[row * width..(row + 1) * width];
+                for n in 0..g.n {
+                    for oy in 0..g.oh {
+                        let d = &mut dst[n * sp + oy * g.ow..n * sp + (oy + 1) * g.ow];
+                        let y = (oy * g.sh + i) as isize - g.ph as isize;
+                        if y < 0 || y as usize >= g.h {
+                            d.fill(T::ZERO);
+                            continue;
+                        }
+                        let src = &x[n * img + (c * g.h + y as usize) * g.w..][..g.w];
+                        d[..inside.start].fill(T::ZERO);
+                        d[inside.end..].fill(T::ZERO);
+                        for ox in inside.clone() {
+                            d[ox] = src[ox * g.sw + j - g.pw];
                         }
                     }
                 }
@@ -98,22 +89,74 @@ fn col2im<T: Real>(g: &ConvGeom, cols: &[T], dx: &mut [T]) {
     }
 }
 
-pub(crate) fn conv2d_values<T: Real>(g: &ConvGeom, x: &[T], w: &[T], b: Option<&[T]>) -> Vec<T> {
-    let (ck, sp) = (g.ck(), g.spatial());
-    let mut cols = vec![T::ZERO; ck * sp];
-    let mut out = vec![T::ZERO; g.n * g.o * sp];
-    for n in 0..g.n {
-        im2col(g, &x[n * g.c * g.h * g.w..(n + 1) * g.c * g.h * g.w], &mut cols);
-        let y = &mut out[n * g.o * sp..(n + 1) * g.o * sp];
-        let beta = if let Some(b) = b {
-            for (o, row) in y.chunks_exact_mut(sp).enumerate() {
-                row.iter_mut().for_each(|v| *v = b[o]);
+/// Adds `cols [C·kh·kw, N·oh·ow]` back into the batch gradient `dx` (`[N, C, H, W]`): the
+/// adjoint of [`im2col`].
+fn col2im<T: Real>(g: &ConvGeom, cols: &[T], dx: &mut [T]) {
+    let (sp, img) = (g.spatial(), g.c * g.h * g.w);
+    let width = g.n * sp;
+    for c in 0..g.c {
+        for i in 0..g.kh {
+            for j in 0..g.kw {
+                let row = (c * g.kh + i) * g.kw + j;
+                let inside = valid_cols(g, j);
+                let src = &cols[row * width..(row + 1) * width];
+                for n in 0..g.n {
+                    for oy in 0..g.oh {
+                        let y = (oy * g.sh + i) as isize - g.ph as isize;
+                        if y < 0 || y as usize >= g.h {
+                            continue;
+                        }
+                        let s = &src[n * sp + oy * g.ow..n * sp + (oy + 1) * g.ow];
+                        let d = &mut dx[n * img + (c * g.h + y as usize) * g.w..][..g.w];
+                        for ox in inside.clone() {
+                            d[ox * g.sw + j - g.pw] += s[ox];
+                        }
+                    }
+                }
             }
-            T::ONE
-        } else {
-            T::ZERO
+        }
+    }
+}
+
+/// `[N, A, B]` ↔ `[A, N, B]`: swaps the two leading axes of `src` into `dst`.
+fn swap_leading<T: Real>(src: &[T], n: usize, a: usize, b: usize, dst: &mut [T]) {
+    for i in 0..n {
+        for k in 0..a {
+            dst[(k * n + i) * b..(k * n + i + 1) * b].copy_from_slice(&src[(i * a + k) * b..(i * a + k + 1) * b]);
+        }
+    }
+}
+
+/// Images per im2col block: the unfolded block (`ck × block·sp` values) stays near 256 KiB,
+/// inside L2 with the GEMM's packing buffers, yet wide enough for the GEMM to be efficient.
+fn block_images(g: &ConvGeom) -> usize {
+    (65_536 / (g.ck() * g.spatial()).max(1)).clamp(1, g.n.max(1))
+}
+
+/// Forward of a conv2d: per block of images, one GEMM `W [O, ck] · cols [ck, block·sp]`,
+/// its `[O, block, sp]` result laid out as `[block, O, sp]`.
+pub(crate) fn conv2d_values<T: Real>(g: &ConvGeom, x: &[T], w: &[T], b: Option<&[T]>) -> Vec<T> {
+    let (ck, sp, img) = (g.ck(), g.spatial(), g.c * g.h * g.w);
+    let nb = block_images(g);
+    let mut cols = vec![T::ZERO; ck * nb * sp];
+    let mut y = vec![T::ZERO; g.o * nb * sp];
+    let mut out = vec![T::ZERO; g.n * g.o * sp];
+    for n0 in (0..g.n).step_by(nb) {
+        let bg = ConvGeom { n: nb.min(g.n - n0), ..*g };
+        let width = bg.n * sp;
+        im2col(&bg, &x[n0 * img..(n0 + bg.n) * img], &mut cols[..ck * width]);
+        let y = &mut y[..g.o * width];
+        let beta = match b {
+            Some(b) => {
+                for (o, row) in y.chunks_exact_mut(width).enumerate() {
+                    row.fill(b[o]);
+                }
+                T::ONE
+            }
+            None => T::ZERO,
         };
-        gemm_into(g.o, ck, sp, T::ONE, w, false, &cols, false, beta, y);
+        gemm_into(g.o, ck, width, T::ONE, w, false, &cols[..ck * width], false, beta, y);
+        swap_leading(y, g.o, bg.n, sp, &mut out[n0 * g.o * sp..(n0 + bg.n) * g.o * sp]);
     }
     out
 }
@@ -121,29 +164,35 @@ pub(crate) fn conv2d_values<T: Real>(g: &ConvGeom, x: &[T], w: &[T], b: Option<&
 /// Gradients of a convolution: input, weight and bias, each when asked for.
 type ConvGrads<T> = (Option<Vec<T>>, Option<Vec<T>>, Option<Vec<T>>);
 
-/// Gradients of a conv2d with respect to `x`, `w`, `b` (each only when asked).
+/// Gradients of a conv2d with respect to `x`, `w`, `b` (each only when asked), per block of
+/// images: `dW += gy [O, block·sp] · colsᵀ`, `dcols = Wᵀ · gy`.
 pub(crate) fn conv2d_backward<T: Real>(g: &ConvGeom, x: &[T], w: &[T], gy: &[T], want_x: bool, want_w: bool, want_b: bool) -> ConvGrads<T> {
     let (ck, sp, img) = (g.ck(), g.spatial(), g.c * g.h * g.w);
+    let nb = block_images(g);
     let mut dx = want_x.then(|| vec![T::ZERO; g.n * img]);
     let mut dw = want_w.then(|| vec![T::ZERO; g.o * ck]);
     let mut db = want_b.then(|| vec![T::ZERO; g.o]);
-    let mut cols = vec![T::ZERO; ck * sp];
-    for n in 0..g.n {
-        let gyn = &gy[n * g.o * sp..(n + 1) * g.o * sp];
+    let mut gyt = vec![T::ZERO; g.o * nb * sp];
+    let mut cols = vec![T::ZERO; ck * nb * sp];
+    for n0 in (0..g.n).step_by(nb) {
+        let bg = ConvGeom { n: nb.min(g.n - n0), ..*g };
+        let width = bg.n * sp;
+        // gy [block, O, sp] → [O, block·sp]
+        let gyt = &mut gyt[..g.o * width];
+        swap_leading(&gy[n0 * g.o * sp..(n0 + bg.n) * g.o * sp], bg.n, g.o, sp, gyt);
+        let cols = &mut cols[..ck * width];
         if let Some(dw) = dw.as_mut() {
-            im2col(g, &x[n * img..(n + 1) * img], &mut cols);
-            // dW[O, ck] += gy[O, sp] · colsᵀ
-            gemm_into(g.o, sp, ck, T::ONE, gyn, false, &cols, true, T::ONE, dw);
+            im2col(&bg, &x[n0 * img..(n0 + bg.n) * img], cols);
+            gemm_into(g.o, width, ck, T::ONE, gyt, false, cols, true, T::ONE, dw);
         }
         if let Some(db) = db.as_mut() {
-            for (o, row) in gyn.chunks_exact(sp).enumerate() {
+            for (o, row) in gyt.chunks_exact(width).enumerate() {
                 db[o] += row.iter().copied().sum::<T>();
             }
         }
         if let Some(dx) = dx.as_mut() {
-            // dcols[ck, sp] = Wᵀ · gy
-            gemm_into(ck, g.o, sp, T::ONE, w, true, gyn, false, T::ZERO, &mut cols);
-            col2im(g, &cols, &mut dx[n * img..(n + 1) * img]);
+            gemm_into(ck, g.o, width, T::ONE, w, true, gyt, false, T::ZERO, cols);
+            col2im(&bg, cols, &mut dx[n0 * img..(n0 + bg.n) * img]);
         }
     }
     (dx, dw, db)

@@ -272,3 +272,45 @@ fn gradcheck_catches_a_missing_gradient() {
     });
     assert!(r.is_err());
 }
+
+#[test]
+fn conv2d_matches_the_direct_sum() {
+    // batch > 1, strides, asymmetric padding, several channels: against the definition
+    for (xs, ws, stride, pad) in [
+        ([3, 2, 7, 9], [4, 2, 3, 2], (2, 1), (1, 0)),
+        ([2, 1, 8, 6], [3, 1, 5, 5], (2, 2), (0, 2)),
+        ([1, 3, 4, 4], [2, 3, 1, 1], (1, 1), (0, 0)),
+    ] {
+        let mut tape = Tape::<f64>::new();
+        let (x, w, b) = (sample(&xs, 7), sample(&ws, 8), sample(&[ws[0]], 9));
+        let (xv, wv, bv) = (tape.constant(x.clone()), tape.constant(w.clone()), tape.constant(b.clone()));
+        let y = tape.conv2d(xv, wv, Some(bv), stride, pad).unwrap();
+        let ys = tape.shape(y).to_vec();
+        let (oh, ow) = ((xs[2] + 2 * pad.0 - ws[2]) / stride.0 + 1, (xs[3] + 2 * pad.1 - ws[3]) / stride.1 + 1);
+        assert_eq!(ys, vec![xs[0], ws[0], oh, ow]);
+        for n in 0..xs[0] {
+            for o in 0..ws[0] {
+                for oy in 0..oh {
+                    for ox in 0..ow {
+                        let mut want = b.data()[o];
+                        for c in 0..xs[1] {
+                            for i in 0..ws[2] {
+                                for j in 0..ws[3] {
+                                    let (yy, xx) =
+                                        ((oy * stride.0 + i) as isize - pad.0 as isize, (ox * stride.1 + j) as isize - pad.1 as isize);
+                                    if yy < 0 || xx < 0 || yy as usize >= xs[2] || xx as usize >= xs[3] {
+                                        continue;
+                                    }
+                                    let xi = ((n * xs[1] + c) * xs[2] + yy as usize) * xs[3] + xx as usize;
+                                    want += x.data()[xi] * w.data()[((o * ws[1] + c) * ws[2] + i) * ws[3] + j];
+                                }
+                            }
+                        }
+                        let got = tape.value(y).data()[((n * ws[0] + o) * oh + oy) * ow + ox];
+                        assert!((got - want).abs() < 1e-12, "{xs:?} {ws:?}: y[{n},{o},{oy},{ox}] = {got}, want {want}");
+                    }
+                }
+            }
+        }
+    }
+}
