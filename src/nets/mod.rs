@@ -17,6 +17,8 @@ pub mod norm;
 pub mod normalizer;
 pub mod ops;
 pub mod optim;
+#[doc(hidden)]
+pub mod pool;
 pub mod real;
 pub mod rnn;
 pub mod tape;

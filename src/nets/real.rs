@@ -34,6 +34,10 @@ pub trait Real:
     fn exp(self) -> Self;
     fn ln(self) -> Self;
     fn sqrt(self) -> Self;
+    /// Runs `f` on this thread's buffer pool for this type ([`super::pool`]); `None` when
+    /// the pool is unavailable (thread teardown).
+    #[doc(hidden)]
+    fn with_pool<R>(f: impl FnOnce(&mut super::pool::Pool<Self>) -> R) -> Option<R>;
     /// For `f32` a branch-free approximation within 3 ulp that auto-vectorizes (libm's
     /// `tanhf` is a scalar call); for `f64` the exact `tanh`, for gradient checks.
     fn tanh(self) -> Self;
@@ -122,6 +126,12 @@ macro_rules! impl_real {
             #[inline(always)]
             fn tanh(self) -> Self {
                 self.fast_tanh()
+            }
+            fn with_pool<R>(f: impl FnOnce(&mut super::pool::Pool<Self>) -> R) -> Option<R> {
+                thread_local! {
+                    static POOL: std::cell::RefCell<super::pool::Pool<$t>> = std::cell::RefCell::new(super::pool::Pool::default());
+                }
+                POOL.try_with(|p| p.try_borrow_mut().ok().map(|mut p| f(&mut p))).ok().flatten()
             }
             #[inline(always)]
             fn powf(self, p: Self) -> Self {
@@ -472,7 +482,7 @@ pub fn map1<T: Real>(x: &[T], f: impl Fn(T) -> T) -> Vec<T> {
 #[inline(always)]
 pub fn map2<T: Real>(a: &[T], b: &[T], f: impl Fn(T, T) -> T) -> Vec<T> {
     let n = a.len();
-    let mut out = Vec::with_capacity(n);
+    let mut out = super::pool::with_capacity(n);
     simd(
         #[inline(always)]
         || {
@@ -492,7 +502,7 @@ pub fn map2<T: Real>(a: &[T], b: &[T], f: impl Fn(T, T) -> T) -> Vec<T> {
 #[inline(always)]
 pub fn map3<T: Real>(a: &[T], b: &[T], c: &[T], f: impl Fn(T, T, T) -> T) -> Vec<T> {
     let n = a.len();
-    let mut out = Vec::with_capacity(n);
+    let mut out = super::pool::with_capacity(n);
     simd(
         #[inline(always)]
         || {

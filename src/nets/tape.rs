@@ -108,7 +108,14 @@ impl<T: Real> Tape<T> {
     }
     /// Forgets every recorded node.
     pub fn clear(&mut self) {
-        self.nodes.clear();
+        // the buffers go back to this thread's pool for the next iteration's ops
+        for node in self.nodes.drain(..) {
+            super::pool::give(node.value.into_data());
+            if let Op::LstmCell { saved, .. } = node.op {
+                super::pool::give(saved.acts);
+                super::pool::give(saved.tanh_c);
+            }
+        }
         self.params.clear();
     }
     pub fn len(&self) -> usize {
@@ -131,7 +138,7 @@ impl<T: Real> Tape<T> {
         if let Some(&v) = self.params.get(&p.id()) {
             return v;
         }
-        let v = self.push_node(p.value.clone(), Op::Leaf, true, Some(p.id()), false);
+        let v = self.push_node(p.value.pooled_copy(), Op::Leaf, true, Some(p.id()), false);
         self.params.insert(p.id(), v);
         v
     }
@@ -177,6 +184,7 @@ impl<T: Real> Tape<T> {
             let Some(g) = grads[i].take() else { continue };
             let node = &self.nodes[i];
             if !node.needs_grad {
+                super::pool::give(g.into_data());
                 continue;
             }
             if let Op::Leaf = node.op {
@@ -244,7 +252,8 @@ pub(crate) fn accumulate<T: Real>(grads: &mut [Option<Tensor<T>>], v: Var, g: Te
     match &mut grads[v.0] {
         Some(e) => {
             debug_assert_eq!(e.shape(), g.shape());
-            super::real::add_assign(e.data_mut(), g.data())
+            super::real::add_assign(e.data_mut(), g.data());
+            super::pool::give(g.into_data());
         }
         slot @ None => *slot = Some(g),
     }

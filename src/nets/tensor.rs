@@ -27,7 +27,10 @@ impl<T: Real> Tensor<T> {
         Tensor { shape, data }
     }
     pub fn full(shape: &[usize], v: T) -> Self {
-        Tensor { shape: shape.to_vec(), data: vec![v; shape.iter().product()] }
+        let n = shape.iter().product();
+        let mut data = super::pool::with_capacity(n);
+        data.resize(n, v);
+        Tensor { shape: shape.to_vec(), data }
     }
     pub fn zeros(shape: &[usize]) -> Self {
         Self::full(shape, T::ZERO)
@@ -42,7 +45,9 @@ impl<T: Real> Tensor<T> {
     /// Element `i` (row-major flat index) is `f(i)`.
     pub fn from_fn(shape: &[usize], f: impl FnMut(usize) -> T) -> Self {
         let n = shape.iter().product();
-        Tensor { shape: shape.to_vec(), data: (0..n).map(f).collect() }
+        let mut data = super::pool::with_capacity(n);
+        data.extend((0..n).map(f));
+        Tensor { shape: shape.to_vec(), data }
     }
     /// A `[rows.len(), cols]` matrix from equally long rows.
     pub fn from_rows(rows: &[Vec<T>]) -> Result<Self> {
@@ -55,6 +60,12 @@ impl<T: Real> Tensor<T> {
             data.extend_from_slice(r);
         }
         Ok(Tensor { shape: vec![rows.len(), c], data })
+    }
+    /// A copy whose storage comes from this thread's buffer pool (what the tape records).
+    pub(crate) fn pooled_copy(&self) -> Self {
+        let mut data = super::pool::with_capacity(self.data.len());
+        data.extend_from_slice(&self.data);
+        Tensor { shape: self.shape.clone(), data }
     }
     pub fn shape(&self) -> &[usize] {
         &self.shape
@@ -114,7 +125,9 @@ impl<T: Real> Tensor<T> {
         Tensor { shape: self.shape.clone(), data: self.data.iter().map(|v| U::from_f64(v.to_f64())).collect() }
     }
     pub fn map(&self, f: impl Fn(T) -> T) -> Self {
-        Tensor { shape: self.shape.clone(), data: self.data.iter().map(|&v| f(v)).collect() }
+        let mut data = super::pool::with_capacity(self.data.len());
+        data.extend(self.data.iter().map(|&v| f(v)));
+        Tensor { shape: self.shape.clone(), data }
     }
     /// Element-wise combination of two tensors of identical shape.
     pub fn zip(&self, o: &Self, op: &'static str, f: impl Fn(T, T) -> T) -> Result<Self> {
@@ -146,7 +159,7 @@ impl<T: Real> Tensor<T> {
             return Err(Error::invalid("transpose", format!("needs a 2-D tensor, got shape {:?}", self.shape)));
         }
         let (r, c) = (self.shape[0], self.shape[1]);
-        let mut out = vec![T::ZERO; r * c];
+        let mut out = crate::nets::pool::zeros(r * c);
         for i in 0..r {
             for j in 0..c {
                 out[j * r + i] = self.data[i * c + j];
@@ -167,7 +180,7 @@ pub fn matmul_t<T: Real>(a: &Tensor<T>, ta: bool, b: &Tensor<T>, tb: bool) -> Re
     if k != k2 {
         return Err(Error::shape("matmul", &a.shape, &b.shape));
     }
-    let mut out = vec![T::ZERO; m * n];
+    let mut out = crate::nets::pool::zeros(m * n);
     gemm_into(m, k, n, T::ONE, &a.data, ta, &b.data, tb, T::ZERO, &mut out);
     let mut shape = if ta || a.ndim() <= 2 { vec![m] } else { a.shape[..a.ndim() - 1].to_vec() };
     shape.push(n);
@@ -208,7 +221,7 @@ fn gemv<T: Real>(k: usize, n: usize, alpha: T, x: &[T], b: &[T], tb: bool, beta:
             T::gemv_rows(x, b, n, k, y);
             return;
         }
-        let mut tmp = vec![T::ZERO; n];
+        let mut tmp = crate::nets::pool::zeros(n);
         T::gemv_rows(x, b, n, k, &mut tmp);
         for j in 0..n {
             y[j] = alpha * tmp[j] + if beta == T::ZERO { T::ZERO } else { beta * y[j] };

@@ -45,7 +45,7 @@ pub(crate) fn inputs<T>(op: &Op<T>) -> Vec<Var> {
 fn mm<T: Real>(a: &[T], ar: usize, ac: usize, ta: bool, b: &[T], br: usize, bc: usize, tb: bool) -> Vec<T> {
     let (m, k) = if ta { (ac, ar) } else { (ar, ac) };
     let n = if tb { br } else { bc };
-    let mut out = vec![T::ZERO; m * n];
+    let mut out = crate::nets::pool::zeros(m * n);
     gemm_into(m, k, n, T::ONE, a, ta, b, tb, T::ZERO, &mut out);
     out
 }
@@ -205,7 +205,7 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
         Op::Softmax { a } => {
             // dx = y ⊙ (g − Σ_row g⊙y)
             let (y, c) = (node.value.data(), g.cols());
-            let mut d = vec![T::ZERO; g.len()];
+            let mut d = crate::nets::pool::zeros(g.len());
             for ((dr, gr), yr) in d.chunks_exact_mut(c).zip(g.data().chunks_exact(c)).zip(y.chunks_exact(c)) {
                 let s: T = gr.iter().zip(yr).map(|(&a, &b)| a * b).sum();
                 dr.iter_mut().zip(gr.iter().zip(yr)).for_each(|(o, (&gv, &yv))| *o = yv * (gv - s));
@@ -215,7 +215,7 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
         Op::LogSoftmax { a } => {
             // dx = g − softmax(x)·Σ_row g,  softmax(x) = exp(y)
             let (y, c) = (node.value.data(), g.cols());
-            let mut d = vec![T::ZERO; g.len()];
+            let mut d = crate::nets::pool::zeros(g.len());
             for ((dr, gr), yr) in d.chunks_exact_mut(c).zip(g.data().chunks_exact(c)).zip(y.chunks_exact(c)) {
                 let s: T = gr.iter().copied().sum();
                 dr.iter_mut().zip(gr.iter().zip(yr)).for_each(|(o, (&gv, &yv))| *o = gv - yv.exp() * s);
@@ -256,7 +256,7 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
             let av = val(*a);
             let (outer, len, inner) = super::shape::split_at_axis(av.shape(), *axis);
             let sl = g.shape()[*axis];
-            let mut d = vec![T::ZERO; av.len()];
+            let mut d = crate::nets::pool::zeros(av.len());
             for o in 0..outer {
                 let dst = o * len * inner + start * inner;
                 d[dst..dst + sl * inner].copy_from_slice(&g.data()[o * sl * inner..(o + 1) * sl * inner]);
@@ -266,7 +266,7 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
         Op::IndexRows { a, idx } => {
             let av = val(*a);
             let c = av.cols();
-            let mut d = vec![T::ZERO; av.len()];
+            let mut d = crate::nets::pool::zeros(av.len());
             for (r, &i) in idx.iter().enumerate() {
                 d[i * c..(i + 1) * c].iter_mut().zip(g.row(r)).for_each(|(o, &v)| *o += v);
             }
@@ -275,7 +275,7 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
         Op::GatherCols { a, idx } => {
             let av = val(*a);
             let c = av.cols();
-            let mut d = vec![T::ZERO; av.len()];
+            let mut d = crate::nets::pool::zeros(av.len());
             for (r, &i) in idx.iter().enumerate() {
                 d[r * c + i] += g.data()[r];
             }
@@ -286,11 +286,11 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
             let (xv, gv) = (val(*x), val(*gamma).data());
             let c = xv.cols();
             let inv_c = T::ONE / T::from_f64(c as f64);
-            let mut dx = vec![T::ZERO; xv.len()];
-            let mut dg = vec![T::ZERO; c];
-            let mut db = vec![T::ZERO; c];
-            let mut xhat = vec![T::ZERO; c];
-            let mut gh = vec![T::ZERO; c];
+            let mut dx = crate::nets::pool::zeros(xv.len());
+            let mut dg = crate::nets::pool::zeros(c);
+            let mut db = crate::nets::pool::zeros(c);
+            let mut xhat = crate::nets::pool::zeros(c);
+            let mut gh = crate::nets::pool::zeros(c);
             for r in 0..xv.rows() {
                 let (xr, gr) = (xv.row(r), g.row(r));
                 for j in 0..c {
@@ -329,7 +329,7 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
             }
         }
         Op::MaxPool2d { x, argmax } => {
-            let mut d = vec![T::ZERO; val(*x).len()];
+            let mut d = crate::nets::pool::zeros(val(*x).len());
             for (&i, &gv) in argmax.iter().zip(g.data()) {
                 d[i] += gv;
             }
@@ -340,6 +340,7 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
             accumulate(grads, *x, Tensor::from_parts(val(*x).shape().to_vec(), d));
         }
     }
+    crate::nets::pool::give(g_owned.into_data());
     Ok(())
 }
 

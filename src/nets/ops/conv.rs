@@ -138,9 +138,9 @@ fn block_images(g: &ConvGeom) -> usize {
 pub(crate) fn conv2d_values<T: Real>(g: &ConvGeom, x: &[T], w: &[T], b: Option<&[T]>) -> Vec<T> {
     let (ck, sp, img) = (g.ck(), g.spatial(), g.c * g.h * g.w);
     let nb = block_images(g);
-    let mut cols = vec![T::ZERO; ck * nb * sp];
-    let mut y = vec![T::ZERO; g.o * nb * sp];
-    let mut out = vec![T::ZERO; g.n * g.o * sp];
+    let mut cols = crate::nets::pool::zeros(ck * nb * sp);
+    let mut y = crate::nets::pool::zeros(g.o * nb * sp);
+    let mut out = crate::nets::pool::zeros(g.n * g.o * sp);
     for n0 in (0..g.n).step_by(nb) {
         let bg = ConvGeom { n: nb.min(g.n - n0), ..*g };
         let width = bg.n * sp;
@@ -169,11 +169,11 @@ type ConvGrads<T> = (Option<Vec<T>>, Option<Vec<T>>, Option<Vec<T>>);
 pub(crate) fn conv2d_backward<T: Real>(g: &ConvGeom, x: &[T], w: &[T], gy: &[T], want_x: bool, want_w: bool, want_b: bool) -> ConvGrads<T> {
     let (ck, sp, img) = (g.ck(), g.spatial(), g.c * g.h * g.w);
     let nb = block_images(g);
-    let mut dx = want_x.then(|| vec![T::ZERO; g.n * img]);
-    let mut dw = want_w.then(|| vec![T::ZERO; g.o * ck]);
-    let mut db = want_b.then(|| vec![T::ZERO; g.o]);
-    let mut gyt = vec![T::ZERO; g.o * nb * sp];
-    let mut cols = vec![T::ZERO; ck * nb * sp];
+    let mut dx = want_x.then(|| crate::nets::pool::zeros(g.n * img));
+    let mut dw = want_w.then(|| crate::nets::pool::zeros(g.o * ck));
+    let mut db = want_b.then(|| crate::nets::pool::zeros(g.o));
+    let mut gyt = crate::nets::pool::zeros(g.o * nb * sp);
+    let mut cols = crate::nets::pool::zeros(ck * nb * sp);
     for n0 in (0..g.n).step_by(nb) {
         let bg = ConvGeom { n: nb.min(g.n - n0), ..*g };
         let width = bg.n * sp;
@@ -293,7 +293,7 @@ pub(crate) fn avg_pool_backward<T: Real>(xshape: &[usize], k: usize, s: usize, g
     let (planes, h, w) = (xshape[0] * xshape[1], xshape[2], xshape[3]);
     let (oh, ow) = ((h - k) / s + 1, (w - k) / s + 1);
     let inv = T::ONE / T::from_f64((k * k) as f64);
-    let mut dx = vec![T::ZERO; planes * h * w];
+    let mut dx = crate::nets::pool::zeros(planes * h * w);
     for p in 0..planes {
         for oy in 0..oh {
             for ox in 0..ow {

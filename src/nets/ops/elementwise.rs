@@ -445,7 +445,7 @@ pub(crate) fn sum_to<T: Real>(g: &Tensor<T>, shape: &[usize]) -> Tensor<T> {
         return g.clone();
     }
     let n: usize = shape.iter().product();
-    let mut out = vec![T::ZERO; n];
+    let mut out = crate::nets::pool::zeros(n);
     if n == 1 {
         out[0] = g.sum();
     } else if is_suffix(shape, g.shape()) {

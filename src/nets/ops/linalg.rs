@@ -12,7 +12,7 @@ pub(crate) fn linear_values<T: Real>(x: &Tensor<T>, w: &Tensor<T>, b: Option<&Te
         return Err(Error::shape("linear (input vs weight [out, in])", x.shape(), w.shape()));
     }
     let (rows, k, n) = (x.rows(), w.shape()[1], w.shape()[0]);
-    let mut out = vec![T::ZERO; rows * n];
+    let mut out = crate::nets::pool::zeros(rows * n);
     let beta = match b {
         Some(b) => {
             if b.len() != n {

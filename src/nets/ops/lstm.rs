@@ -28,9 +28,9 @@ fn add_map<T: Real>(y: &mut [T], a: &[T], b: &[T], f: impl Fn(T) -> T) {
 
 /// Forward of one cell: `gi`, `gh` `[B, 4n]`, `c` `[B, n]` → `([B, 2n] = [h | c'], saved)`.
 fn forward<T: Real>(gi: &[T], gh: &[T], c: &[T], rows: usize, n: usize) -> (Vec<T>, LstmSaved<T>) {
-    let mut out = vec![T::ZERO; rows * 2 * n];
-    let mut acts = vec![T::ZERO; rows * 4 * n];
-    let mut tanh_c = vec![T::ZERO; rows * n];
+    let mut out = crate::nets::pool::zeros(rows * 2 * n);
+    let mut acts = crate::nets::pool::zeros(rows * 4 * n);
+    let mut tanh_c = crate::nets::pool::zeros(rows * n);
     simd(
         #[inline(always)]
         || {
@@ -77,8 +77,8 @@ fn forward<T: Real>(gi: &[T], gh: &[T], c: &[T], rows: usize, n: usize) -> (Vec<
 
 /// Backward of one cell given `dy [B, 2n] = [dh | dc']`: returns `(d(gi + gh) [B, 4n], dc [B, n])`.
 pub(crate) fn backward<T: Real>(dy: &[T], c: &[T], s: &LstmSaved<T>, rows: usize, n: usize) -> (Vec<T>, Vec<T>) {
-    let mut dpre = vec![T::ZERO; rows * 4 * n];
-    let mut dc = vec![T::ZERO; rows * n];
+    let mut dpre = crate::nets::pool::zeros(rows * 4 * n);
+    let mut dc = crate::nets::pool::zeros(rows * n);
     let one = T::ONE;
     simd(
         #[inline(always)]

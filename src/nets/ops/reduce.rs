@@ -12,7 +12,7 @@ pub(crate) fn sum_axis_values<T: Real>(a: &Tensor<T>, axis: usize, keepdim: bool
         return Err(Error::invalid("sum_axis", format!("axis {axis} out of range for shape {:?}", a.shape())));
     }
     let (outer, len, inner) = split_at_axis(a.shape(), axis);
-    let mut out = vec![T::ZERO; outer * inner];
+    let mut out = crate::nets::pool::zeros(outer * inner);
     for o in 0..outer {
         for l in 0..len {
             let src = &a.data()[(o * len + l) * inner..(o * len + l + 1) * inner];
@@ -107,7 +107,7 @@ impl<T: Real> Tape<T> {
         }
         let (gv, bv) = (self.value(gamma).data(), self.value(beta).data());
         let rows = xv.rows();
-        let mut out = vec![T::ZERO; xv.len()];
+        let mut out = crate::nets::pool::zeros(xv.len());
         let mut mean = Vec::with_capacity(rows);
         let mut rstd = Vec::with_capacity(rows);
         let inv_c = T::ONE / T::from_f64(c as f64);
