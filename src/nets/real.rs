@@ -38,8 +38,6 @@ pub trait Real:
     /// the pool is unavailable (thread teardown).
     #[doc(hidden)]
     fn with_pool<R>(f: impl FnOnce(&mut super::pool::Pool<Self>) -> R) -> Option<R>;
-    /// For `f32` a branch-free approximation within 3 ulp that auto-vectorizes (libm's
-    /// `tanhf` is a scalar call); for `f64` the exact `tanh`, for gradient checks.
     fn tanh(self) -> Self;
     fn powf(self, p: Self) -> Self;
     fn abs(self) -> Self;
@@ -125,7 +123,7 @@ macro_rules! impl_real {
             }
             #[inline(always)]
             fn tanh(self) -> Self {
-                self.fast_tanh()
+                <$t>::tanh(self)
             }
             fn with_pool<R>(f: impl FnOnce(&mut super::pool::Pool<Self>) -> R) -> Option<R> {
                 thread_local! {
@@ -384,46 +382,19 @@ fn fast_exp_f32(x: f32) -> f32 {
     e * f32::from_bits(bits)
 }
 
-/// `tanh` from odd polynomial for `|x| ≤ 0.625` and `1 − 2/(e^{2|x|} + 1)` above
-/// (Cephes `tanhf`'s split and coefficients), with [`fast_exp_f32`]: branch-free, so loops
-/// over it vectorize, where libm's `tanhf` is a scalar call. Within 3 ulp of the exact value
-/// (test `fast_tanh_is_within_three_ulp`); odd, and ±1 beyond |x| ≈ 9.
-#[inline(always)]
-fn fast_tanh_f32(x: f32) -> f32 {
-    let z = x.abs();
-    let s = x * x;
-    let p = -5.704_988_7e-3_f32;
-    let p = p * s + 2.063_908_9e-2;
-    let p = p * s - 5.373_971_6e-2;
-    let p = p * s + 1.333_144_2e-1;
-    let p = p * s - 3.333_328_2e-1;
-    let small = p * s * x + x;
-    let big = 1.0 - 2.0 / (fast_exp_f32(z + z) + 1.0);
-    if z <= 0.625 { small } else { big.copysign(x) }
-}
-
 trait FastExp {
     fn fast(self) -> Self;
-    fn fast_tanh(self) -> Self;
 }
 impl FastExp for f32 {
     #[inline(always)]
     fn fast(self) -> Self {
         fast_exp_f32(self)
     }
-    #[inline(always)]
-    fn fast_tanh(self) -> Self {
-        fast_tanh_f32(self)
-    }
 }
 impl FastExp for f64 {
     #[inline(always)]
     fn fast(self) -> Self {
         self.exp()
-    }
-    #[inline(always)]
-    fn fast_tanh(self) -> Self {
-        self.tanh()
     }
 }
 #[inline(always)]
@@ -545,24 +516,5 @@ mod tests {
             x += 0.0137;
         }
         assert!(worst < 5e-7, "worst relative error {worst}");
-    }
-
-    #[test]
-    fn fast_tanh_is_within_three_ulp() {
-        // ulp distance to the f64 tanh rounded to f32, over a fine grid and near the branch
-        let ulps = |x: f32| ((fast_tanh_f32(x).to_bits() as i64) - ((x as f64).tanh() as f32).to_bits() as i64).abs();
-        let mut worst = (0, 0.0f32);
-        let mut x = -12.0f32;
-        while x < 12.0 {
-            for v in [x, 0.625, -0.625, 0.625f32.next_up(), 1e-30, -1e-7, 3e-4] {
-                if ulps(v) > worst.0 {
-                    worst = (ulps(v), v);
-                }
-            }
-            x += 0.000_71;
-        }
-        assert!(worst.0 <= 3, "{} ulp at {}", worst.0, worst.1);
-        assert_eq!((fast_tanh_f32(0.0), fast_tanh_f32(40.0), fast_tanh_f32(-1e4)), (0.0, 1.0, -1.0));
-        assert!(fast_tanh_f32(f32::NAN).is_nan());
     }
 }
