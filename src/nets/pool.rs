@@ -6,7 +6,7 @@
 //! traffic was about a fifth of an MLP train step. The tape returns its buffers here when it
 //! is cleared or consumes a gradient, and the ops take them back for the next iteration.
 //!
-//! Guarantees: a buffer from [`zeros`] is zero-filled and one from [`with_capacity`] is empty,
+//! Guarantees: a buffer from `zeros` is zero-filled and one from `with_capacity` is empty,
 //! exactly like `vec![0; n]` and `Vec::with_capacity(n)`, so results never depend on what
 //! the pool held. Only buffers of at least [`MIN_LEN`] elements are kept, at most
 //! [`MAX_BYTES`] per thread and per element type; a thread's pool is freed with the thread.
@@ -92,11 +92,15 @@ mod tests {
         assert!(w.iter().all(|&x| x == 0.0) && w.len() == MIN_LEN * 2 - 5);
         give(w);
         let e: Vec<f32> = with_capacity(MIN_LEN + 1);
-        assert!(e.is_empty() && e.capacity() >= MIN_LEN + 1);
+        assert!(e.is_empty() && e.capacity() > MIN_LEN);
         // a buffer over twice the request is not handed out for it
-        give(e);
-        let small: Vec<f32> = zeros(MIN_LEN / 2);
-        assert_eq!(small.len(), MIN_LEN / 2);
+        let big = vec![0.0f32; MIN_LEN * 5];
+        let big_ptr = big.as_ptr();
+        give(big);
+        let fresh: Vec<f32> = with_capacity(MIN_LEN * 2);
+        assert_ne!(fresh.as_ptr(), big_ptr);
+        let fits: Vec<f32> = with_capacity(MIN_LEN * 3);
+        assert_eq!(fits.as_ptr(), big_ptr);
         // never more than MAX_BYTES kept
         for _ in 0..(MAX_BYTES / (4 * MIN_LEN * 64) + 8) {
             give(vec![0.0f32; MIN_LEN * 64]);
