@@ -240,16 +240,19 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
             let (dpre, dc) = super::lstm::backward(g.data(), cv.data(), saved, rows, n);
             // gi and gh enter as a sum: both get d(gi + gh)
             let dpre = Tensor::from_parts(vec![rows, 4 * n], dpre);
-            if need(*gi) && need(*gh) {
-                accumulate(grads, *gi, dpre.clone());
-            }
-            if need(*gh) {
-                accumulate(grads, *gh, dpre);
-            } else if need(*gi) {
-                accumulate(grads, *gi, dpre);
+            match (need(*gi), need(*gh)) {
+                (true, true) => {
+                    accumulate(grads, *gi, dpre.clone());
+                    accumulate(grads, *gh, dpre);
+                }
+                (true, false) => accumulate(grads, *gi, dpre),
+                (false, true) => accumulate(grads, *gh, dpre),
+                (false, false) => crate::nets::pool::give(dpre.into_data()),
             }
             if need(*c) {
                 accumulate(grads, *c, Tensor::from_parts(vec![rows, n], dc));
+            } else {
+                crate::nets::pool::give(dc);
             }
         }
         Op::Slice { a, axis, start } => {
