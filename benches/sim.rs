@@ -195,9 +195,47 @@ fn main() {
         for (t, &v) in walk.iter().enumerate() {
             line("walk", t + 1, v);
         }
+        // the scaling question of issue 14: do two threads keep their rate past 64 worlds?
+        for n in [128, 256] {
+            let v = env_steps_per_s::<Walk>(n, 2, 6.0);
+            println!(
+                "{{\"bench\": \"env_steps_per_s\", \"value\": {v:.0}, \"unit\": \"policy steps/s\", \"task\": \"walk\", \"envs\": {n}, \"threads\": 2, \"actions\": \"uniform(-1, 1)\", \"vs_64_envs\": {:.3}}}",
+                v / walk[1]
+            );
+        }
         line("stairs", 2, env_steps_per_s::<Stairs>(ENVS, 2, 6.0));
         line("box", 2, env_steps_per_s::<BoxClimb>(ENVS, 2, 6.0));
         line("stand_up", 2, env_steps_per_s::<StandUp>(ENVS, 2, 6.0));
+    }
+    if wanted(&args, "state") {
+        // what exact resume costs a checkpoint: saving and loading the whole vector env
+        use legged_rl::envs::VecEnv;
+        use legged_rl::envs::tasks::{Stairs, Walk};
+        fn state_cost<T: legged_rl::envs::legged::Task>(task: &str) {
+            use legged_rl::envs::legged::LeggedEnv;
+            let n = 256;
+            let make = || {
+                let envs: Vec<LeggedEnv<T>> = (0..n).map(|i| LeggedEnv::with_index(T::default_config(), i).unwrap()).collect();
+                VecEnv::new(envs, 0, 2).unwrap()
+            };
+            let (mut v, mut w) = (make(), make());
+            let actions = vec![0.3f32; n * 12];
+            for _ in 0..50 {
+                v.step(&actions).unwrap();
+            }
+            let t = std::time::Instant::now();
+            let bytes = v.save_state().unwrap().unwrap();
+            let save = t.elapsed().as_secs_f64() * 1e3;
+            let t = std::time::Instant::now();
+            w.load_state(&bytes).unwrap();
+            let load = t.elapsed().as_secs_f64() * 1e3;
+            println!(
+                "{{\"bench\": \"env_state_save_ms\", \"value\": {save:.1}, \"unit\": \"ms\", \"task\": \"{task}\", \"envs\": {n}, \"load_ms\": {load:.1}, \"bytes_per_env\": {}}}",
+                bytes.len() / n
+            );
+        }
+        state_cost::<Walk>("walk");
+        state_cost::<Stairs>("stairs");
     }
     if wanted(&args, "train") {
         let (v, iters) = walk_train_steps_per_s(256, 2, 40.0);

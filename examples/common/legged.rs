@@ -133,14 +133,9 @@ pub fn restore<T: Task>(ck: &Checkpoint) -> Result<Restored<T>> {
     let env = LeggedEnv::<T>::new(tcfg.clone())?;
     let mut env = Some(env);
     let mut runner = Runner::new(cfg, |_| env.take().expect("one env"))?;
-    // the checkpoint's env state belongs to the training envs, and its rank count to the
+    // the checkpoint's rollout state belongs to the training envs, and its rank count to the
     // training job, not to this one-env, one-process runner
-    let mut ck = ck.clone();
-    if let Some(m) = ck.metadata.as_object_mut() {
-        m.remove("env_state");
-        m.remove("world_size");
-    }
-    runner.restore(&ck)?;
+    runner.restore(&legged_rl::algos::portable_checkpoint(ck))?;
     Ok((runner, tcfg))
 }
 
@@ -207,7 +202,7 @@ impl<T: Task, R: Serialize> TaskExample<T, R> {
         let mut runner = with_motion_prior(runner, &tcfg, args.motions.as_deref())?;
         maybe_resume(args, &mut runner)?;
         let s = runner.learn()?;
-        Ok((s, runner.checkpoint()))
+        Ok((s, runner.checkpoint_all()?))
     }
 
     /// Sweep mode: the grid `configs × seeds`, entry `k` run (trained, evaluated, filmed) by

@@ -49,9 +49,9 @@ pub struct Args {
     /// has no `[amp]` table; an `[amp]` table without this flag uses `mocap`.
     #[arg(long)]
     pub motions: Option<String>,
-    /// Continue training from this checkpoint (weights, optimizer, normalizers, RNG,
-    /// iteration and lr); the step budget counts from the start of the original run, the
-    /// minute budget from now.
+    /// Continue training exactly where this checkpoint left it (weights, optimizer,
+    /// normalizers, RNG, iteration, lr and every env's state: same `--envs` and rank count);
+    /// the step budget counts from the start of the original run, the minute budget from now.
     #[arg(long)]
     pub resume: Option<PathBuf>,
     /// The robot (legged examples): a robot TOML (fields of `sim::RobotConfig`) or a `.urdf`
@@ -257,10 +257,8 @@ pub fn print_summary(s: &Summary) {
 /// Evaluates the deterministic policy of the checkpoint at `path` over 100 episodes of
 /// envs made by `make` and prints mean / min / max return.
 pub fn evaluate_checkpoint<E: legged_rl::envs::Env>(path: &std::path::Path, seed: u64, make: impl Fn() -> E) -> Result<()> {
-    let mut ck = legged_rl::nets::Checkpoint::load(path)?;
-    if let Some(m) = ck.metadata.as_object_mut() {
-        m.remove("world_size"); // evaluation is one process, whatever trained the policy
-    }
+    // evaluation is one env in one process, whatever trained the policy
+    let ck = legged_rl::algos::portable_checkpoint(&legged_rl::nets::Checkpoint::load(path)?);
     let mut cfg = TrainConfig::from_checkpoint(&ck)?;
     cfg.runner.num_envs = 1;
     let task = cfg.runner.task.clone();

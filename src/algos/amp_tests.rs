@@ -267,7 +267,7 @@ fn amp_resume_is_bit_identical_to_a_straight_run() {
     assert!(st.style_reward > 0.0 && st.loss > 0.0, "{st:?}");
     let mut b = Runner::new(amp_run_config(4), make).unwrap().with_amp_expert(point_expert()).unwrap();
     b.learn().unwrap();
-    let ck = b.checkpoint();
+    let ck = b.checkpoint().unwrap();
     let mut r = Runner::new(amp_run_config(6), make).unwrap().with_amp_expert(point_expert()).unwrap();
     r.restore(&ck).unwrap();
     r.learn().unwrap();

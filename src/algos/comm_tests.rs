@@ -155,7 +155,8 @@ fn two_rank_resume_is_exact() {
         state(&r)
     });
     let resumed = on_ranks(2, |_, c| {
-        let mut r = Runner::new_distributed(config(4, 2), c.clone(), |_| Pendulum::new()).unwrap();
+        // 3 is not a checkpoint boundary (save_interval 2): exact through the saved env states
+        let mut r = Runner::new_distributed(config(4, 3), c.clone(), |_| Pendulum::new()).unwrap();
         r.learn().unwrap();
         let ck: Checkpoint = r.checkpoint_all().unwrap();
         let mut r2 = Runner::new_distributed(config(4, 4), c, |_| Pendulum::new()).unwrap();
@@ -192,6 +193,8 @@ fn two_ranks_write_one_run_folder() {
     assert_eq!(rows, 1 + 4, "header + one row per iteration");
     let ck = Checkpoint::load(dir.join("checkpoints/model_4.safetensors")).unwrap();
     assert_eq!(ck.metadata["world_size"], 2);
-    assert_eq!(ck.metadata["env_state"].as_array().map(Vec::len), Some(8));
+    for r in 0..2 {
+        assert!(ck.bytes(&format!("rollout_state.{r}")).is_ok_and(|b| !b.is_empty()), "rank {r}'s rollout state");
+    }
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -20,7 +20,7 @@ pub use comm::{Comm, Local, Shard};
 pub use policy::{ActionKind, ActorCritic, InferScratch};
 pub use ppo::{Ppo, PpoConfig, Schedule, SymmetryConfig, TimeoutBootstrap, UpdateStats};
 pub use rollout::RolloutStorage;
-pub use runner::{Runner, RunnerConfig, Summary, TrainConfig, evaluate};
+pub use runner::{Runner, RunnerConfig, Summary, TrainConfig, evaluate, portable_checkpoint};
 
 #[cfg(test)]
 mod tests;

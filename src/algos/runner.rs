@@ -12,15 +12,21 @@
 //!
 //! # Exact resume
 //! A checkpoint holds the parameters, the Adam moments, the normalizers (with counts), the
-//! learning rate, the iteration, the step count and the sampling RNG's exact position.
-//! Env state is not saved; instead the envs are **reset at every checkpoint boundary**
-//! (iterations that are multiples of `save_interval`, including 0) from
-//! `derive_seed(seed, iteration)`, in a straight run and in a resumed one alike, and the
-//! recurrent states are zeroed there. So training N + M iterations straight gives
-//! bit-identical parameters to N, save, load, M whenever N is a multiple of `save_interval`
-//! (always the case for the periodic checkpoints). The cost is one artificial episode cut
-//! every `save_interval` iterations, which the value bootstrap of the rollout's last step
-//! makes harmless. A final checkpoint at another iteration resumes with a fresh env reset.
+//! learning rate, the iteration, the step count and the sampling RNG's exact position, and
+//! the **rollout state**: the vector env's whole state ([`VecEnv::save_state`]: every env's
+//! world, RNG, episode counters and curriculum level, the current observations, the episode
+//! log) and the recurrent policy states, one `U8` tensor `rollout_state.<rank>` per rank.
+//! The envs are reset once, at iteration 0 (from `derive_seed(seed, 1)`), and then run on:
+//! episodes end only by their own terminations and time limits. So training N + M
+//! iterations straight gives bit-identical parameters, metrics and env states to N, save,
+//! load, M, for any checkpoint.
+//!
+//! Envs that cannot save their state ([`Env::save_state`] is `Ok(None)`: users' own envs
+//! that do not implement it) keep exactness the older way: they are reset from
+//! `derive_seed(seed, iteration + 1)` at every checkpoint boundary (iterations that are
+//! multiples of `save_interval`) and the recurrent states zeroed there, in a straight run
+//! and a resumed one alike; then only the periodic checkpoints resume exactly. A checkpoint
+//! without a rollout state (written before rollout states existed) resumes with such a reset.
 //!
 //! With an [`AmpConfig`] and expert data ([`Runner::with_amp_expert`]) the loop trains an
 //! adversarial motion prior beside PPO ([`crate::algos::amp`]): rewards become the
@@ -48,7 +54,7 @@ use super::comm::{self, Comm, Local, Shard};
 use super::policy::ActionKind;
 use super::ppo::{Ppo, PpoConfig, UpdateStats};
 use crate::envs::{Env, VecEnv, derive_seed};
-use crate::nets::Checkpoint;
+use crate::nets::{AnyTensor, Checkpoint};
 use crate::{Error, Result};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -77,7 +83,8 @@ pub struct RunnerConfig {
     pub minutes: Option<f64>,
     /// Stop early once the mean return of the last 100 episodes reaches this. Default none.
     pub stop_at_return: Option<f64>,
-    /// Checkpoint (and env-reset) period in iterations. Default 50.
+    /// Checkpoint period in iterations (for envs that cannot save their state, also the
+    /// period of the env resets that keep resume exact; see the module docs). Default 50.
     pub save_interval: usize,
     /// Root of the run directories; none: write nothing. Default none.
     pub out_dir: Option<PathBuf>,
@@ -177,6 +184,9 @@ pub struct Runner<E: Env> {
     /// Mean return over all ranks' recent episodes after the last iteration (NaN before).
     last_mean_return: f64,
     steps_this_call: u64,
+    /// Whether the envs save their state (checkpoints then hold it and the envs are reset at
+    /// iteration 0 only), see the module docs.
+    saves_env_state: bool,
 }
 
 impl<E: Env> Runner<E> {
@@ -204,6 +214,7 @@ impl<E: Env> Runner<E> {
                 env.mirror().map_err(|e| Error::Config { field: "ppo.symmetry".into(), msg: format!("the env has no mirror: {e}") })?;
             ppo.set_mirror(mirror)?;
         }
+        let saves_env_state = env.save_state()?.is_some();
         Ok(Runner {
             config,
             env,
@@ -221,6 +232,7 @@ impl<E: Env> Runner<E> {
             saved_iteration: None,
             last_mean_return: f64::NAN,
             steps_this_call: 0,
+            saves_env_state,
         })
     }
 
@@ -437,14 +449,16 @@ impl<E: Env> Runner<E> {
 
     /// Collects one rollout of `num_steps_per_env` steps into the learner's storage and
     /// computes returns and advantages (the first half of [`Runner::iterate`]). Resets the
-    /// envs first at a checkpoint boundary.
+    /// envs first at iteration 0, or at every checkpoint boundary for envs that cannot save
+    /// their state (see the module docs).
     pub fn collect(&mut self) -> Result<()> {
-        if self.iteration.is_multiple_of(self.config.runner.save_interval) {
+        let boundary = self.iteration.is_multiple_of(self.config.runner.save_interval);
+        if self.iteration == 0 || (boundary && !self.saves_env_state) {
             self.env.reset(derive_seed(self.config.runner.seed, self.iteration as u64 + 1));
             self.ppo.reset_states();
-            if let Some(a) = &mut self.amp {
-                a.reset_at_boundary(self.iteration);
-            }
+        }
+        if boundary && let Some(a) = &mut self.amp {
+            a.reset_at_boundary(self.iteration);
         }
         if let Some(p) = self.ppo.policy.first_non_finite_param() {
             return Err(Error::NonFinite { origin: format!("parameter `{p}`") });
@@ -563,23 +577,38 @@ impl<E: Env> Runner<E> {
         Ok(())
     }
 
-    /// [`Runner::checkpoint`] with the env states of all ranks (collective).
+    /// [`Runner::checkpoint`] with the rollout states of all ranks (collective: every rank
+    /// calls it).
     pub fn checkpoint_all(&self) -> Result<Checkpoint> {
-        let mut ck = self.checkpoint();
-        if self.ppo.shard().is_distributed() {
-            let mine = serde_json::to_vec(&self.env.persistent_states()).map_err(|e| Error::invalid("Runner", e.to_string()))?;
-            let mut all: Vec<Vec<f64>> = Vec::new();
-            for b in self.comm().all_gather_bytes(&mine)? {
-                let part: Vec<Vec<f64>> = serde_json::from_slice(&b).map_err(|e| Error::invalid("Runner", e.to_string()))?;
-                all.extend(part);
+        let mut ck = self.checkpoint_without_rollout();
+        if let Some(mine) = self.rollout_state()? {
+            for (r, b) in self.comm().all_gather_bytes(&mine)?.into_iter().enumerate() {
+                ck.insert(format!("rollout_state.{r}"), AnyTensor::u8_vec(b));
             }
-            ck.metadata["env_state"] = serde_json::json!(all);
         }
         Ok(ck)
     }
 
-    /// Everything needed to continue exactly (see the module docs).
-    pub fn checkpoint(&self) -> Checkpoint {
+    /// This rank's rollout state: the vector env's state and the recurrent policy states
+    /// (`None` for envs that cannot save their state).
+    fn rollout_state(&self) -> Result<Option<Vec<u8>>> {
+        let Some(env) = self.env.save_state()? else { return Ok(None) };
+        crate::envs::state::encode(&(env, &self.ppo.actor_state, &self.ppo.critic_state)).map(Some)
+    }
+
+    /// Everything needed to continue exactly (see the module docs), for a single-process
+    /// runner; [`Runner::checkpoint_all`] is the collective form for data-parallel runs.
+    pub fn checkpoint(&self) -> Result<Checkpoint> {
+        if self.ppo.shard().is_distributed() {
+            return Err(Error::invalid(
+                "Runner::checkpoint",
+                "a data-parallel runner checkpoints collectively: call checkpoint_all on every rank",
+            ));
+        }
+        self.checkpoint_all()
+    }
+
+    fn checkpoint_without_rollout(&self) -> Checkpoint {
         let mut ck = Checkpoint::new();
         ck.insert_module("policy", &self.ppo.policy);
         self.ppo.optimizer.save_state(&mut ck, "optim");
@@ -599,7 +628,6 @@ impl<E: Env> Runner<E> {
             "learning_rate": self.ppo.learning_rate,
             "rng": { "seed": hex(&rng.get_seed()), "stream": rng.get_stream().to_string(), "word_pos": rng.get_word_pos().to_string() },
             "config": serde_json::to_value(&self.config).unwrap_or(serde_json::Value::Null),
-            "env_state": self.env.persistent_states(),
             "world_size": self.comm().size(),
         });
         ck
@@ -607,7 +635,7 @@ impl<E: Env> Runner<E> {
 
     /// Writes [`Runner::checkpoint`] atomically to `path`.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
-        self.checkpoint().save(path)
+        self.checkpoint()?.save(path)
     }
 
     /// Restores a checkpoint written by [`Runner::save`] (same architecture); training then
@@ -655,23 +683,47 @@ impl<E: Env> Runner<E> {
         rng.set_stream(num(r, "stream")? as u64);
         rng.set_word_pos(num(r, "word_pos")?);
         p.rng = rng;
-        if let Some(v) = m.get("env_state") {
-            let states: Vec<Vec<f64>> = serde_json::from_value(v.clone()).map_err(|_| field("env_state"))?;
-            let (first, n) = (self.ppo.shard().first_env, self.env.num_envs());
-            if states.len() == self.ppo.shard().total_envs {
-                self.env.set_persistent_states(&states[first..first + n])?;
-            }
-        }
         if let Some(a) = &mut self.amp {
             a.load(ck)?;
             a.reset_at_boundary(self.iteration);
         }
-        let p = &mut self.ppo;
-        p.storage.clear();
-        p.reset_states();
-        self.env.reset(derive_seed(self.config.runner.seed, self.iteration as u64 + 1));
+        self.ppo.storage.clear();
+        let name = format!("rollout_state.{}", self.ppo.shard().rank());
+        if self.saves_env_state && ck.contains(&name) {
+            let located = |e: Error| Error::Format {
+                path: ck.source().map_or_else(|| "<in-memory checkpoint>".into(), Path::to_path_buf),
+                location: format!("tensor `{name}`"),
+                msg: e.to_string(),
+            };
+            let (env, actor, critic): (Vec<u8>, Vec<f32>, Vec<f32>) =
+                crate::envs::state::decode(ck.bytes(&name)?, "rollout").map_err(located)?;
+            let p = &mut self.ppo;
+            if actor.len() != p.actor_state.len() || critic.len() != p.critic_state.len() {
+                return Err(located(Error::invalid("Runner::restore", "the recurrent states have another size than this policy's")));
+            }
+            self.env.load_state(&env).map_err(located)?;
+            (p.actor_state, p.critic_state) = (actor, critic);
+        } else {
+            self.ppo.reset_states();
+            self.env.reset(derive_seed(self.config.runner.seed, self.iteration as u64 + 1));
+        }
         Ok(())
     }
+}
+
+/// `ck` made fit for a runner of another env count or rank count (evaluating a trained
+/// policy with one env in one process): the rollout states and the rank count removed,
+/// everything else kept. [`Runner::restore`] of it resets the envs.
+pub fn portable_checkpoint(ck: &Checkpoint) -> Checkpoint {
+    let mut ck = ck.clone();
+    let rollout: Vec<String> = ck.names_under("rollout_state").map(String::from).collect();
+    for name in rollout {
+        ck.remove(&name);
+    }
+    if let Some(m) = ck.metadata.as_object_mut() {
+        m.remove("world_size");
+    }
+    ck
 }
 
 /// Columns of `metrics.csv` before the `Episode/<term>` ones.

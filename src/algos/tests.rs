@@ -80,15 +80,15 @@ fn timeout_bootstraps_from_the_final_observation_and_termination_does_not() {
     assert_eq!(&p.storage.dones[..2], &[true, true]);
 }
 
-fn resume_case(threads: usize, make: impl Fn(usize) -> Pendulum + Copy) {
+/// Straight for 6 iterations against `at`, save to a file, load into a fresh runner, the
+/// rest: parameters, normalizer, steps and the episode log agree bit for bit.
+fn resume_case<E: Env>(threads: usize, at: usize, make: impl Fn(usize) -> E + Copy) {
     let mut c = small(8, 8);
     c.runner.threads = threads;
-    // straight: 6 iterations
     c.runner.max_iterations = Some(6);
     let mut a = Runner::new(c.clone(), make).unwrap();
     a.learn().unwrap();
-    // 4, save to a file, load into a fresh runner, 2 more
-    c.runner.max_iterations = Some(4);
+    c.runner.max_iterations = Some(at);
     let mut b = Runner::new(c.clone(), make).unwrap();
     b.learn().unwrap();
     let path = std::env::temp_dir().join(format!("legged-rl-resume-{}-{threads}.safetensors", std::process::id()));
@@ -97,7 +97,7 @@ fn resume_case(threads: usize, make: impl Fn(usize) -> Pendulum + Copy) {
     let mut resumed = Runner::new(c, make).unwrap();
     resumed.load(&path).unwrap();
     std::fs::remove_file(&path).ok();
-    assert_eq!(resumed.iteration, 4);
+    assert_eq!(resumed.iteration, at);
     resumed.learn().unwrap();
     assert_eq!(resumed.iteration, 6);
     assert_eq!(resumed.total_steps, a.total_steps);
@@ -105,11 +105,60 @@ fn resume_case(threads: usize, make: impl Fn(usize) -> Pendulum + Copy) {
     assert!(params(&resumed) == params(&a), "resumed parameters differ from the straight run");
     let (na, nr) = (a.ppo.policy.obs_normalizer.as_ref().unwrap(), resumed.ppo.policy.obs_normalizer.as_ref().unwrap());
     assert_eq!((na.count(), na.mean()), (nr.count(), nr.mean()));
+    let ret = |r: &Runner<E>| r.env.episodes().mean_return().map(f64::to_bits);
+    assert_eq!(ret(&resumed), ret(&a), "episode log");
 }
 
 #[test]
 fn resume_is_bit_identical_to_a_straight_run() {
-    resume_case(1, |_| Pendulum::new());
+    // 3 is no checkpoint boundary (save_interval 2): the saved env states make it exact
+    resume_case(1, 3, |_| Pendulum::new());
+}
+
+/// A user's env that does not save its state.
+struct Stateless(Pendulum);
+impl Env for Stateless {
+    fn observation_space(&self) -> Space {
+        self.0.observation_space()
+    }
+    fn action_space(&self) -> Space {
+        self.0.action_space()
+    }
+    fn max_episode_steps(&self) -> Option<usize> {
+        self.0.max_episode_steps()
+    }
+    fn reward_terms(&self) -> &[&'static str] {
+        self.0.reward_terms()
+    }
+    fn reset_into(&mut self, seed: Option<u64>, obs: &mut [f32]) {
+        self.0.reset_into(seed, obs)
+    }
+    fn step_into(&mut self, action: &[f32], obs: &mut [f32], terms: &mut [f32]) -> Step {
+        self.0.step_into(action, obs, terms)
+    }
+}
+
+#[test]
+fn envs_without_saved_states_resume_exactly_from_a_boundary() {
+    // the envs are reset at every multiple of save_interval (2), so 4 resumes exactly
+    resume_case(1, 4, |_| Stateless(Pendulum::new()));
+    let r = Runner::new(small(2, 8), |_| Stateless(Pendulum::new())).unwrap();
+    let ck = r.checkpoint().unwrap();
+    assert!(!ck.contains("rollout_state.0"), "no rollout state without env states");
+}
+
+/// With saved env states the envs are reset at iteration 0 only: no episode is cut at a
+/// checkpoint boundary, so every finished Pendulum episode runs its full 200 steps.
+#[test]
+fn episodes_run_through_checkpoint_boundaries() {
+    let mut c = small(2, 50);
+    c.runner.save_interval = 1;
+    c.runner.max_iterations = Some(9);
+    let mut r = Runner::new(c, |_| Pendulum::new()).unwrap();
+    r.learn().unwrap();
+    let log = r.env.episodes();
+    assert!(log.total() >= 4, "{} episodes", log.total());
+    assert_eq!(log.mean_length(), Some(200.0), "an episode was cut short");
 }
 
 #[test]

@@ -349,20 +349,20 @@ pub trait Env: Send {
         None
     }
 
-    /// State that survives resets and a learner needs to continue exactly from a checkpoint
-    /// (a curriculum level, say). Empty for envs without such state. `reset(Some(seed))` is
-    /// reproducible given the same persistent state.
-    fn persistent_state(&self) -> Vec<f64> {
-        Vec::new()
+    /// The env's whole dynamic state — everything `step_into` and `reset_into(None)` read that
+    /// changed since construction (simulation, RNG, episode counters and timers, curriculum
+    /// level) — so that an env built from the same config and given [`Env::load_state`] of
+    /// these bytes steps on bit for bit like this one. Encode with [`crate::envs::state`].
+    /// `Ok(None)`, the default, means the env cannot save its state; a learner then resets
+    /// it at checkpoint boundaries instead (see [`crate::algos::Runner`]).
+    fn save_state(&self) -> crate::Result<Option<Vec<u8>>> {
+        Ok(None)
     }
 
-    /// Restores what [`Env::persistent_state`] returned; a malformed state is an error.
-    fn set_persistent_state(&mut self, state: &[f64]) -> crate::Result<()> {
-        if state.is_empty() {
-            Ok(())
-        } else {
-            Err(crate::Error::invalid("Env::set_persistent_state", format!("this env keeps no state, got {} values", state.len())))
-        }
+    /// Restores what [`Env::save_state`] returned. Malformed bytes, or a state of another
+    /// config, are an error.
+    fn load_state(&mut self, _state: &[u8]) -> crate::Result<()> {
+        Err(crate::Error::Unsupported("this env cannot restore a saved state".into()))
     }
 
     /// Allocating form of [`Env::reset_into`].

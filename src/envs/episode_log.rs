@@ -1,7 +1,7 @@
 //! [`EpisodeLog`]: rolling statistics of finished episodes, kept by [`VecEnv`](super::VecEnv).
 
 /// Rolling statistics of the most recent finished episodes (window 100 by default).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct EpisodeLog {
     window: usize,
     n_terms: usize,
@@ -26,6 +26,18 @@ impl EpisodeLog {
             next: 0,
             total: 0,
         }
+    }
+
+    /// Whether a deserialized log is consistent and has `n_terms` terms per episode.
+    pub(crate) fn fits(&self, n_terms: usize) -> bool {
+        let n = self.returns.len();
+        self.n_terms == n_terms
+            && self.window >= 1
+            && n <= self.window
+            && self.lengths.len() == n
+            && self.failed.len() == n
+            && self.term_sums.len() == n * n_terms
+            && self.next < self.window
     }
 
     pub(crate) fn push(&mut self, ret: f64, len: usize, failed: bool, terms: &[f64]) {

@@ -40,6 +40,7 @@ pub mod classic;
 pub mod env;
 mod episode_log;
 pub mod legged;
+pub mod state;
 pub mod tasks;
 pub mod vec_env;
 mod vec_step;

@@ -488,19 +488,65 @@ impl<E: Env> VecEnv<E> {
         sum.iter().map(|v| v / self.slots.len().max(1) as f64).collect()
     }
 
-    /// [`Env::persistent_state`] of every env, in env order.
-    pub fn persistent_states(&self) -> Vec<Vec<f64>> {
-        self.slots.iter().map(|s| s.env.persistent_state()).collect()
+    /// The whole vector env's state for exact resume: every env's [`Env::save_state`], the
+    /// current observation rows (actor, privileged, AMP), the running episode sums and the
+    /// [`EpisodeLog`]. `Ok(None)` when the envs cannot save their state. A vector env built
+    /// with the same envs, seed and env count and given [`VecEnv::load_state`] steps on bit
+    /// for bit like this one (any thread count).
+    pub fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        let mut envs = Vec::with_capacity(self.slots.len());
+        for s in &self.slots {
+            match s.env.save_state()? {
+                Some(b) => envs.push((b, s.ep_return, s.ep_len, &s.ep_terms[..])),
+                None => return Ok(None),
+            }
+        }
+        let rows = (&self.obs[..], &self.privileged[..], &self.amp_obs[..]);
+        let counters = (self.total_failed, self.total_steps);
+        super::state::encode(&(envs, rows, counters, &self.log)).map(Some)
     }
 
-    /// Restores [`VecEnv::persistent_states`]; the count must match the env count.
-    pub fn set_persistent_states(&mut self, states: &[Vec<f64>]) -> Result<()> {
-        if states.len() != self.slots.len() {
-            return Err(Error::invalid("VecEnv::set_persistent_states", format!("{} states for {} envs", states.len(), self.slots.len())));
+    /// Restores [`VecEnv::save_state`]. A state of another env count or observation layout is
+    /// an error, and so is one an env rejects (the envs before it are then restored, the rest
+    /// not: rebuild the vector env after an error).
+    #[allow(clippy::type_complexity)]
+    pub fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let (envs, (obs, privileged, amp_obs), (total_failed, total_steps), log): (
+            Vec<(Vec<u8>, f64, usize, Vec<f64>)>,
+            (Vec<f32>, Vec<f32>, Vec<f32>),
+            (u64, u64),
+            EpisodeLog,
+        ) = super::state::decode(bytes, "VecEnv")?;
+        let bad = |what: String| Err(Error::invalid("VecEnv::load_state", what));
+        if envs.len() != self.slots.len() {
+            return bad(format!("the state holds {} envs, this vector env {}", envs.len(), self.slots.len()));
         }
-        for (s, st) in self.slots.iter_mut().zip(states) {
-            s.env.set_persistent_state(st)?;
+        if obs.len() != self.obs.len()
+            || privileged.len() != self.privileged.len()
+            || envs.iter().any(|e| e.3.len() != self.term_names.len())
+        {
+            return bad("the state's observation, privileged observation or reward-term widths differ from this vector env's".into());
         }
+        if !(amp_obs.is_empty() || amp_obs.len() == self.slots.len() * self.amp_dim) || !log.fits(self.term_names.len()) {
+            return bad("the state's AMP observation width or episode log does not fit this vector env".into());
+        }
+        for (s, (b, ret, len, terms)) in self.slots.iter_mut().zip(envs) {
+            s.env.load_state(&b)?;
+            (s.ep_return, s.ep_len, s.ep_terms) = (ret, len, terms);
+        }
+        self.obs = obs;
+        self.privileged = privileged;
+        if self.amp_on {
+            if amp_obs.is_empty() {
+                let a = self.amp_dim;
+                for (s, row) in self.slots.iter().zip(self.amp_obs.chunks_exact_mut(a)) {
+                    s.env.amp_obs_into(row);
+                }
+            } else {
+                self.amp_obs = amp_obs;
+            }
+        }
+        (self.total_failed, self.total_steps, self.log) = (total_failed, total_steps, log);
         Ok(())
     }
 

@@ -40,6 +40,11 @@ pub enum AnyTensor {
         shape: Vec<usize>,
         data: Vec<i64>,
     },
+    /// Opaque bytes (a serialized env state, see [`Env::save_state`](crate::envs::Env::save_state)).
+    U8 {
+        shape: Vec<usize>,
+        data: Vec<u8>,
+    },
 }
 
 impl AnyTensor {
@@ -64,12 +69,23 @@ impl AnyTensor {
     pub fn i64_vec(data: Vec<i64>) -> AnyTensor {
         AnyTensor::I64 { shape: vec![data.len()], data }
     }
+    /// A 1-D byte tensor.
+    pub fn u8_vec(data: Vec<u8>) -> AnyTensor {
+        AnyTensor::U8 { shape: vec![data.len()], data }
+    }
     /// The tensor as `Tensor<T>` if its dtype is `T`'s.
     pub fn as_real<T: Real>(&self) -> Option<&Tensor<T>> {
         match self {
             AnyTensor::F32(t) => (t as &dyn Any).downcast_ref::<Tensor<T>>(),
             AnyTensor::F64(t) => (t as &dyn Any).downcast_ref::<Tensor<T>>(),
-            AnyTensor::I64 { .. } => None,
+            AnyTensor::I64 { .. } | AnyTensor::U8 { .. } => None,
+        }
+    }
+    /// The bytes of a `U8` tensor.
+    pub fn as_u8(&self) -> Option<&[u8]> {
+        match self {
+            AnyTensor::U8 { data, .. } => Some(data),
+            _ => None,
         }
     }
     /// The integer data of an `I64` tensor.
@@ -79,12 +95,13 @@ impl AnyTensor {
             _ => None,
         }
     }
-    /// The safetensors dtype name: `"F32"`, `"F64"` or `"I64"`.
+    /// The safetensors dtype name: `"F32"`, `"F64"`, `"I64"` or `"U8"`.
     pub fn dtype(&self) -> &'static str {
         match self {
             AnyTensor::F32(_) => "F32",
             AnyTensor::F64(_) => "F64",
             AnyTensor::I64 { .. } => "I64",
+            AnyTensor::U8 { .. } => "U8",
         }
     }
     pub fn shape(&self) -> &[usize] {
@@ -92,6 +109,7 @@ impl AnyTensor {
             AnyTensor::F32(t) => t.shape(),
             AnyTensor::F64(t) => t.shape(),
             AnyTensor::I64 { shape, .. } => shape,
+            AnyTensor::U8 { shape, .. } => shape,
         }
     }
     /// Number of elements.
@@ -100,6 +118,7 @@ impl AnyTensor {
             AnyTensor::F32(t) => t.len(),
             AnyTensor::F64(t) => t.len(),
             AnyTensor::I64 { data, .. } => data.len(),
+            AnyTensor::U8 { data, .. } => data.len(),
         }
     }
     pub fn is_empty(&self) -> bool {
@@ -110,6 +129,7 @@ impl AnyTensor {
             AnyTensor::F32(_) => Dtype::F32,
             AnyTensor::F64(_) => Dtype::F64,
             AnyTensor::I64 { .. } => Dtype::I64,
+            AnyTensor::U8 { .. } => Dtype::U8,
         }
     }
     fn le_bytes(&self) -> Vec<u8> {
@@ -117,6 +137,7 @@ impl AnyTensor {
             AnyTensor::F32(t) => t.data().iter().flat_map(|v| v.to_le_bytes()).collect(),
             AnyTensor::F64(t) => t.data().iter().flat_map(|v| v.to_le_bytes()).collect(),
             AnyTensor::I64 { data, .. } => data.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            AnyTensor::U8 { data, .. } => data.clone(),
         }
     }
 }
@@ -236,6 +257,15 @@ impl Checkpoint {
                 .ok_or_else(|| self.mismatch(vec![format!("tensor `{name}`: dtype {} in checkpoint, expected {}", t.dtype(), T::DTYPE)])),
         }
     }
+    /// The bytes of tensor `name`; an [`Error::Mismatch`] if it is missing or not `U8`.
+    pub fn bytes(&self, name: &str) -> Result<&[u8]> {
+        match self.tensors.get(name) {
+            None => Err(self.mismatch(vec![format!("missing tensor `{name}`")])),
+            Some(t) => {
+                t.as_u8().ok_or_else(|| self.mismatch(vec![format!("tensor `{name}`: dtype {} in checkpoint, expected U8", t.dtype())]))
+            }
+        }
+    }
     /// The integer data of tensor `name`; an [`Error::Mismatch`] if it is missing or not `I64`.
     pub fn i64s(&self, name: &str) -> Result<&[i64]> {
         match self.tensors.get(name) {
@@ -349,7 +379,7 @@ impl Checkpoint {
     }
 
     /// Reads a checkpoint written by [`Checkpoint::save`] or by any safetensors writer whose
-    /// tensors are F32, F64 or I64.
+    /// tensors are F32, F64, I64 or U8.
     pub fn load(path: impl AsRef<Path>) -> Result<Checkpoint> {
         let path = path.as_ref();
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
@@ -378,8 +408,9 @@ impl Checkpoint {
                 Dtype::F32 => AnyTensor::F32(Tensor::from_parts(shape, le_values(data, f32::from_le_bytes))),
                 Dtype::F64 => AnyTensor::F64(Tensor::from_parts(shape, le_values(data, f64::from_le_bytes))),
                 Dtype::I64 => AnyTensor::I64 { shape, data: le_values(data, i64::from_le_bytes) },
+                Dtype::U8 => AnyTensor::U8 { shape, data: data.to_vec() },
                 other => {
-                    return Err(format(format!("tensor `{name}`"), format!("dtype {other} is not supported (F32, F64, I64 are)")));
+                    return Err(format(format!("tensor `{name}`"), format!("dtype {other} is not supported (F32, F64, I64, U8 are)")));
                 }
             };
             tensors.insert(name, t);

@@ -118,7 +118,7 @@ impl Default for SimConfig {
 }
 
 /// Why a simulation stopped being trustworthy.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum FailReason {
     /// A body pose or velocity became NaN or infinite.
     NonFinite,

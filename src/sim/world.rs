@@ -33,8 +33,8 @@ impl BaseState {
     }
 }
 
-/// Every rapier set that makes up the state; `Clone` gives a snapshot.
-#[derive(Clone)]
+/// Every rapier set that makes up the state; `Clone` gives a snapshot, serde a saved state.
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
 pub(crate) struct PhysState {
     pub islands: IslandManager,
     pub broad_phase: BroadPhaseBvh,
@@ -45,6 +45,39 @@ pub(crate) struct PhysState {
     pub multibody_joints: MultibodyJointSet,
     pub soft_bodies: SoftBodySet,
     pub ccd: CCDSolver,
+}
+
+/// What [`QuadrupedSim::save_state`] writes (borrowed) and `load_state` reads (owned).
+#[derive(serde::Serialize)]
+struct SimSnapshotRef<'a> {
+    state: &'a PhysState,
+    targets: &'a [f32],
+    q: &'a [f32],
+    qd: &'a [f32],
+    torques: &'a [f32],
+    substep_qd: &'a [f32],
+    failed: Option<FailReason>,
+    time: f64,
+    rng: &'a ChaCha8Rng,
+    seed: u64,
+    friction: f32,
+    mass_offset: f32,
+}
+
+#[derive(serde::Deserialize)]
+struct SimSnapshot {
+    state: PhysState,
+    targets: Vec<f32>,
+    q: Vec<f32>,
+    qd: Vec<f32>,
+    torques: Vec<f32>,
+    substep_qd: Vec<f32>,
+    failed: Option<FailReason>,
+    time: f64,
+    rng: ChaCha8Rng,
+    seed: u64,
+    friction: f32,
+    mass_offset: f32,
 }
 
 /// A URDF link as inserted: its body and colliders.
@@ -408,6 +441,76 @@ impl QuadrupedSim {
         self.qd.copy_from_slice(qd);
         self.torques.fill(0.0);
         self.set_motor_targets();
+    }
+
+    /// The world's dynamic state as bytes: the rapier sets (bodies, colliders, joints,
+    /// contact manifolds with their warm-start impulses, islands, broad phase), PD targets,
+    /// joint readings, applied torques, status, time, the noise RNG and the randomized
+    /// friction and base mass. A world built from the same [`SimConfig`] and given
+    /// [`QuadrupedSim::load_state`] steps on bit for bit like this one (the pristine
+    /// snapshot and the robot come from the config).
+    pub fn save_state(&self) -> Result<Vec<u8>> {
+        let snap = SimSnapshotRef {
+            state: &self.state,
+            targets: &self.targets,
+            q: &self.q,
+            qd: &self.qd,
+            torques: &self.torques,
+            substep_qd: &self.substep_qd,
+            failed: match &self.status {
+                SimStatus::Ok => None,
+                SimStatus::Failed(r) => Some(r.clone()),
+            },
+            time: self.time,
+            rng: &self.rng,
+            seed: self.seed,
+            friction: self.cfg.friction,
+            mass_offset: self.mass_offset,
+        };
+        crate::envs::state::encode(&snap)
+    }
+
+    /// Restores [`QuadrupedSim::save_state`]; bytes of another robot (joint count) or
+    /// malformed bytes are an error, and `self` is left unchanged then.
+    pub fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let s: SimSnapshot = crate::envs::state::decode(bytes, "sim")?;
+        let n = self.nj;
+        let lens = [
+            s.targets.len(),
+            s.q.len(),
+            s.qd.len(),
+            s.torques.len() / self.cfg.decimation.max(1),
+            s.substep_qd.len() / self.cfg.decimation.max(1),
+        ];
+        if lens.iter().any(|&l| l != n)
+            || s.state.bodies.len() != self.state.bodies.len()
+            || s.state.colliders.len() != self.state.colliders.len()
+        {
+            return Err(Error::invalid(
+                "QuadrupedSim::load_state",
+                format!(
+                    "the state is of another world ({} bodies, {} colliders, {} joints; this one has {}, {}, {n})",
+                    s.state.bodies.len(),
+                    s.state.colliders.len(),
+                    s.q.len(),
+                    self.state.bodies.len(),
+                    self.state.colliders.len()
+                ),
+            ));
+        }
+        self.state = s.state;
+        self.targets = s.targets;
+        self.q = s.q;
+        self.qd = s.qd;
+        self.torques = s.torques;
+        self.substep_qd = s.substep_qd;
+        self.status = s.failed.map_or(SimStatus::Ok, SimStatus::Failed);
+        self.time = s.time;
+        self.rng = s.rng;
+        self.seed = s.seed;
+        self.cfg.friction = s.friction;
+        self.mass_offset = s.mass_offset;
+        Ok(())
     }
 
     /// Reseeds the noise stream (used by [`Self::reset`] afterwards too).

@@ -93,6 +93,13 @@ impl Default for CartPole {
 }
 
 impl Env for CartPole {
+    fn save_state(&self) -> crate::Result<Option<Vec<u8>>> {
+        crate::envs::state::encode(&(self.state, self.steps, self.done, &self.rng)).map(Some)
+    }
+    fn load_state(&mut self, bytes: &[u8]) -> crate::Result<()> {
+        (self.state, self.steps, self.done, self.rng) = crate::envs::state::decode(bytes, "CartPole")?;
+        Ok(())
+    }
     fn observation_space(&self) -> Space {
         let x = (Self::X_THRESHOLD * 2.0) as f32;
         let th = (Self::THETA_THRESHOLD * 2.0) as f32;

@@ -96,6 +96,13 @@ fn angle_normalize(x: f64) -> f64 {
 }
 
 impl Env for Pendulum {
+    fn save_state(&self) -> crate::Result<Option<Vec<u8>>> {
+        crate::envs::state::encode(&(self.theta, self.theta_dot, self.steps, &self.rng)).map(Some)
+    }
+    fn load_state(&mut self, bytes: &[u8]) -> crate::Result<()> {
+        (self.theta, self.theta_dot, self.steps, self.rng) = crate::envs::state::decode(bytes, "Pendulum")?;
+        Ok(())
+    }
     fn observation_space(&self) -> Space {
         let v = Self::MAX_SPEED as f32;
         Space::Box { low: vec![-1.0, -1.0, -v], high: vec![1.0, 1.0, v] }

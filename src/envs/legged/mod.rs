@@ -40,7 +40,7 @@ pub use eval::{EpisodeOutcome, LevelResult, evaluate_levels, max_height_with_suc
 pub use rewards::{EXTRA_REGULARIZERS, STANDARD_TERMS, near_step_edge, standard_terms_and};
 pub use stats::EpisodeStats;
 
-use crate::envs::{Env, Mirror, ObsTerm, SignedPerm, Space, Step};
+use crate::envs::{Env, Mirror, ObsTerm, SignedPerm, Space, Step, state};
 use crate::motion::MotionLibrary;
 use crate::sim::terrain::TileGeometry;
 use crate::sim::{BaseState, QuadrupedSim, SimStatus, Terrain};
@@ -136,6 +136,20 @@ pub trait Task: Send + Sized {
     }
     /// Writes the current values of [`Task::metric_names`].
     fn metrics_into(&self, _core: &LeggedCore<Self::Params>, _out: &mut [f32]) {}
+    /// The task's own dynamic state (whatever `reset`, `rewards` and `after_step` change),
+    /// for [`Env::save_state`]; encode with [`crate::envs::state::encode`]. The default is
+    /// no state: right only for tasks whose fields come from the config alone.
+    fn save_state(&self) -> Result<Vec<u8>> {
+        Ok(Vec::new())
+    }
+    /// Restores [`Task::save_state`]; on an error nothing may have changed.
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        if bytes.is_empty() {
+            Ok(())
+        } else {
+            Err(Error::invalid("Task::load_state", format!("this task keeps no state, got {} bytes", bytes.len())))
+        }
+    }
 }
 
 /// The state every legged task shares; tasks read it (and draw from its RNG).
@@ -634,6 +648,70 @@ impl<T: Task> LeggedEnv<T> {
     }
 }
 
+/// The dynamic part of a [`LeggedCore`] as [`Env::save_state`] writes it (borrowed) and
+/// `load_state` reads it ([`CoreState`]); the rest comes from the config.
+#[derive(Serialize)]
+struct CoreStateRef<'a> {
+    sim: Vec<u8>,
+    rng: &'a ChaCha8Rng,
+    step_count: usize,
+    command: [f32; 3],
+    fixed_command: Option<[f32; 3]>,
+    command_timer: f32,
+    push_timer: f32,
+    friction: f32,
+    added_mass: f32,
+    action: &'a [f32],
+    history: &'a [f32],
+    last_qd: &'a [f32],
+    feet_air_time: &'a [f32],
+    feet_in_contact: &'a [bool],
+    first_contact: &'a [bool],
+    touchdown_air_time: &'a [f32],
+    contacts: &'a [bool],
+    forces: &'a [f32],
+    feet_pos: &'a [Vector],
+    lin_vel: Vector,
+    ang_vel: Vector,
+    gravity: Vector,
+    stats: EpisodeStats,
+    level: Option<usize>,
+    origin: Vector,
+    episode_ended: bool,
+    scan: &'a [f32],
+}
+
+#[derive(serde::Deserialize)]
+struct CoreState {
+    sim: Vec<u8>,
+    rng: ChaCha8Rng,
+    step_count: usize,
+    command: [f32; 3],
+    fixed_command: Option<[f32; 3]>,
+    command_timer: f32,
+    push_timer: f32,
+    friction: f32,
+    added_mass: f32,
+    action: Vec<f32>,
+    history: Vec<f32>,
+    last_qd: Vec<f32>,
+    feet_air_time: Vec<f32>,
+    feet_in_contact: Vec<bool>,
+    first_contact: Vec<bool>,
+    touchdown_air_time: Vec<f32>,
+    contacts: Vec<bool>,
+    forces: Vec<f32>,
+    feet_pos: Vec<Vector>,
+    lin_vel: Vector,
+    ang_vel: Vector,
+    gravity: Vector,
+    stats: EpisodeStats,
+    level: Option<usize>,
+    origin: Vector,
+    episode_ended: bool,
+    scan: Vec<f32>,
+}
+
 impl<T: Task> Env for LeggedEnv<T> {
     fn observation_space(&self) -> Space {
         Space::uniform(self.obs_dim, -100.0, 100.0)
@@ -747,8 +825,89 @@ impl<T: Task> Env for LeggedEnv<T> {
         };
         self.task.metrics_into(&self.core, &mut out[k..]);
     }
-    fn persistent_state(&self) -> Vec<f64> {
-        self.core.level.map(|l| vec![l as f64]).unwrap_or_default()
+    fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        let c = &self.core;
+        let core = CoreStateRef {
+            sim: c.sim.save_state()?,
+            rng: &c.rng,
+            step_count: c.step_count,
+            command: c.command,
+            fixed_command: c.fixed_command,
+            command_timer: c.command_timer,
+            push_timer: c.push_timer,
+            friction: c.friction,
+            added_mass: c.added_mass,
+            action: &c.action,
+            history: &c.history,
+            last_qd: &c.last_qd,
+            feet_air_time: &c.feet_air_time,
+            feet_in_contact: &c.feet_in_contact,
+            first_contact: &c.first_contact,
+            touchdown_air_time: &c.touchdown_air_time,
+            contacts: &c.contacts,
+            forces: &c.forces,
+            feet_pos: &c.feet_pos,
+            lin_vel: c.lin_vel,
+            ang_vel: c.ang_vel,
+            gravity: c.gravity,
+            stats: c.stats,
+            level: c.level,
+            origin: c.origin,
+            episode_ended: c.episode_ended,
+            scan: &c.scan,
+        };
+        state::encode(&(state::encode(&core)?, self.task.save_state()?)).map(Some)
+    }
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let (core, task): (Vec<u8>, Vec<u8>) = state::decode(bytes, T::NAME)?;
+        let s: CoreState = state::decode(&core, T::NAME)?;
+        let c = &self.core;
+        let (nj, nf) = (c.nj, c.nf);
+        let lens_ok = s.action.len() == nj
+            && s.history.len() == c.history.len()
+            && s.last_qd.len() == nj
+            && [s.feet_air_time.len(), s.touchdown_air_time.len(), s.forces.len(), s.feet_pos.len()].iter().all(|&l| l == nf)
+            && [s.feet_in_contact.len(), s.first_contact.len(), s.contacts.len()].iter().all(|&l| l == nf)
+            && s.scan.len() == c.scan.len()
+            && s.level.is_some() == c.level.is_some()
+            && s.level.is_none_or(|l| l < c.num_terrain_rows());
+        if !lens_ok {
+            return Err(Error::invalid(
+                "LeggedEnv::load_state",
+                format!("the state is of another {} config (joints, feet, action history, height scan or terrain rows differ)", T::NAME),
+            ));
+        }
+        // the task checks its bytes before anything changes
+        self.task.load_state(&task)?;
+        let c = &mut self.core;
+        c.sim.load_state(&s.sim)?;
+        c.rng = s.rng;
+        c.step_count = s.step_count;
+        c.command = s.command;
+        c.fixed_command = s.fixed_command;
+        c.command_timer = s.command_timer;
+        c.push_timer = s.push_timer;
+        c.friction = s.friction;
+        c.added_mass = s.added_mass;
+        c.action = s.action;
+        c.history = s.history;
+        c.last_qd = s.last_qd;
+        c.feet_air_time = s.feet_air_time;
+        c.feet_in_contact = s.feet_in_contact;
+        c.first_contact = s.first_contact;
+        c.touchdown_air_time = s.touchdown_air_time;
+        c.contacts = s.contacts;
+        c.forces = s.forces;
+        c.feet_pos = s.feet_pos;
+        c.lin_vel = s.lin_vel;
+        c.ang_vel = s.ang_vel;
+        c.gravity = s.gravity;
+        c.stats = s.stats;
+        c.level = s.level;
+        c.origin = s.origin;
+        c.episode_ended = s.episode_ended;
+        c.scan = s.scan;
+        Ok(())
     }
     fn amp_obs_dim(&self) -> usize {
         crate::motion::amp_obs_dim(self.core.nj, self.core.nf)
@@ -759,17 +918,6 @@ impl<T: Task> Env for LeggedEnv<T> {
     fn control_dt(&self) -> Option<f64> {
         Some(self.core.policy_dt as f64)
     }
-    fn set_persistent_state(&mut self, state: &[f64]) -> Result<()> {
-        match (self.core.level, state) {
-            (None, []) => Ok(()),
-            (Some(_), [l]) if *l >= 0.0 && (*l as usize) < self.core.num_terrain_rows() => {
-                self.core.level = Some(*l as usize);
-                Ok(())
-            }
-            _ => Err(Error::invalid("LeggedEnv::set_persistent_state", format!("bad terrain level state {state:?}"))),
-        }
-    }
-
     fn reset_into(&mut self, seed: Option<u64>, obs: &mut [f32]) {
         let c = &mut self.core;
         if let Some(s) = seed {

@@ -2,7 +2,7 @@
 //! transport), distance, tracking errors.
 
 /// Per-episode statistics, updated every policy step by [`super::LeggedEnv`].
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EpisodeStats {
     /// `∫ Σ_joints [τ·q̇]⁺ dt`, J.
     pub positive_work: f64,

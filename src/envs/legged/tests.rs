@@ -213,13 +213,86 @@ fn step_edges_are_found_within_the_distance_and_not_mid_tread() {
 fn levels_survive_a_checkpoint_through_the_env_state() {
     let mut env = stairs_env(true);
     env.set_level(7);
-    let st = env.persistent_state();
+    let st = env.save_state().unwrap().expect("legged envs save their state");
     let mut other = stairs_env(true);
-    other.set_persistent_state(&st).unwrap();
+    other.load_state(&st).unwrap();
     assert_eq!(other.core().level, Some(7));
-    assert!(other.set_persistent_state(&[42.0]).is_err(), "a level beyond the rows is an error");
     let mut walk = WalkEnv::new(WalkConfig::default()).unwrap();
-    assert!(walk.persistent_state().is_empty() && walk.set_persistent_state(&[]).is_ok());
+    let e = walk.load_state(&st).expect_err("a stairs state does not fit a walk env").to_string();
+    assert!(e.contains("walk") || e.contains("state"), "{e}");
+}
+
+/// Runs `a` for `before` random-action steps, copies its state into `b` (built from the
+/// same config), then steps both `after` steps with the same actions: every observation,
+/// reward and flag must agree bit for bit, resets included.
+fn assert_state_round_trip<E: Env>(mut a: E, mut b: E, before: usize, after: usize) {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let dim = a.action_space().dim();
+    let mut act = || (0..dim).map(|_| rng.random_range(-1.0f32..1.0)).collect::<Vec<f32>>();
+    a.reset(Some(3));
+    b.reset(Some(99)); // a different state, overwritten by the load
+    for _ in 0..before {
+        let r = a.step(&act());
+        if r.terminated || r.truncated {
+            a.reset(None);
+        }
+    }
+    let bytes = a.save_state().unwrap().expect("saves its state");
+    b.load_state(&bytes).unwrap();
+    assert_eq!(b.save_state().unwrap().unwrap(), bytes, "load → save gives the same bytes");
+    let mut resets = 0;
+    for k in 0..after {
+        let u = act();
+        let (sa, sb) = (a.step(&u), b.step(&u));
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&sa.obs), bits(&sb.obs), "observation differs at step {k}");
+        assert_eq!((sa.reward.to_bits(), sa.terminated, sa.truncated), (sb.reward.to_bits(), sb.terminated, sb.truncated), "step {k}");
+        if sa.terminated || sa.truncated {
+            resets += 1;
+            assert_eq!(bits(&a.reset(None)), bits(&b.reset(None)), "reset after step {k}");
+        }
+    }
+    assert!(resets > 0, "the check should cross an episode end");
+}
+
+#[test]
+fn a_saved_state_continues_bit_for_bit_on_every_task() {
+    use crate::envs::tasks::beam::{Beam, BeamEnv};
+    use crate::envs::tasks::stand_up::{StandUp, StandUpEnv};
+    use crate::envs::tasks::walk::Walk;
+    // short episodes so that the comparison crosses a reset; randomization and noise on
+    let mut w = Walk::default_config();
+    w.episode_length_s = 1.0;
+    w.randomization.push_interval_s = (0.3, 0.5);
+    assert_state_round_trip(WalkEnv::new(w.clone()).unwrap(), WalkEnv::new(w).unwrap(), 30, 80);
+    let mut s = Stairs::default_config();
+    s.episode_length_s = 1.0;
+    assert_state_round_trip(StairsEnv::with_index(s.clone(), 1).unwrap(), StairsEnv::with_index(s, 1).unwrap(), 30, 80);
+    let mut bx = BoxClimb::default_config();
+    bx.episode_length_s = 1.0;
+    assert_state_round_trip(BoxEnv::with_index(bx.clone(), 2).unwrap(), BoxEnv::with_index(bx, 2).unwrap(), 30, 80);
+    let mut su = StandUp::default_config();
+    su.episode_length_s = 1.0;
+    assert_state_round_trip(StandUpEnv::new(su.clone()).unwrap(), StandUpEnv::new(su).unwrap(), 30, 80);
+    let mut bm = Beam::default_config();
+    bm.episode_length_s = 1.0;
+    assert_state_round_trip(BeamEnv::with_index(bm.clone(), 0).unwrap(), BeamEnv::with_index(bm, 0).unwrap(), 30, 80);
+}
+
+#[test]
+fn malformed_states_are_errors_and_change_nothing() {
+    let mut env = WalkEnv::new(WalkConfig::default()).unwrap();
+    env.reset(Some(1));
+    let before = env.save_state().unwrap().unwrap();
+    for bad in [&before[..before.len() / 2], &[][..], &[7u8; 40][..]] {
+        assert!(env.load_state(bad).is_err(), "{} bytes accepted", bad.len());
+        assert_eq!(env.save_state().unwrap().unwrap(), before, "a rejected state changed the env");
+    }
+    let mut extra = before.clone();
+    extra.push(0);
+    let e = env.load_state(&extra).expect_err("trailing bytes").to_string();
+    assert!(e.contains("left over"), "{e}");
 }
 
 #[test]
@@ -238,7 +311,7 @@ fn a_runner_checkpoint_carries_the_terrain_levels() {
     for (i, l) in [(0, 6), (1, 2), (2, 8)] {
         a.env.env_mut(i).unwrap().set_level(l);
     }
-    let ck = a.checkpoint();
+    let ck = a.checkpoint().unwrap();
     let mut b = Runner::new(c, make).unwrap();
     b.restore(&ck).unwrap();
     let levels: Vec<Option<usize>> = (0..3).map(|i| b.env.env(i).unwrap().core().level).collect();

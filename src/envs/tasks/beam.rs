@@ -240,7 +240,7 @@ pub fn beam_terrain(rows: usize, width: f32, depth: f32) -> TerrainGrid {
 }
 
 /// Where an env stands in the curriculum.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Stage {
     /// 1, 2 or 3.
     pub phase: u8,
@@ -265,7 +265,7 @@ impl BeamParams {
 }
 
 /// The course an env walks (world frame), read off its tile.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Course {
     /// Centre line `y = centre_y`, m.
     pub centre_y: f32,
@@ -307,7 +307,7 @@ impl Course {
 }
 
 /// Running sums of a foot's distance to the centre line, m.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct FootStats {
     /// Samples (stance-foot steps).
     pub n: u64,
@@ -530,6 +530,17 @@ impl Task for Beam {
         ("beam_state", "θ_h rad, δ_ct m, x_t m, x_e m (beam-walking-rl.md §3.1, clipped to ±d_camera)")
     }
 
+    fn save_state(&self) -> Result<Vec<u8>> {
+        let (a, b) = (&self.course, &self.stage);
+        let sums = (self.last_x, self.steps, self.sum_track, self.sum_cross, self.stance_steps, self.inside_steps, self.fell);
+        crate::envs::state::encode(&(a, b, sums, self.front, self.rear, self.start_pose))
+    }
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let (course, stage, sums, front, rear, start_pose) = crate::envs::state::decode(bytes, "beam task")?;
+        (self.course, self.stage, self.front, self.rear, self.start_pose) = (course, stage, front, rear, start_pose);
+        (self.last_x, self.steps, self.sum_track, self.sum_cross, self.stance_steps, self.inside_steps, self.fell) = sums;
+        Ok(())
+    }
     fn reset(&mut self, core: &mut LeggedCore<BeamParams>) -> Spawn {
         self.refresh_course(core);
         let p = &core.cfg.task;

@@ -151,6 +151,13 @@ impl Task for BoxClimb {
         &BOX_TERMS
     }
 
+    fn save_state(&self) -> Result<Vec<u8>> {
+        crate::envs::state::encode(&(self.held, self.succeeded))
+    }
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        (self.held, self.succeeded) = crate::envs::state::decode(bytes, "box_climb task")?;
+        Ok(())
+    }
     fn reset(&mut self, core: &mut LeggedCore<BoxParams>) -> Spawn {
         self.held = 0.0;
         self.succeeded = false;

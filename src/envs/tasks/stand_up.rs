@@ -156,6 +156,13 @@ impl Task for StandUp {
         ("hold_progress", "time the pose has been held / hold_s, capped at 1.5")
     }
 
+    fn save_state(&self) -> Result<Vec<u8>> {
+        crate::envs::state::encode(&(self.held, self.best_hold))
+    }
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        (self.held, self.best_hold) = crate::envs::state::decode(bytes, "stand_up task")?;
+        Ok(())
+    }
     fn reset(&mut self, core: &mut LeggedCore<StandUpParams>) -> crate::envs::legged::Spawn {
         self.held = 0.0;
         self.best_hold = 0.0;

@@ -37,6 +37,7 @@ fn sample() -> Checkpoint {
     ck.insert("b.f64", Tensor::<f64>::from_fn(&[3], |i| 1.0 / (i as f64 + 3.0)));
     ck.insert("scalar", Tensor::<f64>::new(&[], vec![7.25]).unwrap());
     ck.insert("count", AnyTensor::i64_vec(vec![1, -2, i64::MAX]));
+    ck.insert("blob", AnyTensor::u8_vec(vec![0, 255, 7]));
     ck.metadata = serde_json::json!({"iteration": 42, "rng": {"seed": 7, "word_pos": "123456789012345678901"}});
     ck
 }
@@ -53,6 +54,8 @@ fn round_trip_f32_f64_i64_and_metadata() {
     assert_eq!(back.real::<f64>("b.f64").unwrap().data()[1], 0.25);
     assert!(back.real::<f32>("b.f64").unwrap_err().to_string().contains("dtype F64"));
     assert_eq!(back.i64s("count").unwrap(), &[1, -2, i64::MAX]);
+    assert_eq!(back.bytes("blob").unwrap(), &[0, 255, 7]);
+    assert!(back.bytes("count").unwrap_err().to_string().contains("expected U8"));
     assert_eq!(Checkpoint::from_bytes(&ck.to_bytes().unwrap()).unwrap(), ck);
 }
 
