@@ -129,6 +129,14 @@ fn configs() -> Vec<(String, SimConfig)> {
     c.dt = 0.0025;
     c.decimation = 8;
     out.push(("impulse, explicit PD, 1 it, dt 2.5 ms".into(), c));
+    // half the physics steps per policy step: collision detection and constraint building
+    // run at 100 Hz, the solver keeps its 2.5 ms substeps with 4 iterations
+    for it in [2usize, 4] {
+        let mut c = imp(it);
+        c.dt = 0.01;
+        c.decimation = 2;
+        out.push((format!("impulse, explicit PD, {it} it, dt 10 ms (decimation 2)"), c));
+    }
     let mut c = imp(2);
     c.contact_recycling = false;
     out.push(("impulse, explicit PD, 2 it, no contact recycling".into(), c));
@@ -237,6 +245,12 @@ fn main() {
         state_cost::<Walk>("walk");
         state_cost::<Stairs>("stairs");
     }
+    if wanted(&args, "minutes_to_threshold") {
+        match std::env::var_os("LEGGED_RL_RUN") {
+            Some(dir) => minutes_to_threshold(std::path::Path::new(&dir)),
+            None => eprintln!("minutes_to_threshold: set LEGGED_RL_RUN to a walk run folder (runs/walk/<stamp>) to measure it"),
+        }
+    }
     if wanted(&args, "train") {
         let (v, iters) = walk_train_steps_per_s(256, 2, 40.0);
         println!(
@@ -296,4 +310,79 @@ fn walk_train_steps_per_s(n: usize, threads: usize, seconds: f64) -> (f64, usize
     let mut r = Runner::new(c, |_| WalkEnv::new(WalkConfig::default()).unwrap()).unwrap();
     let s = r.learn().unwrap();
     (s.steps_per_s, s.iterations)
+}
+
+/// Wall-clock minutes a logged walk run took to meet issue 14's 12-minute goal (sweep
+/// lin_vel_error ≤ 0.15 m/s, yaw_rate_error ≤ 0.3 rad/s, fall_rate ≤ 5 %): the run's
+/// checkpoints are evaluated as `walk --eval` does (evaluation seed 1000), searching by
+/// bisection for the first one that meets the goal — which assumes that once met it stays
+/// met; the checkpoints it evaluated are printed to stderr. Minutes are the run's `wall_s`
+/// at that checkpoint's iteration (metrics.csv), so they carry the machine's speed that day.
+fn minutes_to_threshold(run: &std::path::Path) {
+    use legged_rl::algos::{ActorCritic, InferScratch, TrainConfig};
+    use legged_rl::envs::tasks::walk::{self, WalkConfig};
+    use legged_rl::nets::Checkpoint;
+    let fail = |msg: String| eprintln!("minutes_to_threshold: {}: {msg}", run.display());
+    let mut its: Vec<usize> = match std::fs::read_dir(run.join("checkpoints")) {
+        Ok(d) => {
+            d.filter_map(|e| e.ok()?.file_name().to_str()?.strip_prefix("model_")?.strip_suffix(".safetensors")?.parse().ok()).collect()
+        }
+        Err(e) => return fail(format!("no checkpoints folder ({e})")),
+    };
+    its.sort_unstable();
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap_or_default();
+    let mut lines = metrics.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let (Some(ci), Some(cw), Some(cs)) = (col("iteration"), col("wall_s"), col("steps")) else {
+        return fail("metrics.csv lacks iteration / wall_s / steps".into());
+    };
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let at = |it: usize| rows.iter().find(|r| r.get(ci).and_then(|v| v.parse().ok()) == Some(it));
+    let eval = |it: usize| -> Option<walk::SweepResult> {
+        let ck = Checkpoint::load(run.join("checkpoints").join(format!("model_{it}.safetensors"))).ok()?;
+        let cfg: WalkConfig = TrainConfig::from_checkpoint(&ck).ok()?.env.try_into().ok()?;
+        let policy = ActorCritic::from_checkpoint(&ck).ok()?;
+        let obs_dim = policy.obs_dim;
+        let mut scratch = InferScratch::default();
+        let r = walk::evaluate_sweep(&cfg, 1000, |obs: &[f32], a: &mut [f32]| {
+            policy.act_deterministic(obs, obs.len() / obs_dim, &mut [], &mut scratch, a)
+        })
+        .ok()?;
+        eprintln!("  model_{it}: lin {:.3} m/s, yaw {:.3} rad/s, falls {:.3}", r.lin_vel_error, r.yaw_rate_error, r.fall_rate);
+        Some(r)
+    };
+    let meets = |r: &walk::SweepResult| r.lin_vel_error <= 0.15 && r.yaw_rate_error <= 0.3 && r.fall_rate <= 0.05;
+    // bisection over the checkpoints: those before `a` miss the goal, `hi` meets it
+    let mut hi = None::<(usize, walk::SweepResult)>;
+    let (mut a, mut b) = (0usize, its.len());
+    while a < b {
+        let m = (a + b) / 2;
+        match eval(its[m]) {
+            Some(r) if meets(&r) => {
+                hi = Some((m, r));
+                b = m;
+            }
+            Some(_) => a = m + 1,
+            None => return fail(format!("cannot evaluate model_{}", its[m])),
+        }
+    }
+    match hi.and_then(|(m, r)| at(its[m]).map(|row| (its[m], row.clone(), r))) {
+        Some((it, row, r)) => {
+            let wall: f64 = row[cw].parse().unwrap_or(f64::NAN);
+            println!(
+                "{{\"bench\": \"walk_minutes_to_threshold\", \"value\": {:.1}, \"unit\": \"min\", \"iteration\": {it}, \"steps\": {}, \"lin_vel_error\": {:.3}, \"yaw_rate_error\": {:.3}, \"fall_rate\": {:.3}, \"run\": \"{}\"}}",
+                wall / 60.0,
+                row[cs],
+                r.lin_vel_error,
+                r.yaw_rate_error,
+                r.fall_rate,
+                run.display()
+            );
+        }
+        None => println!(
+            "{{\"bench\": \"walk_minutes_to_threshold\", \"value\": null, \"unit\": \"min\", \"note\": \"no checkpoint of the run meets the goal\", \"run\": \"{}\"}}",
+            run.display()
+        ),
+    }
 }

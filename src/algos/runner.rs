@@ -86,6 +86,10 @@ pub struct RunnerConfig {
     /// Checkpoint period in iterations (for envs that cannot save their state, also the
     /// period of the env resets that keep resume exact; see the module docs). Default 50.
     pub save_interval: usize,
+    /// After the reset at iteration 0, move every env's episode counter to a random step
+    /// below the time limit (rsl_rl's `init_at_random_ep_len`, which Isaac Lab's train.py
+    /// turns on), so that the time-outs of envs that never fall are spread out. Default false.
+    pub init_at_random_ep_len: bool,
     /// Root of the run directories; none: write nothing. Default none.
     pub out_dir: Option<PathBuf>,
     /// Show the progress bar (hidden anyway when stderr is not a terminal). Default true.
@@ -104,6 +108,7 @@ impl Default for RunnerConfig {
             minutes: None,
             stop_at_return: None,
             save_interval: 50,
+            init_at_random_ep_len: false,
             out_dir: None,
             progress: true,
         }
@@ -456,6 +461,9 @@ impl<E: Env> Runner<E> {
         if self.iteration == 0 || (boundary && !self.saves_env_state) {
             self.env.reset(derive_seed(self.config.runner.seed, self.iteration as u64 + 1));
             self.ppo.reset_states();
+            if self.iteration == 0 && self.config.runner.init_at_random_ep_len {
+                self.env.randomize_episode_lengths(derive_seed(self.config.runner.seed, 0xE9_1E));
+            }
         }
         if boundary && let Some(a) = &mut self.amp {
             a.reset_at_boundary(self.iteration);

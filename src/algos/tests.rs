@@ -147,6 +147,25 @@ fn envs_without_saved_states_resume_exactly_from_a_boundary() {
     assert!(!ck.contains("rollout_state.0"), "no rollout state without env states");
 }
 
+/// `init_at_random_ep_len` spreads the first time-outs: after 100 steps of 8 Pendulum envs
+/// (200-step limit) started at random counters, some but not all have timed out, the same
+/// number for the same seed; started together, none has.
+#[test]
+fn random_initial_episode_lengths_spread_the_first_time_outs() {
+    let finished = |random: bool| {
+        let mut c = small(8, 25);
+        c.runner.max_iterations = Some(4);
+        c.runner.init_at_random_ep_len = random;
+        let mut r = Runner::new(c, |_| Pendulum::new()).unwrap();
+        r.learn().unwrap();
+        r.env.episodes().total()
+    };
+    let n = finished(true);
+    assert!(n > 0 && n < 8, "{n} of 8 envs timed out in the first 100 steps");
+    assert_eq!(finished(true), n, "same seed, same offsets");
+    assert_eq!(finished(false), 0);
+}
+
 /// With saved env states the envs are reset at iteration 0 only: no episode is cut at a
 /// checkpoint boundary, so every finished Pendulum episode runs its full 200 steps.
 #[test]

@@ -283,6 +283,20 @@ impl<E: Env> VecEnv<E> {
         self.num_failed = 0;
     }
 
+    /// Moves every env's episode counter to a random step in `0..limit` (rsl_rl's
+    /// `init_at_random_ep_len`), drawn from `derive_seed(seed, global env index)`, so that
+    /// envs reset together do not all reach the time limit together. Only the shared time
+    /// limit sees the offset (the first episodes are truncated early; their logged lengths
+    /// include it); the envs themselves are unchanged. No-op without a time limit.
+    pub fn randomize_episode_lengths(&mut self, seed: u64) {
+        use rand::{Rng, SeedableRng};
+        let Some(limit) = self.limit.filter(|&l| l > 0) else { return };
+        for (i, s) in self.slots.iter_mut().enumerate() {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(super::derive_seed(seed, (self.first_env + i) as u64));
+            s.ep_len = rng.random_range(0..limit);
+        }
+    }
+
     /// Steps every env with its row of `actions` (`[N × act_dim]`, row-major).
     ///
     /// Errors, before any env moves: wrong length ([`Error::Shape`]); a non-finite action

@@ -877,10 +877,15 @@ impl<T: Task> Env for LeggedEnv<T> {
                 format!("the state is of another {} config (joints, feet, action history, height scan or terrain rows differ)", T::NAME),
             ));
         }
-        // the task checks its bytes before anything changes
+        // nothing changes on an error: the task checks its bytes first, and is put back if
+        // the world's state is rejected
+        let task_before = self.task.save_state()?;
         self.task.load_state(&task)?;
         let c = &mut self.core;
-        c.sim.load_state(&s.sim)?;
+        if let Err(e) = c.sim.load_state(&s.sim) {
+            self.task.load_state(&task_before)?;
+            return Err(e);
+        }
         c.rng = s.rng;
         c.step_count = s.step_count;
         c.command = s.command;
