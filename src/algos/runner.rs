@@ -219,7 +219,7 @@ impl<E: Env> Runner<E> {
                 env.mirror().map_err(|e| Error::Config { field: "ppo.symmetry".into(), msg: format!("the env has no mirror: {e}") })?;
             ppo.set_mirror(mirror)?;
         }
-        let saves_env_state = env.save_state()?.is_some();
+        let saves_env_state = env.saves_state()?;
         Ok(Runner {
             config,
             env,

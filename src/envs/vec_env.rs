@@ -24,6 +24,8 @@
 //! Every env owns its RNG and its rows; workers never share mutable state and the log is
 //! filled in env order afterwards, so results are bit-identical for any thread count.
 
+use std::borrow::Cow;
+
 use rayon::ThreadPool;
 
 use super::env::{Env, Space};
@@ -60,6 +62,27 @@ impl std::fmt::Display for Failure {
             Failure::Amp { index, value } => write!(f, "AMP observation element {index} = {value}"),
         }
     }
+}
+
+/// What [`VecEnv::save_state`] writes (borrowing the vector env) and `load_state` reads.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct VecEnvState<'a> {
+    envs: Vec<SlotState<'a>>,
+    obs: Cow<'a, [f32]>,
+    privileged: Cow<'a, [f32]>,
+    amp_obs: Cow<'a, [f32]>,
+    total_failed: u64,
+    total_steps: u64,
+    log: Cow<'a, EpisodeLog>,
+}
+
+/// One env's part of a [`VecEnvState`]: its own saved state and its running episode sums.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct SlotState<'a> {
+    env: Vec<u8>,
+    ep_return: f64,
+    ep_len: usize,
+    ep_terms: Cow<'a, [f64]>,
 }
 
 /// N environments of type `E` stepped in parallel. See the module docs for what one step
@@ -511,56 +534,62 @@ impl<E: Env> VecEnv<E> {
         let mut envs = Vec::with_capacity(self.slots.len());
         for s in &self.slots {
             match s.env.save_state()? {
-                Some(b) => envs.push((b, s.ep_return, s.ep_len, &s.ep_terms[..])),
+                Some(b) => envs.push(SlotState { env: b, ep_return: s.ep_return, ep_len: s.ep_len, ep_terms: Cow::Borrowed(&s.ep_terms) }),
                 None => return Ok(None),
             }
         }
-        let rows = (&self.obs[..], &self.privileged[..], &self.amp_obs[..]);
-        let counters = (self.total_failed, self.total_steps);
-        super::state::encode(&(envs, rows, counters, &self.log)).map(Some)
+        let st = VecEnvState {
+            envs,
+            obs: Cow::Borrowed(&self.obs),
+            privileged: Cow::Borrowed(&self.privileged),
+            amp_obs: Cow::Borrowed(&self.amp_obs),
+            total_failed: self.total_failed,
+            total_steps: self.total_steps,
+            log: Cow::Borrowed(&self.log),
+        };
+        super::state::encode(&st).map(Some)
+    }
+
+    /// Whether the envs save their state (asks env 0: all envs are of one type).
+    pub fn saves_state(&self) -> Result<bool> {
+        Ok(self.slots[0].env.save_state()?.is_some())
     }
 
     /// Restores [`VecEnv::save_state`]. A state of another env count or observation layout is
     /// an error, and so is one an env rejects (the envs before it are then restored, the rest
     /// not: rebuild the vector env after an error).
-    #[allow(clippy::type_complexity)]
     pub fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
-        let (envs, (obs, privileged, amp_obs), (total_failed, total_steps), log): (
-            Vec<(Vec<u8>, f64, usize, Vec<f64>)>,
-            (Vec<f32>, Vec<f32>, Vec<f32>),
-            (u64, u64),
-            EpisodeLog,
-        ) = super::state::decode(bytes, "VecEnv")?;
+        let st: VecEnvState = super::state::decode(bytes, "VecEnv")?;
         let bad = |what: String| Err(Error::invalid("VecEnv::load_state", what));
-        if envs.len() != self.slots.len() {
-            return bad(format!("the state holds {} envs, this vector env {}", envs.len(), self.slots.len()));
+        if st.envs.len() != self.slots.len() {
+            return bad(format!("the state holds {} envs, this vector env {}", st.envs.len(), self.slots.len()));
         }
-        if obs.len() != self.obs.len()
-            || privileged.len() != self.privileged.len()
-            || envs.iter().any(|e| e.3.len() != self.term_names.len())
+        if st.obs.len() != self.obs.len()
+            || st.privileged.len() != self.privileged.len()
+            || st.envs.iter().any(|e| e.ep_terms.len() != self.term_names.len())
         {
             return bad("the state's observation, privileged observation or reward-term widths differ from this vector env's".into());
         }
-        if !(amp_obs.is_empty() || amp_obs.len() == self.slots.len() * self.amp_dim) || !log.fits(self.term_names.len()) {
+        if !(st.amp_obs.is_empty() || st.amp_obs.len() == self.slots.len() * self.amp_dim) || !st.log.fits(self.term_names.len()) {
             return bad("the state's AMP observation width or episode log does not fit this vector env".into());
         }
-        for (s, (b, ret, len, terms)) in self.slots.iter_mut().zip(envs) {
-            s.env.load_state(&b)?;
-            (s.ep_return, s.ep_len, s.ep_terms) = (ret, len, terms);
+        for (s, e) in self.slots.iter_mut().zip(st.envs) {
+            s.env.load_state(&e.env)?;
+            (s.ep_return, s.ep_len, s.ep_terms) = (e.ep_return, e.ep_len, e.ep_terms.into_owned());
         }
-        self.obs = obs;
-        self.privileged = privileged;
+        self.obs = st.obs.into_owned();
+        self.privileged = st.privileged.into_owned();
         if self.amp_on {
-            if amp_obs.is_empty() {
+            if st.amp_obs.is_empty() {
                 let a = self.amp_dim;
                 for (s, row) in self.slots.iter().zip(self.amp_obs.chunks_exact_mut(a)) {
                     s.env.amp_obs_into(row);
                 }
             } else {
-                self.amp_obs = amp_obs;
+                self.amp_obs = st.amp_obs.into_owned();
             }
         }
-        (self.total_failed, self.total_steps, self.log) = (total_failed, total_steps, log);
+        (self.total_failed, self.total_steps, self.log) = (st.total_failed, st.total_steps, st.log.into_owned());
         Ok(())
     }
 

@@ -1,6 +1,8 @@
 //! The rapier world of one quadruped: construction from URDF, stepping (PD at the physics
 //! rate), reset by restoring a pristine clone, blow-up detection, domain-randomisation hooks.
 
+use std::borrow::Cow;
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rapier3d::glamx::DVec3;
@@ -47,34 +49,19 @@ pub(crate) struct PhysState {
     pub ccd: CCDSolver,
 }
 
-/// What [`QuadrupedSim::save_state`] writes (borrowed) and `load_state` reads (owned).
-#[derive(serde::Serialize)]
-struct SimSnapshotRef<'a> {
-    state: &'a PhysState,
-    targets: &'a [f32],
-    q: &'a [f32],
-    qd: &'a [f32],
-    torques: &'a [f32],
-    substep_qd: &'a [f32],
+/// What [`QuadrupedSim::save_state`] writes (borrowing the world) and `load_state` reads
+/// (owning it).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct SimSnapshot<'a> {
+    state: Cow<'a, PhysState>,
+    targets: Cow<'a, [f32]>,
+    q: Cow<'a, [f32]>,
+    qd: Cow<'a, [f32]>,
+    torques: Cow<'a, [f32]>,
+    substep_qd: Cow<'a, [f32]>,
     failed: Option<FailReason>,
     time: f64,
-    rng: &'a ChaCha8Rng,
-    seed: u64,
-    friction: f32,
-    mass_offset: f32,
-}
-
-#[derive(serde::Deserialize)]
-struct SimSnapshot {
-    state: PhysState,
-    targets: Vec<f32>,
-    q: Vec<f32>,
-    qd: Vec<f32>,
-    torques: Vec<f32>,
-    substep_qd: Vec<f32>,
-    failed: Option<FailReason>,
-    time: f64,
-    rng: ChaCha8Rng,
+    rng: Cow<'a, ChaCha8Rng>,
     seed: u64,
     friction: f32,
     mass_offset: f32,
@@ -450,19 +437,19 @@ impl QuadrupedSim {
     /// [`QuadrupedSim::load_state`] steps on bit for bit like this one (the pristine
     /// snapshot and the robot come from the config).
     pub fn save_state(&self) -> Result<Vec<u8>> {
-        let snap = SimSnapshotRef {
-            state: &self.state,
-            targets: &self.targets,
-            q: &self.q,
-            qd: &self.qd,
-            torques: &self.torques,
-            substep_qd: &self.substep_qd,
+        let snap = SimSnapshot {
+            state: Cow::Borrowed(&self.state),
+            targets: Cow::Borrowed(&self.targets),
+            q: Cow::Borrowed(&self.q),
+            qd: Cow::Borrowed(&self.qd),
+            torques: Cow::Borrowed(&self.torques),
+            substep_qd: Cow::Borrowed(&self.substep_qd),
             failed: match &self.status {
                 SimStatus::Ok => None,
                 SimStatus::Failed(r) => Some(r.clone()),
             },
             time: self.time,
-            rng: &self.rng,
+            rng: Cow::Borrowed(&self.rng),
             seed: self.seed,
             friction: self.cfg.friction,
             mass_offset: self.mass_offset,
@@ -474,15 +461,11 @@ impl QuadrupedSim {
     /// malformed bytes are an error, and `self` is left unchanged then.
     pub fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
         let s: SimSnapshot = crate::envs::state::decode(bytes, "sim")?;
-        let n = self.nj;
-        let lens = [
-            s.targets.len(),
-            s.q.len(),
-            s.qd.len(),
-            s.torques.len() / self.cfg.decimation.max(1),
-            s.substep_qd.len() / self.cfg.decimation.max(1),
-        ];
+        let (n, per_step) = (self.nj, self.cfg.decimation * self.nj);
+        let lens = [s.targets.len(), s.q.len(), s.qd.len()];
         if lens.iter().any(|&l| l != n)
+            || s.torques.len() != per_step
+            || s.substep_qd.len() != per_step
             || s.state.bodies.len() != self.state.bodies.len()
             || s.state.colliders.len() != self.state.colliders.len()
         {
@@ -498,15 +481,15 @@ impl QuadrupedSim {
                 ),
             ));
         }
-        self.state = s.state;
-        self.targets = s.targets;
-        self.q = s.q;
-        self.qd = s.qd;
-        self.torques = s.torques;
-        self.substep_qd = s.substep_qd;
+        self.state = s.state.into_owned();
+        self.targets = s.targets.into_owned();
+        self.q = s.q.into_owned();
+        self.qd = s.qd.into_owned();
+        self.torques = s.torques.into_owned();
+        self.substep_qd = s.substep_qd.into_owned();
         self.status = s.failed.map_or(SimStatus::Ok, SimStatus::Failed);
         self.time = s.time;
-        self.rng = s.rng;
+        self.rng = s.rng.into_owned();
         self.seed = s.seed;
         self.cfg.friction = s.friction;
         self.mass_offset = s.mass_offset;

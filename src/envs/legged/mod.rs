@@ -50,6 +50,7 @@ use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::{Rotation, Vector};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
+use std::borrow::Cow;
 use std::sync::Arc;
 
 /// Where a task places the robot at a reset: base position on the ground plane (world frame,
@@ -648,12 +649,12 @@ impl<T: Task> LeggedEnv<T> {
     }
 }
 
-/// The dynamic part of a [`LeggedCore`] as [`Env::save_state`] writes it (borrowed) and
-/// `load_state` reads it ([`CoreState`]); the rest comes from the config.
-#[derive(Serialize)]
-struct CoreStateRef<'a> {
+/// The dynamic part of a [`LeggedCore`], as [`Env::save_state`] writes it (borrowing the
+/// core) and `load_state` reads it (owned); the rest comes from the config.
+#[derive(Serialize, serde::Deserialize)]
+struct CoreState<'a> {
     sim: Vec<u8>,
-    rng: &'a ChaCha8Rng,
+    rng: Cow<'a, ChaCha8Rng>,
     step_count: usize,
     command: [f32; 3],
     fixed_command: Option<[f32; 3]>,
@@ -661,16 +662,16 @@ struct CoreStateRef<'a> {
     push_timer: f32,
     friction: f32,
     added_mass: f32,
-    action: &'a [f32],
-    history: &'a [f32],
-    last_qd: &'a [f32],
-    feet_air_time: &'a [f32],
-    feet_in_contact: &'a [bool],
-    first_contact: &'a [bool],
-    touchdown_air_time: &'a [f32],
-    contacts: &'a [bool],
-    forces: &'a [f32],
-    feet_pos: &'a [Vector],
+    action: Cow<'a, [f32]>,
+    history: Cow<'a, [f32]>,
+    last_qd: Cow<'a, [f32]>,
+    feet_air_time: Cow<'a, [f32]>,
+    feet_in_contact: Cow<'a, [bool]>,
+    first_contact: Cow<'a, [bool]>,
+    touchdown_air_time: Cow<'a, [f32]>,
+    contacts: Cow<'a, [bool]>,
+    forces: Cow<'a, [f32]>,
+    feet_pos: Cow<'a, [Vector]>,
     lin_vel: Vector,
     ang_vel: Vector,
     gravity: Vector,
@@ -678,38 +679,7 @@ struct CoreStateRef<'a> {
     level: Option<usize>,
     origin: Vector,
     episode_ended: bool,
-    scan: &'a [f32],
-}
-
-#[derive(serde::Deserialize)]
-struct CoreState {
-    sim: Vec<u8>,
-    rng: ChaCha8Rng,
-    step_count: usize,
-    command: [f32; 3],
-    fixed_command: Option<[f32; 3]>,
-    command_timer: f32,
-    push_timer: f32,
-    friction: f32,
-    added_mass: f32,
-    action: Vec<f32>,
-    history: Vec<f32>,
-    last_qd: Vec<f32>,
-    feet_air_time: Vec<f32>,
-    feet_in_contact: Vec<bool>,
-    first_contact: Vec<bool>,
-    touchdown_air_time: Vec<f32>,
-    contacts: Vec<bool>,
-    forces: Vec<f32>,
-    feet_pos: Vec<Vector>,
-    lin_vel: Vector,
-    ang_vel: Vector,
-    gravity: Vector,
-    stats: EpisodeStats,
-    level: Option<usize>,
-    origin: Vector,
-    episode_ended: bool,
-    scan: Vec<f32>,
+    scan: Cow<'a, [f32]>,
 }
 
 impl<T: Task> Env for LeggedEnv<T> {
@@ -827,9 +797,9 @@ impl<T: Task> Env for LeggedEnv<T> {
     }
     fn save_state(&self) -> Result<Option<Vec<u8>>> {
         let c = &self.core;
-        let core = CoreStateRef {
+        let core = CoreState {
             sim: c.sim.save_state()?,
-            rng: &c.rng,
+            rng: Cow::Borrowed(&c.rng),
             step_count: c.step_count,
             command: c.command,
             fixed_command: c.fixed_command,
@@ -837,16 +807,16 @@ impl<T: Task> Env for LeggedEnv<T> {
             push_timer: c.push_timer,
             friction: c.friction,
             added_mass: c.added_mass,
-            action: &c.action,
-            history: &c.history,
-            last_qd: &c.last_qd,
-            feet_air_time: &c.feet_air_time,
-            feet_in_contact: &c.feet_in_contact,
-            first_contact: &c.first_contact,
-            touchdown_air_time: &c.touchdown_air_time,
-            contacts: &c.contacts,
-            forces: &c.forces,
-            feet_pos: &c.feet_pos,
+            action: Cow::Borrowed(&c.action),
+            history: Cow::Borrowed(&c.history),
+            last_qd: Cow::Borrowed(&c.last_qd),
+            feet_air_time: Cow::Borrowed(&c.feet_air_time),
+            feet_in_contact: Cow::Borrowed(&c.feet_in_contact),
+            first_contact: Cow::Borrowed(&c.first_contact),
+            touchdown_air_time: Cow::Borrowed(&c.touchdown_air_time),
+            contacts: Cow::Borrowed(&c.contacts),
+            forces: Cow::Borrowed(&c.forces),
+            feet_pos: Cow::Borrowed(&c.feet_pos),
             lin_vel: c.lin_vel,
             ang_vel: c.ang_vel,
             gravity: c.gravity,
@@ -854,13 +824,12 @@ impl<T: Task> Env for LeggedEnv<T> {
             level: c.level,
             origin: c.origin,
             episode_ended: c.episode_ended,
-            scan: &c.scan,
+            scan: Cow::Borrowed(&c.scan),
         };
-        state::encode(&(state::encode(&core)?, self.task.save_state()?)).map(Some)
+        state::encode(&(core, self.task.save_state()?)).map(Some)
     }
     fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
-        let (core, task): (Vec<u8>, Vec<u8>) = state::decode(bytes, T::NAME)?;
-        let s: CoreState = state::decode(&core, T::NAME)?;
+        let (s, task): (CoreState, Vec<u8>) = state::decode(bytes, T::NAME)?;
         let c = &self.core;
         let (nj, nf) = (c.nj, c.nf);
         let lens_ok = s.action.len() == nj
@@ -886,7 +855,7 @@ impl<T: Task> Env for LeggedEnv<T> {
             self.task.load_state(&task_before)?;
             return Err(e);
         }
-        c.rng = s.rng;
+        c.rng = s.rng.into_owned();
         c.step_count = s.step_count;
         c.command = s.command;
         c.fixed_command = s.fixed_command;
@@ -894,16 +863,16 @@ impl<T: Task> Env for LeggedEnv<T> {
         c.push_timer = s.push_timer;
         c.friction = s.friction;
         c.added_mass = s.added_mass;
-        c.action = s.action;
-        c.history = s.history;
-        c.last_qd = s.last_qd;
-        c.feet_air_time = s.feet_air_time;
-        c.feet_in_contact = s.feet_in_contact;
-        c.first_contact = s.first_contact;
-        c.touchdown_air_time = s.touchdown_air_time;
-        c.contacts = s.contacts;
-        c.forces = s.forces;
-        c.feet_pos = s.feet_pos;
+        c.action = s.action.into_owned();
+        c.history = s.history.into_owned();
+        c.last_qd = s.last_qd.into_owned();
+        c.feet_air_time = s.feet_air_time.into_owned();
+        c.feet_in_contact = s.feet_in_contact.into_owned();
+        c.first_contact = s.first_contact.into_owned();
+        c.touchdown_air_time = s.touchdown_air_time.into_owned();
+        c.contacts = s.contacts.into_owned();
+        c.forces = s.forces.into_owned();
+        c.feet_pos = s.feet_pos.into_owned();
         c.lin_vel = s.lin_vel;
         c.ang_vel = s.ang_vel;
         c.gravity = s.gravity;
@@ -911,7 +880,7 @@ impl<T: Task> Env for LeggedEnv<T> {
         c.level = s.level;
         c.origin = s.origin;
         c.episode_ended = s.episode_ended;
-        c.scan = s.scan;
+        c.scan = s.scan.into_owned();
         Ok(())
     }
     fn amp_obs_dim(&self) -> usize {
