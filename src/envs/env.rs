@@ -25,13 +25,39 @@ pub struct ObsTerm {
     /// What `raw` is: quantity, frame, unit.
     #[serde(default)]
     pub note: String,
+    /// One label per value (`x`, a joint name, …), or empty: the values are then labelled by
+    /// their index in the term.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub labels: Vec<String>,
 }
 
 impl ObsTerm {
-    /// A term of `len` values with one scale for all and no offset.
+    /// A term of `len` values with one scale for all, no offset and no labels.
     pub fn new(name: &str, start: usize, len: usize, scale: f32, note: &str) -> Self {
-        ObsTerm { name: name.into(), start, len, scale: vec![scale; len], offset: vec![0.0; len], note: note.into() }
+        ObsTerm { name: name.into(), start, len, scale: vec![scale; len], offset: vec![0.0; len], note: note.into(), labels: Vec::new() }
     }
+
+    /// The term with one label per value (`labels` must have `len` entries).
+    pub fn labelled<S: ToString>(self, labels: impl IntoIterator<Item = S>) -> Self {
+        let labels: Vec<String> = labels.into_iter().map(|l| l.to_string()).collect();
+        debug_assert_eq!(labels.len(), self.len, "term `{}`", self.name);
+        ObsTerm { labels, ..self }
+    }
+
+    /// The name of value `k` of the term: `name.label`, or `name.k` without labels.
+    pub fn feature_name(&self, k: usize) -> String {
+        match self.labels.get(k) {
+            Some(l) => format!("{}.{l}", self.name),
+            None => format!("{}.{k}", self.name),
+        }
+    }
+}
+
+/// One name per observation value, in order, from an env's [`Env::observation_terms`]:
+/// `term.label` (e.g. `joint_pos_rel.left_knee`, `base_ang_vel.z`) or `term.k`. Names are
+/// unique when the terms' names are.
+pub fn feature_names(terms: &[ObsTerm]) -> Vec<String> {
+    terms.iter().flat_map(|t| (0..t.len).map(move |k| t.feature_name(k))).collect()
 }
 
 /// A signed permutation of a vector: `out[i] = sign[i] · x[src[i]]`. The left–right mirror of

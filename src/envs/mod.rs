@@ -46,5 +46,5 @@ pub mod vec_env;
 mod vec_step;
 
 pub use check::{CheckOptions, CheckReport, check_env, check_env_with};
-pub use env::{Env, Info, Mirror, ObsTerm, SignedPerm, Space, Step, StepResult, derive_seed};
+pub use env::{Env, Info, Mirror, ObsTerm, SignedPerm, Space, Step, StepResult, derive_seed, feature_names};
 pub use vec_env::{EpisodeLog, Failure, VecEnv};

@@ -117,6 +117,30 @@ impl Default for SimConfig {
     }
 }
 
+impl SimConfig {
+    /// The small humanoid `assets/robots/zbot_like.toml` in its physics configuration:
+    /// multibody joints with the servos' armature (0.04 kg·m²) and passive damping
+    /// (1.3 N·m·s/rad, between the STS3250's 1.35 and the STS3215's 1.23), one solver
+    /// iteration, dt 10 ms × decimation 2 (a 50 Hz policy). Impulse joints cannot hold this
+    /// robot up (its 40–130 g links hang off a 0.95 kg torso), and armature needs the
+    /// multibody: see `docs/physics.md`.
+    pub fn zbot_like() -> SimConfig {
+        let mut robot: RobotConfig =
+            toml::from_str(include_str!("../../assets/robots/zbot_like.toml")).expect("the shipped zbot_like.toml parses (a test checks)");
+        robot.urdf = "assets/robots/zbot_like/zbot_like.urdf".into(); // the TOML's path is relative to its folder
+        SimConfig {
+            robot,
+            joint_model: JointModel::Multibody,
+            solver_iterations: 1,
+            armature: 0.04,
+            joint_damping: 1.3,
+            dt: 0.01,
+            decimation: 2,
+            ..SimConfig::default()
+        }
+    }
+}
+
 /// Why a simulation stopped being trustworthy.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum FailReason {

@@ -128,7 +128,7 @@ impl QuadrupedSim {
         })
     }
 
-    /// Foot positions in the world frame, m: centres of the foot spheres as simulated (the Go2
+    /// Foot positions in the world frame, m: centres of the foot colliders (spheres, or sole boxes) as simulated (the Go2
     /// sphere sits 2 mm behind the URDF foot frame).
     pub fn feet_pos_world(&self) -> Vec<Vector> {
         let mut out = vec![Vector::ZERO; self.foot_colliders.len()];
@@ -149,7 +149,7 @@ impl QuadrupedSim {
         }
     }
 
-    /// Foot (sphere centre) velocities, world frame, m/s: the velocity of the point of the
+    /// Foot (collider centre) velocities, world frame, m/s: the velocity of the point of the
     /// foot's parent body where the foot sits.
     pub fn feet_vel_world_into(&self, out: &mut [Vector]) {
         for (o, &c) in out.iter_mut().zip(&self.foot_colliders) {

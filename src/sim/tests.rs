@@ -64,7 +64,7 @@ pub(super) fn stand_30s(cfg: SimConfig, label: &str) {
     let f: f32 = sim.foot_forces().iter().sum();
     println!("stand {label}: feet carry {f:.1} N of {weight:.1} N weight");
     assert!((f - weight).abs() < 0.05 * weight, "foot forces {f} N vs weight {weight} N");
-    assert_eq!(sim.foot_contacts(), vec![true; 4]);
+    assert_eq!(sim.foot_contacts(), vec![true; sim.num_feet()]);
     assert!(!sim.base_contact() && !sim.leg_contact());
 }
 
@@ -362,4 +362,37 @@ fn the_mirror_pairs_left_and_right_legs_on_every_shipped_robot() {
     cfg.default_pose[4] = 0.9; // FL thigh
     let e = Robot::load(&cfg).unwrap().mirror().unwrap_err().to_string();
     assert!(e.contains("FL_thigh_joint") && e.contains("FR_thigh_joint"), "{e}");
+}
+
+/// The humanoid of the humanoid issue: 20 actuated joints from the URDF, the servo limits of
+/// the STS3250 (legs) and STS3215 (arms), two sole feet, and mirror symmetry.
+#[test]
+fn zbot_like_loads_with_20_joints_and_servo_limits() {
+    let cfg = SimConfig::zbot_like();
+    let robot = Robot::load(&cfg.robot).expect("zbot_like loads");
+    assert_eq!(robot.num_joints(), 20);
+    assert_eq!(robot.feet.len(), 2);
+    assert!(robot.warnings.is_empty(), "{:?}", robot.warnings);
+    for j in &robot.joints {
+        let arm = j.name.contains("shoulder") || j.name.contains("elbow");
+        let (tau, vel) = if arm { (5.47, 4.86) } else { (8.72, 8.94) };
+        assert_eq!((j.torque_limit, j.velocity_limit), (tau, vel), "{}", j.name);
+        assert!(j.limits[0] < j.default && j.default < j.limits[1], "{}: default {} outside {:?}", j.name, j.default, j.limits);
+    }
+    assert!((2.0..3.0).contains(&robot.total_mass), "mass {}", robot.total_mass);
+    let m = robot.mirror().expect("symmetric");
+    assert_eq!(m.foot_partner, vec![1, 0]);
+    assert_eq!(m.joint_partner[3], 9, "left knee ↔ right knee");
+    assert_eq!((m.joint_sign[1], m.joint_sign[2]), (-1.0, 1.0), "roll flips, pitch keeps its sign");
+    let sim = standing_sim(cfg);
+    assert_eq!((sim.num_joints(), sim.num_feet()), (20, 2));
+    let h = sim.standing_height(&sim.default_pose());
+    assert!((0.3..0.45).contains(&h), "standing height {h}");
+}
+
+/// The 30 s stand test on the humanoid, in its physics configuration.
+#[test]
+#[cfg_attr(debug_assertions, ignore = "30 s of physics: run with --release")]
+fn stand_test_zbot_like_30s() {
+    stand_30s(SimConfig::zbot_like(), "zbot_like.urdf");
 }

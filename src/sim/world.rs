@@ -229,7 +229,8 @@ impl QuadrupedSim {
                 multibody: mb,
             });
         }
-        // Feet: the ball collider on the nearest ancestor body of each foot frame.
+        // Feet: the sphere (point-like feet) or box (soles) collider nearest the foot frame on
+        // the nearest ancestor body of the frame.
         let frames0 = robot.tree.link_frames(&vec![0.0; robot.tree.joints.len()]);
         let mut foot_colliders = vec![ColliderHandle::invalid(); robot.feet.len()];
         for (l, &foot) in robot.feet.iter().enumerate() {
@@ -242,7 +243,7 @@ impl QuadrupedSim {
             let mut best: Option<(f32, ColliderHandle)> = None;
             for &ch in state.bodies[body].colliders() {
                 let c = &state.colliders[ch];
-                if c.shape().as_ball().is_some() {
+                if c.shape().as_ball().is_some() || c.shape().as_cuboid().is_some() {
                     let local = c.position_wrt_parent().map(|p| p.translation).unwrap_or(Vector::ZERO);
                     let d = (local - foot_in_body).length();
                     if best.is_none_or(|(bd, _)| d < bd) {
@@ -253,7 +254,7 @@ impl QuadrupedSim {
             foot_colliders[l] = best.map(|b| b.1).ok_or_else(|| Error::Format {
                 path: robot.path.clone(),
                 location: format!("link `{}`", robot.tree.links[link]),
-                msg: format!("foot `{}` needs a sphere collision on this link", robot.tree.links[foot]),
+                msg: format!("foot `{}` needs a sphere or box collision on this link", robot.tree.links[foot]),
             })?;
         }
         let base_colliders = state.bodies[base].colliders().to_vec();
@@ -362,13 +363,20 @@ impl QuadrupedSim {
     }
 
     /// Base height (m) at which the robot in pose `q` touches flat ground at z = terrain(0, 0)
-    /// with its lowest foot sphere.
+    /// with its lowest foot: a sphere's radius, or a sole box's half height (the box taken
+    /// level, as a sole is at a standing pose), below the lowest foot frame.
     pub fn standing_height(&self, q: &[f32]) -> f32 {
         let feet = self.robot.feet_positions(q);
-        let r =
-            self.foot_colliders.iter().map(|&c| self.state.colliders[c].shape().as_ball().map_or(0.0, |b| b.radius)).fold(0.0, f32::max);
+        let r = self.foot_colliders.iter().map(|&c| self.foot_clearance(c)).fold(0.0, f32::max);
         let lowest = feet.iter().map(|f| f[2]).fold(f32::INFINITY, f32::min);
         self.terrain.height(0.0, 0.0) - lowest + r
+    }
+
+    /// How far below its centre a foot collider reaches when level: a sphere's radius, a box's
+    /// half height, m.
+    fn foot_clearance(&self, c: ColliderHandle) -> f32 {
+        let shape = self.state.colliders[c].shape();
+        shape.as_ball().map(|b| b.radius).or_else(|| shape.as_cuboid().map(|b| b.half_extents.z)).unwrap_or(0.0)
     }
 
     /// The configuration this sim was built with.

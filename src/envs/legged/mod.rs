@@ -197,7 +197,7 @@ pub struct LeggedCore<P> {
     pub contacts: Vec<bool>,
     /// Foot normal forces after this step, N.
     pub forces: Vec<f32>,
-    /// Foot (sphere centre) positions after this step, world frame, m.
+    /// Foot (collider centre) positions after this step, world frame, m.
     pub feet_pos: Vec<Vector>,
     /// Base velocities (base frame) and projected gravity after this step.
     pub lin_vel: Vector,
@@ -691,19 +691,28 @@ impl<T: Task> Env for LeggedEnv<T> {
     fn observation_terms(&self) -> Vec<ObsTerm> {
         let c = &self.core;
         let nj = c.nj;
+        let xyz = ["x", "y", "z"];
+        let joints: Vec<&str> = c.sim.robot().joints.iter().map(|j| j.name.as_str()).collect();
         let mut t = vec![
-            ObsTerm::new("base_lin_vel", 0, 3, 2.0, "base linear velocity, base frame, m/s"),
-            ObsTerm::new("base_ang_vel", 3, 3, 0.25, "base angular velocity, base frame, rad/s"),
-            ObsTerm::new("projected_gravity", 6, 3, 1.0, "unit gravity direction (0, 0, -1) in the base frame"),
+            ObsTerm::new("base_lin_vel", 0, 3, 2.0, "base linear velocity, base frame, m/s").labelled(xyz),
+            ObsTerm::new("base_ang_vel", 3, 3, 0.25, "base angular velocity, base frame, rad/s").labelled(xyz),
+            ObsTerm::new("projected_gravity", 6, 3, 1.0, "unit gravity direction (0, 0, -1) in the base frame").labelled(xyz),
             ObsTerm {
                 scale: vec![2.0, 2.0, 0.25],
                 ..ObsTerm::new("velocity_commands", 9, 3, 1.0, "command vx, vy (m/s, base frame), yaw rate (rad/s)")
+                    .labelled(["vx", "vy", "wz"])
             },
-            ObsTerm::new("joint_pos_rel", 12, nj, 1.0, "joint position minus the default pose, rad, joint order"),
-            ObsTerm::new("joint_vel", 12 + nj, nj, 0.05, "joint velocity, rad/s, joint order"),
+            ObsTerm::new("joint_pos_rel", 12, nj, 1.0, "joint position minus the default pose, rad, joint order").labelled(&joints),
+            ObsTerm::new("joint_vel", 12 + nj, nj, 0.05, "joint velocity, rad/s, joint order").labelled(&joints),
         ];
         if !c.history.is_empty() {
-            t.push(ObsTerm::new("last_action", 12 + 2 * nj, c.history.len(), 1.0, "previous clipped actions, most recent first"));
+            let k = c.history.len() / nj;
+            let labels: Vec<String> =
+                (1..=k).flat_map(|b| joints.iter().map(move |j| if k == 1 { j.to_string() } else { format!("t-{b}:{j}") })).collect();
+            t.push(
+                ObsTerm::new("last_action", 12 + 2 * nj, c.history.len(), 1.0, "previous clipped actions, most recent first")
+                    .labelled(labels),
+            );
         }
         if !self.task_range.is_empty() {
             let (name, note) = self.task.obs_note();
