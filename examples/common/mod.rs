@@ -70,6 +70,16 @@ pub struct Args {
     /// Sweep mode over config files (comma-separated; crossed with `--sweep-seeds`).
     #[arg(long, value_delimiter = ',')]
     pub sweep_configs: Vec<PathBuf>,
+    /// A reduced actor observation (legged examples; the critic keeps the full one):
+    /// `top:K`, the K most important values of the `--importance` ranking, or a
+    /// comma-separated list of value names (`joint_vel.left_knee,base_ang_vel.z,…`, as
+    /// `importance.json` and `policy.json` name them). Sets `[env] actor_obs`.
+    #[arg(long)]
+    pub actor_obs: Option<String>,
+    /// The `importance.json` (written by the `feature_importance` example) that
+    /// `--actor-obs top:K` ranks by.
+    #[arg(long)]
+    pub importance: Option<PathBuf>,
 }
 
 /// The process's place in an MPI job (one process: rank 0 of 1). Holds MPI open while it
@@ -191,6 +201,14 @@ impl Args {
                 }
             }
         }
+        if let Some(spec) = &self.actor_obs {
+            let names = self.actor_obs_names(spec)?;
+            let value = toml::Value::Array(names.into_iter().map(toml::Value::String).collect());
+            if !cfg.env.contains_key("sim") {
+                return Err(legged_rl::Error::Config { field: "--actor-obs".into(), msg: "applies to the legged examples".into() });
+            }
+            cfg.env.insert("actor_obs".into(), value);
+        }
         let threads = self.threads.unwrap_or(d.threads);
         cfg.runner.seed = self.seed;
         cfg.runner.max_steps = Some(self.steps.unwrap_or(d.steps));
@@ -203,6 +221,39 @@ impl Args {
             cfg.amp = Some(legged_rl::algos::AmpConfig::default());
         }
         Ok(cfg)
+    }
+}
+
+impl Args {
+    /// The value names of `--actor-obs`: the first K of the `--importance` ranking for
+    /// `top:K`, else the comma-separated list.
+    fn actor_obs_names(&self, spec: &str) -> Result<Vec<String>> {
+        let bad = |msg: String| legged_rl::Error::Config { field: "--actor-obs".into(), msg };
+        let Some(k) = spec.strip_prefix("top:") else {
+            return Ok(spec.split(',').map(|n| n.trim().to_string()).filter(|n| !n.is_empty()).collect());
+        };
+        let k: usize = k.parse().map_err(|_| bad(format!("`{spec}`: K must be a whole number")))?;
+        let path = self.importance.as_ref().ok_or_else(|| bad("top:K needs --importance <importance.json>".into()))?;
+        let text = std::fs::read_to_string(path).map_err(|e| legged_rl::Error::Io { path: path.clone(), source: e })?;
+        let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| legged_rl::Error::Format {
+            path: path.clone(),
+            location: format!("line {}", e.line()),
+            msg: e.to_string(),
+        })?;
+        let ranking: Vec<String> = json["ranking"]
+            .as_array()
+            .ok_or_else(|| legged_rl::Error::Format {
+                path: path.clone(),
+                location: "ranking".into(),
+                msg: "no `ranking` array of names".into(),
+            })?
+            .iter()
+            .filter_map(|v| v.as_str().map(String::from))
+            .collect();
+        if k == 0 || k > ranking.len() {
+            return Err(bad(format!("top:{k} of a ranking of {} values", ranking.len())));
+        }
+        Ok(ranking[..k].to_vec())
     }
 }
 

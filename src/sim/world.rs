@@ -770,6 +770,17 @@ impl QuadrupedSim {
 
     /// Sets the base velocity (world frame, m/s and rad/s): an external push.
     pub fn set_base_velocity(&mut self, lin: Vector, ang: Vector) {
+        let link = self.state.multibody_joints.rigid_body_link(self.base).copied();
+        if let Some(mb) = link.and_then(|l| self.state.multibody_joints.get_multibody_mut(l.multibody)) {
+            // the root's free-joint velocities (world frame, linear then angular), the joints'
+            // left as they are
+            let mut v = mb.generalized_velocity_mut();
+            for (k, x) in lin.to_array().into_iter().chain(ang.to_array()).enumerate() {
+                v[k] = x;
+            }
+            mb.update_rigid_bodies(&mut self.state.bodies, true);
+            return;
+        }
         let b = &mut self.state.bodies[self.base];
         b.set_linvel(lin, true);
         b.set_angvel(ang, true);

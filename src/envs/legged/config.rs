@@ -277,6 +277,12 @@ pub struct LeggedConfig<P> {
     pub action_history: usize,
     pub height_scan: HeightScan,
     pub curriculum: Curriculum,
+    /// The actor sees only these observation values, named as [`crate::envs::feature_names`]
+    /// names them (`joint_vel.left_knee`, `base_ang_vel.z`, …): a reduced observation (the
+    /// values are removed, not masked), in the full observation's order whatever the order
+    /// here; the critic keeps the full one in its privileged observation. Empty (default):
+    /// the full observation.
+    pub actor_obs: Vec<String>,
     /// The task's own parameters.
     pub task: P,
 }
@@ -295,6 +301,7 @@ impl<P: Default> Default for LeggedConfig<P> {
             action_history: 1,
             height_scan: HeightScan::default(),
             curriculum: Curriculum::default(),
+            actor_obs: Vec::new(),
             task: P::default(),
         }
     }

@@ -20,6 +20,8 @@ pub struct EpisodeOutcome {
     pub stopped: bool,
     /// Robot mass during the episode, kg.
     pub mass: f32,
+    /// Sum of the episode's rewards (every term × dt, as in training).
+    pub episode_return: f64,
 }
 
 /// Runs the episode each env of `envs` has been reset into (`obs` holds their first
@@ -38,6 +40,7 @@ pub fn run_episodes<T: Task>(
     let mut alive = vec![true; n];
     let mut left = n;
     let mut out = vec![EpisodeOutcome::default(); n];
+    let mut returns = vec![0.0f64; n];
     let mut batch = vec![0.0f32; n * od];
     let mut actions = vec![0.0f32; n * ad];
     while left > 0 {
@@ -61,9 +64,16 @@ pub fn run_episodes<T: Task>(
             .collect();
         drop(running);
         for (i, st) in steps {
+            returns[i] += st.reward as f64;
             let stopped = !st.terminated && stop(i, &envs[i]);
             if st.terminated || st.truncated || stopped {
-                out[i] = EpisodeOutcome { stats: envs[i].stats(), fell: st.terminated, stopped, mass: envs[i].mass() };
+                out[i] = EpisodeOutcome {
+                    stats: envs[i].stats(),
+                    fell: st.terminated,
+                    stopped,
+                    mass: envs[i].mass(),
+                    episode_return: returns[i],
+                };
                 alive[i] = false;
                 left -= 1;
             }

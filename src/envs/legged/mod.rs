@@ -29,6 +29,7 @@
 
 mod config;
 mod eval;
+mod hacking;
 mod rewards;
 mod stats;
 #[cfg(test)]
@@ -37,6 +38,7 @@ mod tests;
 pub(crate) use config::check_ranges;
 pub use config::{Commands, Curriculum, HeightScan, LeggedConfig, NoParams, Noise, Randomization, RewardWeights};
 pub use eval::{EpisodeOutcome, LevelResult, evaluate_levels, max_height_with_success, run_episodes};
+pub use hacking::{GaitTrace, HackingReport, HackingThresholds, TraceStep};
 pub use rewards::{EXTRA_REGULARIZERS, STANDARD_TERMS, near_step_edge, standard_terms_and};
 pub use stats::EpisodeStats;
 
@@ -457,8 +459,15 @@ impl<P> LeggedCore<P> {
 pub struct LeggedEnv<T: Task> {
     core: LeggedCore<T::Params>,
     task: T,
+    /// Size of the actor observation (the selected values of the full one).
     obs_dim: usize,
+    /// Size of the full actor observation (the layout of the module docs).
+    full_dim: usize,
     priv_dim: usize,
+    /// `cfg.actor_obs` as indices into the full observation, ascending; `None`: all of it.
+    select: Option<Vec<usize>>,
+    /// The full observation before the selection (used only with `select`).
+    full_obs: Vec<f32>,
     /// Range of the task observations inside the actor observation.
     task_range: std::ops::Range<usize>,
     /// `terrain_level` (on grid terrain), then the task's metrics.
@@ -541,6 +550,7 @@ impl<T: Task> LeggedEnv<T> {
         let obs_dim = task_range.end + if core.cfg.height_scan.actor { scan_len } else { 0 };
         let critic_scan = if core.cfg.height_scan.critic && !core.cfg.height_scan.actor { scan_len } else { 0 };
         let priv_dim = obs_dim + 2 * nf + 3 + critic_scan;
+        let full_dim = obs_dim;
         let n = &core.cfg.noise;
         let mut noise_scale = vec![0.0; obs_dim];
         noise_scale[0..3].fill(n.lin_vel * 2.0);
@@ -554,7 +564,13 @@ impl<T: Task> LeggedEnv<T> {
         task.obs_noise_into(&core, &mut noise_scale[task_range.clone()]);
         core.noise_scale = noise_scale;
         let metric_names = core.level.map(|_| "terrain_level").into_iter().chain(task.metric_names().iter().copied()).collect();
-        let mut env = LeggedEnv { core, task, obs_dim, priv_dim, task_range, metric_names };
+        let mut env = LeggedEnv { core, task, obs_dim, full_dim, priv_dim, select: None, full_obs: Vec::new(), task_range, metric_names };
+        if !env.core.cfg.actor_obs.is_empty() {
+            let select = select_features(&env.full_terms(), &env.core.cfg.actor_obs)?;
+            env.obs_dim = select.len();
+            env.full_obs = vec![0.0; full_dim];
+            env.select = Some(select);
+        }
         let mut obs = vec![0.0; env.obs_dim];
         env.reset_into(Some(0), &mut obs);
         Ok(env)
@@ -631,9 +647,67 @@ impl<T: Task> LeggedEnv<T> {
         self.core.mass()
     }
 
-    /// The actor observation: clean, plus uniform noise of half-width `noise_scale`
-    /// (raw-unit noise times the observation scale) when enabled.
+    /// The full observation's layout (see [`Env::observation_terms`]).
+    fn full_terms(&self) -> Vec<ObsTerm> {
+        let c = &self.core;
+        let nj = c.nj;
+        let xyz = ["x", "y", "z"];
+        let joints: Vec<&str> = c.sim.robot().joints.iter().map(|j| j.name.as_str()).collect();
+        let mut t = vec![
+            ObsTerm::new("base_lin_vel", 0, 3, 2.0, "base linear velocity, base frame, m/s").labelled(xyz),
+            ObsTerm::new("base_ang_vel", 3, 3, 0.25, "base angular velocity, base frame, rad/s").labelled(xyz),
+            ObsTerm::new("projected_gravity", 6, 3, 1.0, "unit gravity direction (0, 0, -1) in the base frame").labelled(xyz),
+            ObsTerm {
+                scale: vec![2.0, 2.0, 0.25],
+                ..ObsTerm::new("velocity_commands", 9, 3, 1.0, "command vx, vy (m/s, base frame), yaw rate (rad/s)")
+                    .labelled(["vx", "vy", "wz"])
+            },
+            ObsTerm::new("joint_pos_rel", 12, nj, 1.0, "joint position minus the default pose, rad, joint order").labelled(&joints),
+            ObsTerm::new("joint_vel", 12 + nj, nj, 0.05, "joint velocity, rad/s, joint order").labelled(&joints),
+        ];
+        if !c.history.is_empty() {
+            let k = c.history.len() / nj;
+            let labels: Vec<String> =
+                (1..=k).flat_map(|b| joints.iter().map(move |j| if k == 1 { j.to_string() } else { format!("t-{b}:{j}") })).collect();
+            t.push(
+                ObsTerm::new("last_action", 12 + 2 * nj, c.history.len(), 1.0, "previous clipped actions, most recent first")
+                    .labelled(labels),
+            );
+        }
+        if !self.task_range.is_empty() {
+            let (name, note) = self.task.obs_note();
+            t.push(ObsTerm::new(name, self.task_range.start, self.task_range.len(), 1.0, note));
+        }
+        if c.cfg.height_scan.actor {
+            let hs = &c.cfg.height_scan;
+            let note = format!(
+                "clip(base_z - {} - h, ±{}) over a {}×{} grid of terrain heights h, {} m apart, centred on the base, yaw-aligned, index i·{} + j with i along the heading",
+                hs.offset, hs.clip, hs.nx, hs.ny, hs.step, hs.ny
+            );
+            t.push(ObsTerm { note, ..ObsTerm::new("height_scan", self.task_range.end, hs.len(), hs.scale, "") });
+        }
+        t
+    }
+
+    /// The actor observation: the selected values of [`Self::write_full_obs`].
     fn write_obs(&mut self, obs: &mut [f32]) {
+        match self.select.take() {
+            None => self.write_full_obs(obs),
+            Some(select) => {
+                let mut full = std::mem::take(&mut self.full_obs);
+                self.write_full_obs(&mut full);
+                for (o, &i) in obs.iter_mut().zip(&select) {
+                    *o = full[i];
+                }
+                self.full_obs = full;
+                self.select = Some(select);
+            }
+        }
+    }
+
+    /// The full actor observation: clean, plus uniform noise of half-width `noise_scale`
+    /// (raw-unit noise times the observation scale) when enabled.
+    fn write_full_obs(&mut self, obs: &mut [f32]) {
         self.core.update_scan();
         self.core.clean_obs(obs);
         self.task.write_obs(&self.core, &mut obs[self.task_range.clone()]);
@@ -687,46 +761,15 @@ impl<T: Task> Env for LeggedEnv<T> {
         Space::uniform(self.obs_dim, -100.0, 100.0)
     }
     /// The layout of the module docs, term by term (the velocity command's scale is
-    /// `(2, 2, 0.25)`; `last_action` holds the clipped actions, most recent first).
+    /// `(2, 2, 0.25)`; `last_action` holds the clipped actions, most recent first); with
+    /// `actor_obs`, the selected values, a term per run of consecutive values of one full
+    /// term, labelled as in the full layout (so their feature names are the selected ones).
     fn observation_terms(&self) -> Vec<ObsTerm> {
-        let c = &self.core;
-        let nj = c.nj;
-        let xyz = ["x", "y", "z"];
-        let joints: Vec<&str> = c.sim.robot().joints.iter().map(|j| j.name.as_str()).collect();
-        let mut t = vec![
-            ObsTerm::new("base_lin_vel", 0, 3, 2.0, "base linear velocity, base frame, m/s").labelled(xyz),
-            ObsTerm::new("base_ang_vel", 3, 3, 0.25, "base angular velocity, base frame, rad/s").labelled(xyz),
-            ObsTerm::new("projected_gravity", 6, 3, 1.0, "unit gravity direction (0, 0, -1) in the base frame").labelled(xyz),
-            ObsTerm {
-                scale: vec![2.0, 2.0, 0.25],
-                ..ObsTerm::new("velocity_commands", 9, 3, 1.0, "command vx, vy (m/s, base frame), yaw rate (rad/s)")
-                    .labelled(["vx", "vy", "wz"])
-            },
-            ObsTerm::new("joint_pos_rel", 12, nj, 1.0, "joint position minus the default pose, rad, joint order").labelled(&joints),
-            ObsTerm::new("joint_vel", 12 + nj, nj, 0.05, "joint velocity, rad/s, joint order").labelled(&joints),
-        ];
-        if !c.history.is_empty() {
-            let k = c.history.len() / nj;
-            let labels: Vec<String> =
-                (1..=k).flat_map(|b| joints.iter().map(move |j| if k == 1 { j.to_string() } else { format!("t-{b}:{j}") })).collect();
-            t.push(
-                ObsTerm::new("last_action", 12 + 2 * nj, c.history.len(), 1.0, "previous clipped actions, most recent first")
-                    .labelled(labels),
-            );
+        let full = self.full_terms();
+        match &self.select {
+            None => full,
+            Some(select) => restrict_terms(&full, select),
         }
-        if !self.task_range.is_empty() {
-            let (name, note) = self.task.obs_note();
-            t.push(ObsTerm::new(name, self.task_range.start, self.task_range.len(), 1.0, note));
-        }
-        if c.cfg.height_scan.actor {
-            let hs = &c.cfg.height_scan;
-            let note = format!(
-                "clip(base_z - {} - h, ±{}) over a {}×{} grid of terrain heights h, {} m apart, centred on the base, yaw-aligned, index i·{} + j with i along the heading",
-                hs.offset, hs.clip, hs.nx, hs.ny, hs.step, hs.ny
-            );
-            t.push(ObsTerm { note, ..ObsTerm::new("height_scan", self.task_range.end, hs.len(), hs.scale, "") });
-        }
-        t
     }
     fn action_space(&self) -> Space {
         Space::uniform(self.core.nj, -self.core.cfg.clip_actions, self.core.cfg.clip_actions)
@@ -756,7 +799,7 @@ impl<T: Task> Env for LeggedEnv<T> {
                 format!("task `{}` mirrors {} of its {} observations", T::NAME, task.len(), self.task_range.len()),
             ));
         }
-        let mut obs = SignedPerm::identity(self.obs_dim);
+        let mut obs = SignedPerm::identity(self.full_dim);
         let polar = [(0, 1.0), (1, -1.0), (2, 1.0)]; // a vector: y flips
         obs.set(0, &polar); // base linear velocity
         obs.set(3, &[(0, -1.0), (1, 1.0), (2, -1.0)]); // angular velocity: x and z flip
@@ -769,18 +812,22 @@ impl<T: Task> Env for LeggedEnv<T> {
         if hs.actor {
             obs.set(self.task_range.end, &scan);
         }
+        let a = self.full_dim;
         let mut privileged = SignedPerm::identity(self.priv_dim);
-        privileged.src[..self.obs_dim].copy_from_slice(&obs.src);
-        privileged.sign[..self.obs_dim].copy_from_slice(&obs.sign);
+        privileged.src[..a].copy_from_slice(&obs.src);
+        privileged.sign[..a].copy_from_slice(&obs.sign);
         let feet: Vec<(usize, f32)> = rm.foot_partner.iter().map(|&f| (f, 1.0)).collect();
-        privileged.set(self.obs_dim, &feet);
-        privileged.set(self.obs_dim + nf, &feet);
+        privileged.set(a, &feet);
+        privileged.set(a + nf, &feet);
         if hs.critic && !hs.actor {
-            privileged.set(self.obs_dim + 2 * nf + 3, &scan);
+            privileged.set(a + 2 * nf + 3, &scan);
         }
         let mut action = SignedPerm::identity(nj);
         action.set(0, &joints);
-        obs.check(self.obs_dim, "observation mirror")?;
+        obs.check(a, "observation mirror")?;
+        if let Some(select) = &self.select {
+            obs = restrict_mirror(&obs, select, &self.full_terms())?;
+        }
         privileged.check(self.priv_dim, "privileged observation mirror")?;
         action.check(nj, "action mirror")?;
         Ok(Mirror { obs, privileged: Some(privileged), action })
@@ -1056,7 +1103,7 @@ impl<T: Task> Env for LeggedEnv<T> {
 
     fn privileged_obs_into(&self, out: &mut [f32]) {
         let c = &self.core;
-        let a = self.obs_dim;
+        let a = self.full_dim;
         c.clean_obs(&mut out[..a]);
         self.task.write_obs(c, &mut out[self.task_range.clone()]);
         out[..a].iter_mut().for_each(|o| *o = o.clamp(-100.0, 100.0));
@@ -1073,4 +1120,84 @@ impl<T: Task> Env for LeggedEnv<T> {
             out[a + 2 * nf + 3..].copy_from_slice(&c.scan);
         }
     }
+}
+
+/// The indices (into the full observation of `terms`) of the feature names `wanted`,
+/// ascending; errors name an unknown or repeated name.
+fn select_features(terms: &[ObsTerm], wanted: &[String]) -> Result<Vec<usize>> {
+    let names = crate::envs::feature_names(terms);
+    let mut out = Vec::with_capacity(wanted.len());
+    for w in wanted {
+        let i = names.iter().position(|n| n == w).ok_or_else(|| {
+            let term = w.split('.').next().unwrap_or(w);
+            let near: Vec<&str> = names.iter().filter(|n| n.starts_with(term)).take(4).map(String::as_str).collect();
+            Error::Config {
+                field: "actor_obs".into(),
+                msg: format!(
+                    "no observation value `{w}` (names are `term.label`, e.g. {:?}{})",
+                    near,
+                    if near.is_empty() { " — none of term `".to_string() + term + "`" } else { String::new() }
+                ),
+            }
+        })?;
+        if out.contains(&i) {
+            return Err(Error::Config { field: "actor_obs".into(), msg: format!("`{w}` is listed twice") });
+        }
+        out.push(i);
+    }
+    out.sort_unstable();
+    Ok(out)
+}
+
+/// The layout of the values `select` (ascending indices) of the full layout `terms`: one
+/// term per run of consecutive values of one full term, with the full term's labels (its
+/// indices when it has none), scales and offsets.
+fn restrict_terms(terms: &[ObsTerm], select: &[usize]) -> Vec<ObsTerm> {
+    let mut out: Vec<ObsTerm> = Vec::new();
+    let mut last: Option<(usize, usize)> = None; // (term, full index) of the previous value
+    for (pos, &i) in select.iter().enumerate() {
+        let Some(ti) = terms.iter().position(|t| (t.start..t.start + t.len).contains(&i)) else { continue };
+        let t = &terms[ti];
+        let k = i - t.start;
+        let label = t.labels.get(k).cloned().unwrap_or_else(|| k.to_string());
+        match (last, out.last_mut()) {
+            (Some((lt, li)), Some(o)) if lt == ti && li + 1 == i => {
+                o.len += 1;
+                o.scale.push(t.scale[k]);
+                o.offset.push(t.offset[k]);
+                o.labels.push(label);
+            }
+            _ => out.push(ObsTerm {
+                name: t.name.clone(),
+                start: pos,
+                len: 1,
+                scale: vec![t.scale[k]],
+                offset: vec![t.offset[k]],
+                note: t.note.clone(),
+                labels: vec![label],
+            }),
+        }
+        last = Some((ti, i));
+    }
+    out
+}
+
+/// The mirror `full` of the full observation restricted to the values `select`: errors when
+/// a selected value's mirror image is not selected (naming both).
+fn restrict_mirror(full: &SignedPerm, select: &[usize], terms: &[ObsTerm]) -> Result<SignedPerm> {
+    let names = crate::envs::feature_names(terms);
+    let mut out = SignedPerm::identity(select.len());
+    for (pos, &i) in select.iter().enumerate() {
+        let src = full.src[i];
+        let at = select.binary_search(&src).map_err(|_| {
+            Error::Unsupported(format!(
+                "actor_obs is not closed under the mirror: `{}` is selected, its mirror image `{}` is not",
+                names[i], names[src]
+            ))
+        })?;
+        out.src[pos] = at;
+        out.sign[pos] = full.sign[i];
+    }
+    out.check(select.len(), "observation mirror")?;
+    Ok(out)
 }

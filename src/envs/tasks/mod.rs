@@ -3,12 +3,14 @@
 
 pub mod beam;
 pub mod box_climb;
+pub mod humanoid;
 pub mod stairs;
 pub mod stand_up;
 pub mod walk;
 
 pub use beam::{Beam, BeamConfig, BeamEnv};
 pub use box_climb::{BoxClimb, BoxConfig, BoxEnv};
+pub use humanoid::{HumanoidConfig, HumanoidEnv, HumanoidWalk};
 pub use stairs::{Stairs, StairsConfig, StairsEnv};
 pub use stand_up::{StandUp, StandUpConfig, StandUpEnv};
 pub use walk::{RewardPreset, Walk, WalkConfig, WalkEnv};
