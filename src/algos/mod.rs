@@ -1,12 +1,14 @@
 //! Learning algorithms. [`Ppo`] (rsl_rl's PPO with recurrent and asymmetric actor–critics),
 //! [`Amp`] (adversarial motion priors on top of it), data-parallel training over
 //! ranks ([`comm`]: MPI with the `mpi` feature) and the [`Runner`] that owns the training loop: rollouts on a [`VecEnv`], updates,
-//! metrics, checkpoints, exact resume and the non-finite guard.
+//! metrics, checkpoints, exact resume and the non-finite guard; and the sensitivity-based
+//! feature importance of a trained policy ([`importance`]).
 //!
 //! [`VecEnv`]: crate::envs::VecEnv
 
 pub mod amp;
 pub mod comm;
+pub mod importance;
 mod loss;
 pub mod policy;
 pub mod ppo;
@@ -17,6 +19,7 @@ pub use amp::{Amp, AmpConfig, AmpStats, Discriminator};
 #[cfg(feature = "mpi")]
 pub use comm::MpiComm;
 pub use comm::{Comm, Local, Shard};
+pub use importance::{FeatureImportance, ImportanceConfig, ImportanceReport, PhaseInfo, analyze, top_k};
 pub use policy::{ActionKind, ActorCritic, InferScratch};
 pub use ppo::{Ppo, PpoConfig, Schedule, SymmetryConfig, TimeoutBootstrap, UpdateStats};
 pub use rollout::RolloutStorage;

@@ -1,6 +1,7 @@
 //! Pictures of what the robot does and of how training went, without a GPU, window system
 //! or browser: ray-cast frames of a simulation ([`render`]), animated GIFs of policy rollouts
-//! ([`gif`]), and training curves from `metrics.csv` as PNG charts ([`plot`]).
+//! ([`gif`]), training curves from `metrics.csv` as PNG charts ([`plot`]), and feature
+//! importance bars and phase heatmaps ([`importance`]).
 //!
 //! Everything is drawn by this crate (text with a built-in bitmap font, [`font`]) and encoded
 //! by the pure-Rust `gif` and `png` crates: no system libraries or fonts. The same scene gives
@@ -13,6 +14,7 @@
 pub mod font;
 pub mod gif;
 pub mod image;
+pub mod importance;
 pub mod plot;
 pub mod render;
 
@@ -21,5 +23,6 @@ mod tests;
 
 pub use gif::{GifWriter, RolloutReport, RolloutVideo, record_rollout, write_gif};
 pub use image::{Image, Rgb};
+pub use importance::{FeatureScores, ImportanceTable, draw_importance_bars, draw_phase_heatmap};
 pub use plot::{Metrics, SweepCell, draw_start_poses, draw_sweep_heatmap, plot_run};
 pub use render::{FollowCamera, Overlay, RenderConfig, Renderer, View, render_frame};

@@ -29,6 +29,7 @@
 
 mod config;
 mod eval;
+mod record;
 mod rewards;
 mod stats;
 #[cfg(test)]
@@ -37,6 +38,7 @@ mod tests;
 pub(crate) use config::check_ranges;
 pub use config::{Commands, Curriculum, HeightScan, LeggedConfig, NoParams, Noise, Randomization, RewardWeights};
 pub use eval::{EpisodeOutcome, LevelResult, evaluate_levels, max_height_with_success, run_episodes};
+pub use record::{Samples, foot_names, gait_phase, record_states};
 pub use rewards::{EXTRA_REGULARIZERS, STANDARD_TERMS, near_step_edge, standard_terms_and};
 pub use stats::EpisodeStats;
 
