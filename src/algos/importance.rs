@@ -123,18 +123,26 @@ impl ImportanceReport {
     }
 
     /// The report as the plain table that [`crate::viz`] draws: features in ranking order,
-    /// phases labelled with their row counts.
+    /// phases by decreasing row count (ties in the report's order), labelled with their counts.
     pub fn table(&self, title: &str) -> ImportanceTable {
+        let mut order: Vec<usize> = (0..self.phases.len()).collect();
+        order.sort_by_key(|&k| std::cmp::Reverse(self.phases[k].count));
         let features = self
             .ranking
             .iter()
             .filter_map(|n| self.feature(n))
-            .map(|f| FeatureScores { name: f.name.clone(), mean: f.mean, min: f.min, max: f.max, per_phase: f.per_phase.clone() })
+            .map(|f| FeatureScores {
+                name: f.name.clone(),
+                mean: f.mean,
+                min: f.min,
+                max: f.max,
+                per_phase: order.iter().map(|&k| f.per_phase.get(k).copied().flatten()).collect(),
+            })
             .collect();
         ImportanceTable {
             title: title.into(),
             features,
-            phases: self.phases.iter().map(|p| (p.name.clone(), p.count)).collect(),
+            phases: order.iter().map(|&k| (self.phases[k].name.clone(), self.phases[k].count)).collect(),
             note: format!(
                 "mean |da| per std of the feature, {} states, delta {} std, {} actions",
                 self.points, self.config.delta, self.act_dim

@@ -190,6 +190,11 @@ fn importance_phase_switch_shows_in_phase_means() {
     // the JSON has null for the empty phase
     let json = serde_json::to_value(&r).unwrap();
     assert!(json["features"][0]["per_phase"][never].is_null());
+    // the pictures' table lists the phases by row count, their values moved along
+    let t = r.table("phases");
+    assert_eq!(t.phases, [("off".to_string(), 90), ("on".to_string(), 30), ("never".to_string(), 0)]);
+    let t0 = t.features.iter().find(|f| f.name == "f0").unwrap();
+    assert_eq!(t0.per_phase, [f0.per_phase[off], f0.per_phase[on], None]);
 }
 
 #[test]
