@@ -203,6 +203,8 @@ fn run_one(a: &CompareArgs, variant: &str, seed: u64, dir: &Path, reference: &Mo
         mpi: false,
         sweep_seeds: Vec::new(),
         sweep_configs: Vec::new(),
+        actor_obs: None,
+        importance: None,
     };
     let mut cfg =
         args.train_config(recipe::<Walk>(), Defaults { steps: a.steps, minutes: Some(a.minutes), envs: a.envs, threads: a.threads })?;

@@ -15,7 +15,7 @@
 //! (the critic keeps the full one); `feature_importance` writes the ranking it reads.
 //!
 //! The recipe is the walk example's (Isaac Lab PPO, 256 envs, left–right symmetry
-//! augmentation) with the humanoid task's defaults.
+//! augmentation) plus empirical observation normalization, with the humanoid task's defaults.
 
 mod common;
 
@@ -62,7 +62,12 @@ fn main() -> std::process::ExitCode {
         evaluate: |cfg, seed, policy| humanoid::evaluate(cfg, 30, seed, policy),
         print,
         video: RolloutVideo { command: Some([0.3, 0.0, 0.0]), ..RolloutVideo::default() },
-        tune: |c| c.ppo.symmetry = Some(SymmetryConfig::default()),
+        // symmetry augmentation as in walk; empirical observation normalization, since the
+        // 72 values mix 20 joint velocities, angles and base rates of very different spreads
+        tune: |c| {
+            c.ppo.symmetry = Some(SymmetryConfig::default());
+            c.ppo.empirical_normalization = true;
+        },
         prepare: |_| {},
         pictures: |_, _| Ok(()),
     };

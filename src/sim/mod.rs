@@ -121,9 +121,10 @@ impl SimConfig {
     /// The small humanoid `assets/robots/zbot_like.toml` in its physics configuration:
     /// multibody joints with the servos' armature (0.04 kg·m²) and passive damping
     /// (1.3 N·m·s/rad, between the STS3250's 1.35 and the STS3215's 1.23), one solver
-    /// iteration, dt 10 ms × decimation 2 (a 50 Hz policy). Impulse joints cannot hold this
-    /// robot up (its 40–130 g links hang off a 0.95 kg torso), and armature needs the
-    /// multibody: see `docs/physics.md`.
+    /// iteration, dt 20 ms × decimation 1 (a 50 Hz policy; the PD law runs at the policy
+    /// rate). Impulse joints cannot hold this robot up (its 40–130 g links hang off a 0.95 kg
+    /// torso), armature needs the multibody, and with the armature's slow joint dynamics 20 ms
+    /// tracks a 2.5 ms reference as closely as 5 ms does: see `docs/physics.md`.
     pub fn zbot_like() -> SimConfig {
         let mut robot: RobotConfig =
             toml::from_str(include_str!("../../assets/robots/zbot_like.toml")).expect("the shipped zbot_like.toml parses (a test checks)");
@@ -134,8 +135,8 @@ impl SimConfig {
             solver_iterations: 1,
             armature: 0.04,
             joint_damping: 1.3,
-            dt: 0.01,
-            decimation: 2,
+            dt: 0.02,
+            decimation: 1,
             ..SimConfig::default()
         }
     }
