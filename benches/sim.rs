@@ -192,7 +192,7 @@ fn main() {
         }
     }
     if wanted(&args, "env_steps") {
-        use legged_rl::envs::tasks::{BoxClimb, Stairs, StandUp, Walk};
+        use legged_rl::envs::tasks::{BoxClimb, HumanoidWalk, Stairs, StandUp, Walk};
         let walk = [1, 2].map(|threads| env_steps_per_s::<Walk>(ENVS, threads, 6.0));
         let line = |task: &str, threads: usize, v: f64| {
             let rel = if task == "walk" { String::new() } else { format!(", \"vs_walk\": {:.3}", v / walk[threads - 1]) };
@@ -214,6 +214,7 @@ fn main() {
         line("stairs", 2, env_steps_per_s::<Stairs>(ENVS, 2, 6.0));
         line("box", 2, env_steps_per_s::<BoxClimb>(ENVS, 2, 6.0));
         line("stand_up", 2, env_steps_per_s::<StandUp>(ENVS, 2, 6.0));
+        line("humanoid_walk", 2, env_steps_per_s::<HumanoidWalk>(ENVS, 2, 6.0));
     }
     if wanted(&args, "state") {
         // what exact resume costs a checkpoint: saving and loading the whole vector env
@@ -270,13 +271,14 @@ fn wanted(args: &[String], group: &str) -> bool {
 /// Policy steps per second of a VecEnv of task `T` (its default config, env `i` built with
 /// index `i` so terrain tasks spread over their columns) under random actions, resets included.
 fn env_steps_per_s<T: legged_rl::envs::legged::Task>(n: usize, threads: usize, seconds: f64) -> f64 {
-    use legged_rl::envs::VecEnv;
     use legged_rl::envs::legged::LeggedEnv;
+    use legged_rl::envs::{Env, VecEnv};
     use rand::{Rng, SeedableRng};
     let envs: Vec<LeggedEnv<T>> = (0..n).map(|i| LeggedEnv::with_index(T::default_config(), i).unwrap()).collect();
+    let joints = envs[0].action_space().dim();
     let mut v = VecEnv::new(envs, 0, threads).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let mut actions = vec![0.0f32; n * 12];
+    let mut actions = vec![0.0f32; n * joints];
     let mut step = |v: &mut VecEnv<LeggedEnv<T>>| {
         actions.iter_mut().for_each(|a| *a = rng.random_range(-1.0..1.0));
         v.step(&actions).unwrap();

@@ -24,7 +24,7 @@ use common::Defaults;
 use common::legged::TaskExample;
 use legged_rl::algos::SymmetryConfig;
 use legged_rl::envs::tasks::humanoid::{self, HumanoidEval, HumanoidWalk};
-use legged_rl::viz::RolloutVideo;
+use legged_rl::viz::{FollowCamera, RenderConfig, RolloutVideo, View};
 
 fn print(r: &HumanoidEval) {
     println!(
@@ -61,7 +61,16 @@ fn main() -> std::process::ExitCode {
         defaults: Defaults { steps: 100_000_000, minutes: Some(45.0), envs: 256, threads: 2 },
         evaluate: |cfg, seed, policy| humanoid::evaluate(cfg, 30, seed, policy),
         print,
-        video: RolloutVideo { command: Some([0.3, 0.0, 0.0]), ..RolloutVideo::default() },
+        // 10 s walking forward at 0.3 m/s, the camera nearer than for the Go2 (the robot is
+        // 0.47 m tall)
+        video: RolloutVideo {
+            command: Some([0.3, 0.0, 0.0]),
+            render: RenderConfig {
+                view: View::Follow(FollowCamera { distance: 0.9, height: 0.25, ..FollowCamera::default() }),
+                ..RenderConfig::default()
+            },
+            ..RolloutVideo::default()
+        },
         // symmetry augmentation as in walk; empirical observation normalization, since the
         // 72 values mix 20 joint velocities, angles and base rates of very different spreads
         tune: |c| {

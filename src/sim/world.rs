@@ -799,8 +799,8 @@ impl QuadrupedSim {
     /// Every robot collider with its current world pose (from its body's pose, so it is right
     /// straight after a reset, before rapier syncs collider positions in the next step), the
     /// URDF link (tree index into [`Robot::tree`]) of the body it is attached to, and the leg
-    /// (0..4 in leg order: FR, FL, RR, RL) that link belongs to, `None` for the trunk. For
-    /// cameras and renderers.
+    /// (in foot order: FR, FL, RR, RL for the Go2, left and right for the humanoid) that link
+    /// belongs to, `None` for the trunk and the arms. For cameras and renderers.
     pub fn robot_colliders(&self) -> impl Iterator<Item = (&Collider, Pose, usize, Option<usize>)> + '_ {
         self.link_bodies.iter().enumerate().filter_map(|(link, b)| b.map(|b| (link, b))).flat_map(move |(link, body)| {
             let leg = self.leg_of_link(link);
@@ -818,18 +818,26 @@ impl QuadrupedSim {
         self.ground.iter().map(|&h| &self.state.colliders[h])
     }
 
-    /// The leg whose actuated joints lie between `link` and the root (joint `k` of the joint
-    /// table belongs to leg `k / 3`), `None` for links above every actuated joint.
-    fn leg_of_link(&self, mut link: usize) -> Option<usize> {
+    /// The leg `link` belongs to: the foot (in foot order) whose chain from the root passes
+    /// through it; `None` for links on no foot's chain (arms) or on several (the trunk).
+    fn leg_of_link(&self, link: usize) -> Option<usize> {
         let tree = &self.robot.tree;
-        for _ in 0..tree.links.len() {
-            let j = tree.parent_joint[link]?;
-            if let Some(k) = self.robot.joints.iter().position(|info| info.tree_index == j) {
-                return Some(k / 3);
+        let on_chain = |foot: usize| {
+            let mut l = foot;
+            for _ in 0..tree.links.len() {
+                if l == link {
+                    return true;
+                }
+                let Some(j) = tree.parent_joint[l] else { return false };
+                l = tree.joints[j].parent;
             }
-            link = tree.joints[j].parent;
+            false
+        };
+        let mut legs = self.robot.feet.iter().enumerate().filter(|&(_, &f)| on_chain(f)).map(|(k, _)| k);
+        match (legs.next(), legs.next()) {
+            (Some(k), None) => Some(k),
+            _ => None,
         }
-        None
     }
 
     /// Total robot mass including the mass offset, kg.

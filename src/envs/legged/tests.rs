@@ -501,3 +501,57 @@ fn feet_air_time_pays_on_walking_and_turning_commands_but_not_on_standing() {
         assert!((r - want).abs() < 1e-6, "command {cmd:?}: {r} against {want}");
     }
 }
+
+/// `actor_obs` hands the actor the named values of the full observation, in the full order
+/// whatever the order asked, with their names; the critic's privileged observation is the
+/// full one's.
+#[test]
+fn actor_obs_selects_named_values_in_observation_order_and_the_critic_keeps_all() {
+    let full_cfg = WalkConfig { observation_noise: false, ..WalkConfig::default() };
+    let mut full = WalkEnv::new(full_cfg.clone()).unwrap();
+    let names = crate::envs::feature_names(&full.observation_terms());
+    let wanted =
+        ["joint_vel.FL_calf_joint", "base_ang_vel.z", "projected_gravity.x", "joint_vel.FR_calf_joint", "last_action.RL_hip_joint"];
+    let cfg = WalkConfig { actor_obs: wanted.iter().map(|s| s.to_string()).collect(), ..full_cfg };
+    let mut part = WalkEnv::new(cfg).unwrap();
+    assert_eq!(part.observation_space().dim(), wanted.len());
+    let mut idx: Vec<usize> = wanted.iter().map(|w| names.iter().position(|n| n == w).unwrap()).collect();
+    idx.sort_unstable();
+    let expect: Vec<String> = idx.iter().map(|&i| names[i].clone()).collect();
+    assert_eq!(crate::envs::feature_names(&part.observation_terms()), expect, "names in the full order");
+    assert_eq!(part.privileged_space(), full.privileged_space(), "the critic keeps the full observation");
+    let (a, b) = (full.reset(Some(3)), part.reset(Some(3)));
+    assert_eq!(b, idx.iter().map(|&i| a[i]).collect::<Vec<_>>());
+    let act: Vec<f32> = (0..12).map(|k| 0.1 * k as f32 - 0.5).collect();
+    for _ in 0..5 {
+        let (x, y) = (full.step(&act), part.step(&act));
+        assert_eq!(y.obs, idx.iter().map(|&i| x.obs[i]).collect::<Vec<_>>());
+        assert_eq!(y.info.privileged, x.info.privileged);
+        assert_eq!(y.reward, x.reward);
+    }
+    // the layout's scales are the full layout's
+    let t = part.observation_terms();
+    assert_eq!(t.iter().map(|t| t.len).sum::<usize>(), wanted.len());
+    // the two calves are not adjacent in the full layout: two one-value terms
+    let jv: Vec<_> = t.iter().filter(|t| t.name == "joint_vel").collect();
+    assert!(jv.len() == 2 && jv.iter().all(|t| t.len == 1 && t.scale == vec![0.05]), "{t:?}");
+    assert!(t.windows(2).all(|w| w[0].start + w[0].len == w[1].start), "the terms tile the observation: {t:?}");
+}
+
+#[test]
+fn actor_obs_errors_name_the_value_and_the_mirror_needs_both_sides() {
+    let cfg = |names: &[&str]| WalkConfig { actor_obs: names.iter().map(|s| s.to_string()).collect(), ..WalkConfig::default() };
+    let e = WalkEnv::new(cfg(&["joint_vel.no_such_joint"])).err().expect("unknown value").to_string();
+    assert!(e.contains("actor_obs") && e.contains("no_such_joint"), "{e}");
+    let e = WalkEnv::new(cfg(&["base_ang_vel.z", "base_ang_vel.z"])).err().expect("twice").to_string();
+    assert!(e.contains("twice"), "{e}");
+    // both calves and yaw rate: closed under the mirror, which maps FR ↔ FL and flips ω_z
+    let env = WalkEnv::new(cfg(&["joint_vel.FR_calf_joint", "joint_vel.FL_calf_joint", "base_ang_vel.z"])).unwrap();
+    let m = env.mirror().unwrap();
+    assert_eq!(m.obs.src, vec![0, 2, 1]);
+    assert_eq!(m.obs.sign, vec![-1.0, 1.0, 1.0]);
+    let env = WalkEnv::new(cfg(&["joint_vel.FR_calf_joint", "base_ang_vel.z"])).unwrap();
+    let Err(e) = env.mirror() else { panic!("the FL calf is missing from the selection") };
+    let e = e.to_string();
+    assert!(e.contains("joint_vel.FL_calf_joint"), "{e}");
+}
