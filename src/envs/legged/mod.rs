@@ -1131,16 +1131,11 @@ fn select_features(terms: &[ObsTerm], wanted: &[String]) -> Result<Vec<usize>> {
     let mut out = Vec::with_capacity(wanted.len());
     for w in wanted {
         let i = names.iter().position(|n| n == w).ok_or_else(|| {
-            let term = w.split('.').next().unwrap_or(w);
-            let near: Vec<&str> = names.iter().filter(|n| n.starts_with(term)).take(4).map(String::as_str).collect();
-            Error::Config {
-                field: "actor_obs".into(),
-                msg: format!(
-                    "no observation value `{w}` (names are `term.label`, e.g. {:?}{})",
-                    near,
-                    if near.is_empty() { " — none of term `".to_string() + term + "`" } else { String::new() }
-                ),
-            }
+            // examples from the same term when it exists, else from the start of the layout
+            let term = format!("{}.", w.split('.').next().unwrap_or(w));
+            let same: Vec<&String> = names.iter().filter(|n| n.starts_with(&term)).take(4).collect();
+            let near = if same.is_empty() { names.iter().take(4).collect() } else { same };
+            Error::Config { field: "actor_obs".into(), msg: format!("no observation value `{w}` (names are `term.label`, e.g. {near:?})") }
         })?;
         if out.contains(&i) {
             return Err(Error::Config { field: "actor_obs".into(), msg: format!("`{w}` is listed twice") });

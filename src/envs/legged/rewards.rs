@@ -73,9 +73,13 @@ impl<P> LeggedCore<P> {
         } else {
             0.0
         };
-        let dev: f32 = q.iter().zip(&self.default_pose).map(|(a, b)| (a - b).abs()).sum();
-        let values =
-            [r.base_height_l2 * h * h, r.dof_pos_limits * limits, r.dof_vel_l2 * qd2, r.feet_slide * slide, r.joint_deviation_l1 * dev];
+        let values = [
+            r.base_height_l2 * h * h,
+            r.dof_pos_limits * limits,
+            r.dof_vel_l2 * qd2,
+            r.feet_slide * slide,
+            r.joint_deviation_l1 * self.joint_deviation_l1(),
+        ];
         out[..values.len()].copy_from_slice(&values);
     }
 
@@ -86,15 +90,31 @@ impl<P> LeggedCore<P> {
 
     /// `exp(−‖cmd_xy − v_xy‖²/σ²)` (base frame).
     pub fn track_lin_vel_xy_exp(&self, sigma: f32) -> f32 {
-        let (c, v) = (self.command, self.lin_vel);
-        let err = (c[0] - v.x).powi(2) + (c[1] - v.y).powi(2);
+        self.track_lin_vel_xy_exp_of(self.lin_vel.x, self.lin_vel.y, sigma)
+    }
+
+    /// [`Self::track_lin_vel_xy_exp`] of a given planar velocity `(vx, vy)` (base frame, m/s):
+    /// a filtered one, say.
+    pub fn track_lin_vel_xy_exp_of(&self, vx: f32, vy: f32, sigma: f32) -> f32 {
+        let c = self.command;
+        let err = (c[0] - vx).powi(2) + (c[1] - vy).powi(2);
         (-err / sigma).exp()
     }
 
     /// `exp(−(cmd_yaw − ω_z)²/σ²)`.
     pub fn track_ang_vel_z_exp(&self, sigma: f32) -> f32 {
-        let err = (self.command[2] - self.ang_vel.z).powi(2);
+        self.track_ang_vel_z_exp_of(self.ang_vel.z, sigma)
+    }
+
+    /// [`Self::track_ang_vel_z_exp`] of a given yaw rate `wz` (rad/s).
+    pub fn track_ang_vel_z_exp_of(&self, wz: f32, sigma: f32) -> f32 {
+        let err = (self.command[2] - wz).powi(2);
         (-err / sigma).exp()
+    }
+
+    /// `Σ |q − q_default|` over the joints, rad.
+    pub fn joint_deviation_l1(&self) -> f32 {
+        self.sim.joint_pos().iter().zip(&self.default_pose).map(|(a, b)| (a - b).abs()).sum()
     }
 
     /// `Σ τ²` of the last substep's applied torques, N²·m².

@@ -189,10 +189,8 @@ impl Task for HumanoidWalk {
             }
         }
         let [vx, vy, wz] = self.tracked_velocity(core);
-        let c = core.command;
-        let lin = (-((c[0] - vx).powi(2) + (c[1] - vy).powi(2)) / p.tracking_sigma).exp();
-        let ang = (-(c[2] - wz).powi(2) / p.tracking_sigma).exp();
-        let dev: f32 = core.sim.joint_pos().iter().zip(&core.default_pose).map(|(q, d)| (q - d).abs()).sum();
+        let lin = core.track_lin_vel_xy_exp_of(vx, vy, p.tracking_sigma);
+        let ang = core.track_ang_vel_z_exp_of(wz, p.tracking_sigma);
         let h = core.base_height() - self.target_height;
         let g = core.gravity;
         let fell = core.fell() || Self::fallen(core);
@@ -201,7 +199,7 @@ impl Task for HumanoidWalk {
             p.tracking_ang_vel * ang,
             p.lin_vel_z * core.lin_vel.z * core.lin_vel.z,
             p.action_rate * core.action_rate_l2(),
-            p.similar_to_default * dev,
+            p.similar_to_default * core.joint_deviation_l1(),
             p.base_height * h * h,
             p.feet_air_time * core.feet_air_time(p.feet_air_time_threshold, p.feet_air_time_threshold),
             p.flat_orientation * (g.x * g.x + g.y * g.y),
@@ -276,13 +274,13 @@ pub struct HumanoidEval {
 pub const FORWARD_COMMANDS: [[f32; 3]; 4] = [[0.1, 0.0, 0.0], [0.2, 0.0, 0.0], [0.3, 0.0, 0.0], [0.4, 0.0, 0.0]];
 
 /// Runs the episodes of `commands` (no randomization, no noise), each with its command
-/// held, and records every rollout with its hacking report.
+/// held, and records every rollout with its hacking report; also the episode length limit.
 fn rollouts(
     cfg: &HumanoidConfig,
     commands: &[[f32; 3]],
     seed: u64,
     policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
-) -> Result<Vec<Rollout>> {
+) -> Result<(Vec<Rollout>, usize)> {
     let mut envs = Vec::with_capacity(commands.len());
     let mut obs = Vec::new();
     for (i, c) in commands.iter().enumerate() {
@@ -297,7 +295,8 @@ fn rollouts(
         false
     })?;
     let th = HackingThresholds::default();
-    Ok(commands
+    let max_steps = envs.first().and_then(|e| e.max_episode_steps()).unwrap_or(0);
+    let runs = commands
         .iter()
         .zip(out)
         .zip(&traces)
@@ -310,7 +309,8 @@ fn rollouts(
             yaw_rate_error: o.stats.mean_yaw_rate_error(),
             hacking: tr.report(&th),
         })
-        .collect())
+        .collect();
+    Ok((runs, max_steps))
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -345,14 +345,13 @@ pub fn evaluate(
     let draw = |rng: &mut ChaCha8Rng, (lo, hi): (f32, f32)| if hi > lo { rng.random_range(lo..hi) } else { lo };
     let commands: Vec<[f32; 3]> =
         (0..episodes).map(|_| [draw(&mut rng, c.lin_vel_x), draw(&mut rng, c.lin_vel_y), draw(&mut rng, c.ang_vel_z)]).collect();
-    let random = rollouts(&cfg, &commands, seed, &mut policy)?;
-    let forward = rollouts(&cfg, &FORWARD_COMMANDS, derive_seed(seed, 1), &mut policy)?;
+    let (random, _) = rollouts(&cfg, &commands, seed, &mut policy)?;
+    let (forward, max_steps) = rollouts(&cfg, &FORWARD_COMMANDS, derive_seed(seed, 1), &mut policy)?;
     let rewards: Vec<f64> = random.iter().map(|r| r.reward).collect();
     let lengths: Vec<f64> = random.iter().map(|r| r.episode_length as f64).collect();
     let (mean_reward, std_reward) = mean_std(&rewards);
     let (mean_episode_length, std_episode_length) = mean_std(&lengths);
     let n = random.len().max(1) as f64;
-    let max_steps = HumanoidEnv::new(cfg.clone())?.max_episode_steps().unwrap_or(0);
     let mut hacking_counts = std::collections::BTreeMap::new();
     for r in random.iter().chain(&forward) {
         for f in &r.hacking.flags {
