@@ -12,8 +12,8 @@
 //! the action moves per typical change of each value: at the mean observation, over `--points`
 //! representative states (mean and min–max) and per gait phase.
 //!
-//! Writes into the checkpoint's run folder (or `--out`): `importance.json` (the report, plus
-//! the checkpoint and recording settings), `importance.png` (ranked bars with min–max whiskers)
+//! Writes into the checkpoint's run folder (or `--out`): `importance.json` (the report with
+//! each value's mirror image, plus the checkpoint and recording settings), `importance.png` (ranked bars with min–max whiskers)
 //! and `importance_phases.png` (phase × feature heatmap). Prints the phases, the top features
 //! and the importance summed per observation term.
 //!
@@ -130,7 +130,12 @@ fn run<T: Task>(ck: &Checkpoint, args: &Args) -> Result<()> {
 
     let icfg = ImportanceConfig { points: args.points, seed: args.seed, ..ImportanceConfig::default() };
     let t0 = std::time::Instant::now();
-    let report = analyze(&mut act, &samples, &names, act_dim, &icfg)?;
+    let mut report = analyze(&mut act, &samples, &names, act_dim, &icfg)?;
+    // the mirror images let `--actor-obs mirror-top:K` pick left–right pairs
+    match probe.mirror() {
+        Ok(m) => report.set_mirror(&m.obs)?,
+        Err(e) => println!("no mirror images in importance.json ({e}): `mirror-top:K` will not apply"),
+    }
     println!("analysed {} representative states and {} phases in {:.1} s", report.points, report.phases.len(), t0.elapsed().as_secs_f64());
 
     let dir = match &args.out {

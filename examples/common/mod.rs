@@ -71,7 +71,8 @@ pub struct Args {
     #[arg(long, value_delimiter = ',')]
     pub sweep_configs: Vec<PathBuf>,
     /// A reduced actor observation (legged examples; the critic keeps the full one):
-    /// `top:K`, the K most important values of the `--importance` ranking, or a
+    /// `top:K`, the K most important values of the `--importance` ranking; `mirror-top:K`,
+    /// the same taken in left–right pairs so that symmetry augmentation still applies; or a
     /// comma-separated list of value names (`joint_vel.left_knee,base_ang_vel.z,…`, as
     /// `importance.json` and `policy.json` name them). Sets `[env] actor_obs`.
     #[arg(long)]
@@ -225,35 +226,32 @@ impl Args {
 }
 
 impl Args {
-    /// The value names of `--actor-obs`: the first K of the `--importance` ranking for
-    /// `top:K`, else the comma-separated list.
+    /// The value names of `--actor-obs`: the K best of the `--importance` ranking for
+    /// `top:K`, the K best taken in mirror pairs for `mirror-top:K`
+    /// (`legged_rl::algos::top_k_mirrored`), else the comma-separated list.
     fn actor_obs_names(&self, spec: &str) -> Result<Vec<String>> {
         let bad = |msg: String| legged_rl::Error::Config { field: "--actor-obs".into(), msg };
-        let Some(k) = spec.strip_prefix("top:") else {
-            return Ok(spec.split(',').map(|n| n.trim().to_string()).filter(|n| !n.is_empty()).collect());
+        let (k, mirrored) = match (spec.strip_prefix("top:"), spec.strip_prefix("mirror-top:")) {
+            (Some(k), _) => (k, false),
+            (_, Some(k)) => (k, true),
+            _ => return Ok(spec.split(',').map(|n| n.trim().to_string()).filter(|n| !n.is_empty()).collect()),
         };
         let k: usize = k.parse().map_err(|_| bad(format!("`{spec}`: K must be a whole number")))?;
-        let path = self.importance.as_ref().ok_or_else(|| bad("top:K needs --importance <importance.json>".into()))?;
+        let path = self.importance.as_ref().ok_or_else(|| bad(format!("`{spec}` needs --importance <importance.json>")))?;
         let text = std::fs::read_to_string(path).map_err(|e| legged_rl::Error::Io { path: path.clone(), source: e })?;
-        let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| legged_rl::Error::Format {
+        let report: legged_rl::algos::ImportanceReport = serde_json::from_str(&text).map_err(|e| legged_rl::Error::Format {
             path: path.clone(),
-            location: format!("line {}", e.line()),
+            location: format!("line {} column {}", e.line(), e.column()),
             msg: e.to_string(),
         })?;
-        let ranking: Vec<String> = json["ranking"]
-            .as_array()
-            .ok_or_else(|| legged_rl::Error::Format {
-                path: path.clone(),
-                location: "ranking".into(),
-                msg: "no `ranking` array of names".into(),
-            })?
-            .iter()
-            .filter_map(|v| v.as_str().map(String::from))
-            .collect();
-        if k == 0 || k > ranking.len() {
-            return Err(bad(format!("top:{k} of a ranking of {} values", ranking.len())));
+        if k == 0 || k > report.ranking.len() {
+            return Err(bad(format!("`{spec}` of a ranking of {} values", report.ranking.len())));
         }
-        Ok(ranking[..k].to_vec())
+        if mirrored {
+            legged_rl::algos::top_k_mirrored(&report, k).map_err(|e| bad(format!("`{spec}` with {}: {e}", path.display())))
+        } else {
+            Ok(legged_rl::algos::top_k(&report, k))
+        }
     }
 }
 

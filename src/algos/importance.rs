@@ -85,6 +85,11 @@ pub struct FeatureImportance {
     /// Mean importance over the states drawn from each phase (report's `phases` order);
     /// `None` for a phase without samples.
     pub per_phase: Vec<Option<f64>>,
+    /// The name of the feature's left–right mirror image (itself for a value the mirror maps
+    /// onto itself), set by [`ImportanceReport::set_mirror`]; `None` when the env's mirror was
+    /// not given. Read by [`top_k_mirrored`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mirror: Option<String>,
 }
 
 /// One gait phase of the samples.
@@ -122,6 +127,18 @@ impl ImportanceReport {
         self.features.iter().find(|f| f.name == name)
     }
 
+    /// Records each feature's mirror image from the env's observation mirror (`mirror.src[i]`
+    /// is the value that feature `i` becomes under the left–right mirror; signs are
+    /// irrelevant here). Errors when `mirror` is not over the report's features.
+    pub fn set_mirror(&mut self, mirror: &crate::envs::SignedPerm) -> Result<()> {
+        mirror.check(self.features.len(), "observation mirror")?;
+        let names: Vec<String> = self.features.iter().map(|f| f.name.clone()).collect();
+        for f in &mut self.features {
+            f.mirror = Some(names[mirror.src[f.index]].clone());
+        }
+        Ok(())
+    }
+
     /// The report as the plain table that [`crate::viz`] draws: features in ranking order,
     /// phases by decreasing row count (ties in the report's order), labelled with their counts.
     pub fn table(&self, title: &str) -> ImportanceTable {
@@ -157,6 +174,37 @@ pub fn top_k(report: &ImportanceReport, k: usize) -> Vec<String> {
     let mut best: Vec<&FeatureImportance> = report.ranking.iter().take(k).filter_map(|n| report.feature(n)).collect();
     best.sort_by_key(|f| f.index);
     best.into_iter().map(|f| f.name.clone()).collect()
+}
+
+/// The `k` best features of `report` taken with their mirror images, in observation order, so
+/// that the reduced observation stays closed under the left–right mirror and symmetry
+/// augmentation still applies to it. Walking down the ranking, each feature not yet taken
+/// brings its mirror image along; a pair that would pass `k` is passed over for the next
+/// feature, so the result has `k` values unless only pairs remain (then `k − 1`). `k` past the
+/// feature count gives all. Errors when a feature has no recorded mirror (see
+/// [`ImportanceReport::set_mirror`]).
+pub fn top_k_mirrored(report: &ImportanceReport, k: usize) -> Result<Vec<String>> {
+    let mut taken: Vec<&FeatureImportance> = Vec::new();
+    for name in &report.ranking {
+        if taken.len() >= k {
+            break;
+        }
+        let f = report.feature(name).ok_or_else(|| Error::Invalid { op: "top_k_mirrored", msg: format!("ranking names `{name}`, which is not a feature") })?;
+        if taken.iter().any(|t| t.name == f.name) {
+            continue;
+        }
+        let m = f.mirror.as_deref().ok_or_else(|| Error::Invalid {
+            op: "top_k_mirrored",
+            msg: format!("feature `{}` has no mirror image recorded (an importance.json written without the env's mirror)", f.name),
+        })?;
+        let image = report.feature(m).ok_or_else(|| Error::Invalid { op: "top_k_mirrored", msg: format!("the mirror image `{m}` of `{}` is not a feature", f.name) })?;
+        let pair: Vec<&FeatureImportance> = if image.name == f.name { vec![f] } else { vec![f, image] };
+        if taken.len() + pair.len() <= k {
+            taken.extend(pair);
+        }
+    }
+    taken.sort_by_key(|f| f.index);
+    Ok(taken.into_iter().map(|f| f.name.clone()).collect())
 }
 
 /// Rows per policy call in [`sensitivities`] (bounds the perturbed batch to `CHUNK_ROWS × d`
@@ -359,6 +407,7 @@ pub fn analyze(
                 min: lo,
                 max: hi,
                 per_phase: per_phase.iter().map(|m| m.as_ref().map(|m| m[i])).collect(),
+                mirror: None,
             }
         })
         .collect();

@@ -1,6 +1,7 @@
 //! Tests of the feature importance analysis against policies whose sensitivities are known.
 
 use super::*;
+use crate::envs::SignedPerm;
 use rand::Rng;
 
 /// `n` rows of `d` features, feature `i` spread over about `±(0.3 + 0.3 i)` around `0.1 i`, all
@@ -235,6 +236,19 @@ fn importance_top_k_in_observation_order() {
     assert_eq!(top_k(&r, 3), ["f3", "f4", "f5"]);
     assert_eq!(top_k(&r, 0), Vec::<String>::new());
     assert_eq!(top_k(&r, 99), names(d));
+    // mirror pairs (f0 f1), (f2 f5); f3 and f4 map onto themselves
+    assert!(top_k_mirrored(&r, 2).is_err(), "no mirror recorded yet");
+    let mut m = r.clone();
+    assert!(m.set_mirror(&SignedPerm { src: vec![1, 0], sign: vec![1.0; 2] }).is_err(), "wrong length");
+    m.set_mirror(&SignedPerm { src: vec![1, 0, 5, 3, 4, 2], sign: vec![1.0, 1.0, -1.0, 1.0, 1.0, -1.0] }).unwrap();
+    assert_eq!(m.feature("f5").unwrap().mirror.as_deref(), Some("f2"));
+    assert_eq!(top_k_mirrored(&m, 1).unwrap(), ["f4"], "the best pair does not fit in 1; the next single does");
+    assert_eq!(top_k_mirrored(&m, 2).unwrap(), ["f2", "f5"]);
+    assert_eq!(top_k_mirrored(&m, 3).unwrap(), ["f2", "f4", "f5"]);
+    assert_eq!(top_k_mirrored(&m, 5).unwrap(), ["f2", "f3", "f4", "f5"], "only the pair (f0 f1) is left: k − 1");
+    assert_eq!(top_k_mirrored(&m, 99).unwrap(), names(d));
+    let back: ImportanceReport = serde_json::from_str(&serde_json::to_string(&m).unwrap()).unwrap();
+    assert_eq!(back, m, "the mirror names survive importance.json");
     // the table for the pictures is in ranking order
     let t = r.table("t");
     assert_eq!(t.features.iter().map(|f| f.name.as_str()).collect::<Vec<_>>(), ["f5", "f4", "f3", "f2", "f1", "f0"]);

@@ -2,7 +2,8 @@
 //! [`Amp`] (adversarial motion priors on top of it), data-parallel training over
 //! ranks ([`comm`]: MPI with the `mpi` feature) and the [`Runner`] that owns the training loop: rollouts on a [`VecEnv`], updates,
 //! metrics, checkpoints, exact resume and the non-finite guard; and the sensitivity-based
-//! feature importance of a trained policy ([`importance`]).
+//! feature importance of a trained policy ([`importance`]); and [`TdMpc2`], a latent world model
+//! with MPPI planning, trained off-policy by its own [`tdmpc2::Trainer`].
 //!
 //! [`VecEnv`]: crate::envs::VecEnv
 
@@ -14,16 +15,18 @@ pub mod policy;
 pub mod ppo;
 pub mod rollout;
 pub mod runner;
+pub mod tdmpc2;
 
 pub use amp::{Amp, AmpConfig, AmpStats, Discriminator};
 #[cfg(feature = "mpi")]
 pub use comm::MpiComm;
 pub use comm::{Comm, Local, Shard};
-pub use importance::{FeatureImportance, ImportanceConfig, ImportanceReport, PhaseInfo, analyze, top_k};
+pub use importance::{FeatureImportance, ImportanceConfig, ImportanceReport, PhaseInfo, analyze, top_k, top_k_mirrored};
 pub use policy::{ActionKind, ActorCritic, InferScratch};
 pub use ppo::{Ppo, PpoConfig, Schedule, SymmetryConfig, TimeoutBootstrap, UpdateStats};
 pub use rollout::RolloutStorage;
 pub use runner::{Runner, RunnerConfig, Summary, TrainConfig, evaluate, portable_checkpoint};
+pub use tdmpc2::{TdMpc2, TdMpc2Config};
 
 #[cfg(test)]
 mod tests;

@@ -786,7 +786,7 @@ fn unhex(s: &str) -> Option<[u8; 32]> {
 }
 
 /// `YYYY-MM-DD_HH-MM-SS` (UTC) from the system clock, for run directory names only.
-fn timestamp() -> String {
+pub fn timestamp() -> String {
     let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
     let (days, rem) = (secs / 86_400, secs % 86_400);
     // civil-from-days (Howard Hinnant)

@@ -175,6 +175,16 @@ macro_rules! with_kind {
 pub(crate) use code as code_consts;
 pub(crate) use with_kind;
 
+/// `tanh(softplus(x))` with one exponential: with `e = eˣ` and `n = e·(e + 2)`, it is
+/// `n / (n + 2)` (exact algebra; `eˣ` is [`Real::fast_exp`], clamped at x = 20 where the
+/// value is 1 to f32 precision).
+#[inline(always)]
+fn mish_tanh<T: Real>(x: T) -> T {
+    let e = x.min(T::from_f64(20.0)).fast_exp();
+    let n = e * (e + T::from_f64(2.0));
+    n / (n + T::from_f64(2.0))
+}
+
 /// `y = f(x)` for kind code `K` with parameter `p` (α, slope, exponent, scalar, δ).
 #[inline(always)]
 pub(crate) fn f_k<T: Real, const K: u8>(p: T, x: T) -> T {
@@ -204,7 +214,7 @@ pub(crate) fn f_k<T: Real, const K: u8>(p: T, x: T) -> T {
             }
         }
         SOFTPLUS => softplus(x),
-        MISH => x * softplus(x).tanh(),
+        MISH => x * mish_tanh(x),
         POW => x.powf(p),
         ADDS => x + p,
         MULS => x * p,
@@ -261,7 +271,7 @@ pub(crate) fn df_k<T: Real, const K: u8>(p: T, x: T, y: T) -> T {
         }
         SOFTPLUS => sigmoid(x),
         MISH => {
-            let t = softplus(x).tanh();
+            let t = mish_tanh(x);
             t + x * sigmoid(x) * (T::ONE - t * t)
         }
         POW => p * x.powf(p - T::ONE),

@@ -1,0 +1,175 @@
+//! Train TD-MPC2 (a latent world model with MPPI planning, algorithms.md §6) on a task, or
+//! evaluate a saved agent.
+//!
+//! ```text
+//! cargo run --release --example tdmpc2 -- --task pendulum                  # 20k steps, the 1 M-parameter model
+//! cargo run --release --example tdmpc2 -- --task walk --envs 16 --steps 200000
+//! cargo run --release --example tdmpc2 -- --task pendulum --resume runs/tdmpc2_pendulum/<stamp>/checkpoints/model_<step>.safetensors
+//! cargo run --release --example tdmpc2 -- --task pendulum --eval runs/tdmpc2_pendulum/<stamp>/checkpoints/model_<step>.safetensors
+//! cargo run --release --example tdmpc2 -- --task pendulum --config my.toml   # a [tdmpc2] table overrides the defaults
+//! ```
+//! Writes `runs/tdmpc2_<task>/<stamp>/`: `config.toml` (the resolved `[tdmpc2]` table),
+//! `metrics.csv` (one row per `--log-every` transitions: step, wall time, updates, episodes,
+//! mean return and episode length of the last 100 episodes, steps/s, then the mean losses,
+//! gradient norms, policy entropy and Q scale since the previous row), checkpoints every
+//! `--save-every` transitions and at the end (agent, replay buffer, envs, counters: `--resume`
+//! continues bit for bit, with the same `--envs` and `--seed`), and `eval.json` (returns of
+//! `--eval-episodes` episodes with MPPI and no exploration noise).
+
+use clap::Parser;
+use legged_rl::algos::tdmpc2::{Trainer, checkpoint_meta, evaluate_tdmpc2};
+use legged_rl::algos::{TdMpc2, TdMpc2Config};
+use legged_rl::envs::Env;
+use legged_rl::envs::classic::Pendulum;
+use legged_rl::envs::legged::{LeggedEnv, Task};
+use legged_rl::envs::tasks::walk::Walk;
+use legged_rl::nets::Checkpoint;
+use legged_rl::{Error, Result};
+use std::path::{Path, PathBuf};
+
+#[derive(Parser)]
+struct Args {
+    /// `pendulum` or `walk` (the Go2 velocity-tracking task with its default config).
+    #[arg(long, default_value = "pendulum")]
+    task: String,
+    /// Transitions to train for, over all envs (default: 20 000 on pendulum, 200 000 on walk).
+    #[arg(long)]
+    steps: Option<u64>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Envs stepped together (one batched plan for all of them).
+    #[arg(long, default_value_t = 4)]
+    envs: usize,
+    /// Threads stepping the envs.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    /// A TOML file whose `[tdmpc2]` table overrides the defaults (field names of `TdMpc2Config`).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Continue a run from one of its checkpoints (same config, `--envs` and `--seed`).
+    #[arg(long)]
+    resume: Option<PathBuf>,
+    /// Evaluate a checkpoint instead of training.
+    #[arg(long)]
+    eval: Option<PathBuf>,
+    #[arg(long, default_value_t = 10)]
+    eval_episodes: usize,
+    #[arg(long, default_value_t = 1000)]
+    log_every: u64,
+    #[arg(long, default_value_t = 10_000)]
+    save_every: u64,
+    #[arg(long, default_value = "runs")]
+    out: PathBuf,
+}
+
+fn main() -> std::process::ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: Args) -> Result<()> {
+    match args.task.as_str() {
+        "pendulum" => task(&args, 20_000, Pendulum::new),
+        "walk" => {
+            let cfg = Walk::default_config();
+            LeggedEnv::<Walk>::new(cfg.clone())?; // the config error, before anything else
+            task(&args, 200_000, move || LeggedEnv::<Walk>::new(cfg.clone()).expect("checked above"))
+        }
+        other => Err(Error::Config { field: "--task".into(), msg: format!("unknown task `{other}` (known: pendulum, walk)") }),
+    }
+}
+
+/// The default config with the `[tdmpc2]` table of `--config` merged over it.
+fn config(path: Option<&Path>) -> Result<TdMpc2Config> {
+    let Some(p) = path else { return Ok(TdMpc2Config::default()) };
+    let text = std::fs::read_to_string(p).map_err(|e| Error::Io { path: p.into(), source: e })?;
+    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| Error::Format { path: p.into(), location: format!("{:?}", e.span()), msg: e.message().to_string() })?;
+    let section = table.remove("tdmpc2").unwrap_or(toml::Value::Table(toml::Table::new()));
+    if let Some(k) = table.keys().next() {
+        return Err(Error::Format { path: p.into(), location: k.clone(), msg: "only a [tdmpc2] table is read".into() });
+    }
+    let cfg: TdMpc2Config = section.try_into().map_err(|e: toml::de::Error| Error::Format { path: p.into(), location: "[tdmpc2]".into(), msg: e.message().to_string() })?;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+fn task<E: Env + 'static>(args: &Args, default_steps: u64, make: impl Fn() -> E) -> Result<()> {
+    let eval_envs = || (0..args.eval_episodes.max(1)).map(|_| make()).collect::<Vec<E>>();
+    if let Some(path) = &args.eval {
+        let ck = Checkpoint::load(path)?;
+        let (cfg, od, ad) = checkpoint_meta(&ck)?;
+        let probe = make();
+        if probe.observation_space().dim() != od || probe.action_space().dim() != ad {
+            return Err(Error::Format {
+                path: path.clone(),
+                location: "tdmpc2.meta".into(),
+                msg: format!("trained on {od} observations and {ad} actions, task `{}` has {} and {}", args.task, probe.observation_space().dim(), probe.action_space().dim()),
+            });
+        }
+        let mut agent = TdMpc2::new(cfg, od, ad, probe.max_episode_steps(), 0)?;
+        agent.load(&ck)?;
+        let returns = evaluate_tdmpc2(&mut agent, eval_envs(), args.seed + 1000)?;
+        report(&args.task, &returns, path.parent().and_then(Path::parent))?;
+        return Ok(());
+    }
+    let cfg = config(args.config.as_deref())?;
+    let mut tr = Trainer::new(cfg, (0..args.envs.max(1)).map(|_| make()).collect(), args.seed, args.threads)?;
+    println!(
+        "tdmpc2 {}: {} parameters, {} envs, discount {:.3}, {} seed steps, {} MPPI samples × {} iterations, horizon {}",
+        args.task,
+        tr.agent.num_params(),
+        tr.venv.num_envs(),
+        tr.agent.discount,
+        tr.seed_steps,
+        tr.agent.cfg.num_samples,
+        tr.agent.cfg.plan_iterations(tr.agent.act_dim),
+        tr.agent.cfg.horizon
+    );
+    let dir = match &args.resume {
+        Some(p) => {
+            tr.load(p)?;
+            println!("resumed from {} at step {}", p.display(), tr.steps);
+            p.parent().and_then(Path::parent).map_or_else(|| PathBuf::from("."), Path::to_path_buf)
+        }
+        None => args.out.join(format!("tdmpc2_{}", args.task)).join(legged_rl::algos::runner::timestamp()),
+    };
+    std::fs::create_dir_all(&dir).map_err(|e| Error::Io { path: dir.clone(), source: e })?;
+    let mut table = toml::Table::new();
+    table.insert("tdmpc2".into(), toml::Value::try_from(&tr.agent.cfg).map_err(|e| Error::Config { field: "tdmpc2".into(), msg: e.to_string() })?);
+    std::fs::write(dir.join("config.toml"), toml::to_string(&table).unwrap_or_default()).map_err(|e| Error::Io { path: dir.join("config.toml"), source: e })?;
+    let s = tr.train(args.steps.unwrap_or(default_steps), Some(&dir), args.log_every, args.save_every)?;
+    println!(
+        "tdmpc2 {}: mean return {:.1} over the last episodes after {} steps ({} updates, {} episodes) in {:.1} s ({:.1} steps/s); run {}",
+        args.task,
+        s.mean_return,
+        s.steps,
+        s.updates,
+        s.episodes,
+        s.wall_seconds,
+        s.steps_per_s,
+        dir.display()
+    );
+    let returns = evaluate_tdmpc2(&mut tr.agent, eval_envs(), args.seed + 1000)?;
+    report(&args.task, &returns, Some(&dir))
+}
+
+/// Prints the evaluation and writes `eval.json` into `dir`.
+fn report(task: &str, returns: &[f64], dir: Option<&Path>) -> Result<()> {
+    let n = returns.len() as f64;
+    let mean = returns.iter().sum::<f64>() / n;
+    let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+    let (min, max) = returns.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &r| (a.min(r), b.max(r)));
+    println!("tdmpc2 {task} eval over {} episodes: mean {mean:.1} ± {std:.1}, min {min:.1}, max {max:.1}", returns.len());
+    if let Some(d) = dir {
+        let p = d.join("eval.json");
+        let j = serde_json::json!({ "task": task, "episodes": returns.len(), "mean_return": mean, "std_return": std, "min_return": min, "max_return": max, "returns": returns });
+        std::fs::write(&p, serde_json::to_string_pretty(&j).unwrap_or_default()).map_err(|e| Error::Io { path: p.clone(), source: e })?;
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
