@@ -88,12 +88,20 @@ fn run(args: Args) -> Result<()> {
 fn config(path: Option<&Path>) -> Result<TdMpc2Config> {
     let Some(p) = path else { return Ok(TdMpc2Config::default()) };
     let text = std::fs::read_to_string(p).map_err(|e| Error::Io { path: p.into(), source: e })?;
-    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| Error::Format { path: p.into(), location: format!("{:?}", e.span()), msg: e.message().to_string() })?;
+    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| Error::Format {
+        path: p.into(),
+        location: format!("{:?}", e.span()),
+        msg: e.message().to_string(),
+    })?;
     let section = table.remove("tdmpc2").unwrap_or(toml::Value::Table(toml::Table::new()));
     if let Some(k) = table.keys().next() {
         return Err(Error::Format { path: p.into(), location: k.clone(), msg: "only a [tdmpc2] table is read".into() });
     }
-    let cfg: TdMpc2Config = section.try_into().map_err(|e: toml::de::Error| Error::Format { path: p.into(), location: "[tdmpc2]".into(), msg: e.message().to_string() })?;
+    let cfg: TdMpc2Config = section.try_into().map_err(|e: toml::de::Error| Error::Format {
+        path: p.into(),
+        location: "[tdmpc2]".into(),
+        msg: e.message().to_string(),
+    })?;
     cfg.validate()?;
     Ok(cfg)
 }
@@ -108,7 +116,12 @@ fn task<E: Env + 'static>(args: &Args, default_steps: u64, make: impl Fn() -> E)
             return Err(Error::Format {
                 path: path.clone(),
                 location: "tdmpc2.meta".into(),
-                msg: format!("trained on {od} observations and {ad} actions, task `{}` has {} and {}", args.task, probe.observation_space().dim(), probe.action_space().dim()),
+                msg: format!(
+                    "trained on {od} observations and {ad} actions, task `{}` has {} and {}",
+                    args.task,
+                    probe.observation_space().dim(),
+                    probe.action_space().dim()
+                ),
             });
         }
         let mut agent = TdMpc2::new(cfg, od, ad, probe.max_episode_steps(), 0)?;
@@ -140,8 +153,12 @@ fn task<E: Env + 'static>(args: &Args, default_steps: u64, make: impl Fn() -> E)
     };
     std::fs::create_dir_all(&dir).map_err(|e| Error::Io { path: dir.clone(), source: e })?;
     let mut table = toml::Table::new();
-    table.insert("tdmpc2".into(), toml::Value::try_from(&tr.agent.cfg).map_err(|e| Error::Config { field: "tdmpc2".into(), msg: e.to_string() })?);
-    std::fs::write(dir.join("config.toml"), toml::to_string(&table).unwrap_or_default()).map_err(|e| Error::Io { path: dir.join("config.toml"), source: e })?;
+    table.insert(
+        "tdmpc2".into(),
+        toml::Value::try_from(&tr.agent.cfg).map_err(|e| Error::Config { field: "tdmpc2".into(), msg: e.to_string() })?,
+    );
+    std::fs::write(dir.join("config.toml"), toml::to_string(&table).unwrap_or_default())
+        .map_err(|e| Error::Io { path: dir.join("config.toml"), source: e })?;
     let s = tr.train(args.steps.unwrap_or(default_steps), Some(&dir), args.log_every, args.save_every)?;
     println!(
         "tdmpc2 {}: mean return {:.1} over the last episodes after {} steps ({} updates, {} episodes) in {:.1} s ({:.1} steps/s); run {}",

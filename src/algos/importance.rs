@@ -189,7 +189,9 @@ pub fn top_k_mirrored(report: &ImportanceReport, k: usize) -> Result<Vec<String>
         if taken.len() >= k {
             break;
         }
-        let f = report.feature(name).ok_or_else(|| Error::Invalid { op: "top_k_mirrored", msg: format!("ranking names `{name}`, which is not a feature") })?;
+        let f = report
+            .feature(name)
+            .ok_or_else(|| Error::Invalid { op: "top_k_mirrored", msg: format!("ranking names `{name}`, which is not a feature") })?;
         if taken.iter().any(|t| t.name == f.name) {
             continue;
         }
@@ -197,7 +199,10 @@ pub fn top_k_mirrored(report: &ImportanceReport, k: usize) -> Result<Vec<String>
             op: "top_k_mirrored",
             msg: format!("feature `{}` has no mirror image recorded (an importance.json written without the env's mirror)", f.name),
         })?;
-        let image = report.feature(m).ok_or_else(|| Error::Invalid { op: "top_k_mirrored", msg: format!("the mirror image `{m}` of `{}` is not a feature", f.name) })?;
+        let image = report.feature(m).ok_or_else(|| Error::Invalid {
+            op: "top_k_mirrored",
+            msg: format!("the mirror image `{m}` of `{}` is not a feature", f.name),
+        })?;
         let pair: Vec<&FeatureImportance> = if image.name == f.name { vec![f] } else { vec![f, image] };
         if taken.len() + pair.len() <= k {
             taken.extend(pair);

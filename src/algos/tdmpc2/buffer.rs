@@ -127,7 +127,10 @@ impl ReplayBuffer {
                 }
             }
             let (e, idx) = found.ok_or_else(|| {
-                Error::invalid("ReplayBuffer::sample", format!("no window of {h} transitions inside one episode in 1000 draws ({} held)", self.len()))
+                Error::invalid(
+                    "ReplayBuffer::sample",
+                    format!("no window of {h} transitions inside one episode in 1000 draws ({} held)", self.len()),
+                )
             })?;
             let r = &self.rings[e];
             out.obs[b * od..(b + 1) * od].copy_from_slice(&r.obs[idx[0] * od..(idx[0] + 1) * od]);

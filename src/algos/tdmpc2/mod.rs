@@ -22,9 +22,9 @@
 pub mod buffer;
 pub mod math;
 pub mod net;
-mod train;
 #[cfg(test)]
 mod tests;
+mod train;
 
 pub use buffer::{Batch, ReplayBuffer};
 pub use math::{Bins, RunningScale, discount_heuristic, symexp, symlog};
@@ -183,21 +183,26 @@ impl TdMpc2Config {
         if self.num_samples < self.num_pi_trajs + 1 || self.num_elites > self.num_samples {
             return bad(
                 "num_samples",
-                format!("{} samples must exceed num_pi_trajs {} and hold num_elites {}", self.num_samples, self.num_pi_trajs, self.num_elites),
+                format!(
+                    "{} samples must exceed num_pi_trajs {} and hold num_elites {}",
+                    self.num_samples, self.num_pi_trajs, self.num_elites
+                ),
             );
         }
         if !(0.0..1.0).contains(&self.dropout) {
             return bad("dropout", format!("must be in [0, 1), got {}", self.dropout));
         }
-        if !(self.log_std_min < self.log_std_max) || !(0.0 < self.min_std && self.min_std <= self.max_std) {
+        if !(self.log_std_min < self.log_std_max && 0.0 < self.min_std && self.min_std <= self.max_std) {
             return bad("log_std_min", "needs log_std_min < log_std_max and 0 < min_std ≤ max_std".into());
         }
-        for (f, v) in [("lr", self.lr), ("enc_lr_scale", self.enc_lr_scale), ("grad_clip_norm", self.grad_clip_norm), ("utd_ratio", self.utd_ratio)] {
+        for (f, v) in
+            [("lr", self.lr), ("enc_lr_scale", self.enc_lr_scale), ("grad_clip_norm", self.grad_clip_norm), ("utd_ratio", self.utd_ratio)]
+        {
             if !(v.is_finite() && v > 0.0) {
                 return bad(f, format!("must be finite and > 0, got {v}"));
             }
         }
-        if !(self.rho > 0.0 && self.rho <= 1.0) || !(self.tau > 0.0 && self.tau <= 1.0) {
+        if !(self.rho > 0.0 && self.rho <= 1.0 && self.tau > 0.0 && self.tau <= 1.0) {
             return bad("rho", format!("rho {} and tau {} must be in (0, 1]", self.rho, self.tau));
         }
         if let Some(g) = self.discount.filter(|g| !(0.0..1.0).contains(g)) {
@@ -317,9 +322,9 @@ pub struct TdMpc2 {
     pub updates: u64,
 }
 
-/// `[a | b]` row by row: `a [rows, p]`, `b [rows, q]` → `[rows, p + q]`.
+/// `[a | b]` row by row: `a [rows, p]`, `b [rows, q]` → `[rows, p + q]` (`p > 0`).
 fn cat_rows(a: &[f32], p: usize, b: &[f32], q: usize) -> Vec<f32> {
-    let rows = if p > 0 { a.len() / p } else { b.len() / q };
+    let rows = a.len() / p;
     let mut out = Vec::with_capacity(rows * (p + q));
     for r in 0..rows {
         out.extend_from_slice(&a[r * p..(r + 1) * p]);
@@ -355,8 +360,10 @@ impl TdMpc2 {
         let target_qs = qs.clone();
         let optim = Optimizer::new(OptimKind::adam(), ParamGroup::new("model", cfg.lr))?
             .with_group(ParamGroup::new("encoder", cfg.lr * cfg.enc_lr_scale).prefix("encoder"))?;
-        let pi_optim =
-            Optimizer::new(OptimKind::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-5 }, ParamGroup::new("pi", cfg.lr).max_grad_norm(cfg.grad_clip_norm))?;
+        let pi_optim = Optimizer::new(
+            OptimKind::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-5 },
+            ParamGroup::new("pi", cfg.lr).max_grad_norm(cfg.grad_clip_norm),
+        )?;
         let discount = cfg.discount.unwrap_or_else(|| episode_limit.map_or(0.99, discount_heuristic)) as f32;
         Ok(TdMpc2 {
             bins: Bins { num_bins: cfg.num_bins, vmin: cfg.vmin, vmax: cfg.vmax },
@@ -628,7 +635,8 @@ impl TdMpc2 {
             return self.pi_sample(&z0);
         }
         let (s, np, ne) = (self.cfg.num_samples, self.cfg.num_pi_trajs, self.cfg.num_elites);
-        let rep = |z: &[f32], k: usize| -> Vec<f32> { z.chunks_exact(l).flat_map(|r| std::iter::repeat_n(r, k).flatten().copied()).collect() };
+        let rep =
+            |z: &[f32], k: usize| -> Vec<f32> { z.chunks_exact(l).flat_map(|r| std::iter::repeat_n(r, k).flatten().copied()).collect() };
         // policy sequences: [N, np, H, A], fixed over the iterations
         let mut pi_act = vec![0.0f32; n * np * h * ad];
         if np > 0 {
@@ -782,7 +790,8 @@ impl TdMpc2 {
         }
         self.optim.load_state(ck, "tdmpc2.optim")?;
         self.pi_optim.load_state(ck, "tdmpc2.pi_optim")?;
-        let (scale, updates, prev_mean, rng): (f32, u64, Vec<f32>, ChaCha8Rng) = crate::envs::state::decode(ck.bytes("tdmpc2.state")?, "tdmpc2.state")?;
+        let (scale, updates, prev_mean, rng): (f32, u64, Vec<f32>, ChaCha8Rng) =
+            crate::envs::state::decode(ck.bytes("tdmpc2.state")?, "tdmpc2.state")?;
         (self.scale.value, self.updates, self.prev_mean, self.rng) = (scale, updates, prev_mean, rng);
         Ok(())
     }

@@ -68,10 +68,8 @@ impl NormedMlp {
             let w = param(tape, &lin.weight, detach);
             let b = lin.bias.as_ref().map(|b| param(tape, b, detach));
             h = tape.linear(h, w, b)?;
-            if i == 0 && self.dropout > 0.0 {
-                if let Some(r) = drop.as_deref_mut() {
-                    h = tape.dropout(h, self.dropout, r)?;
-                }
+            if let (0, true, Some(r)) = (i, self.dropout > 0.0, drop.as_deref_mut()) {
+                h = tape.dropout(h, self.dropout, r)?;
             }
             let (g, bb) = (param(tape, &ln.weight, detach), param(tape, &ln.bias, detach));
             h = tape.layer_norm(h, g, bb, ln.eps)?;

@@ -108,7 +108,7 @@ fn tdmpc2_replay_windows_stay_inside_one_episode() {
             assert_eq!(s.reward[t * 200 + i], a0 + t as f32);
             assert_eq!(s.obs[(t + 1) * 200 + i], a0 + t as f32 + 0.5, "obs[t+1] is the next observation of action t");
         }
-        assert_eq!(s.terminated[2 * 200 + i], ((a0 as usize + 2) % 2 == 0) as u8 as f32);
+        assert_eq!(s.terminated[2 * 200 + i], (a0 as usize + 2).is_multiple_of(2) as u8 as f32);
     }
     assert!(b.sample(4, 4, &mut rng).is_ok(), "env 1 has no episode ends");
     let mut only0 = ReplayBuffer::new(1, 40, 1, 1);
@@ -212,11 +212,17 @@ fn tdmpc2_updates_fit_a_fixed_batch() {
         floor += 0.5f32.powi((i / 64) as i32) * ent / batch.reward.len() as f32;
     }
     let floor = floor as f64;
-    assert!(last.reward_loss - floor < 0.2 * (first.reward_loss - floor), "reward loss {} → {} (floor {floor})", first.reward_loss, last.reward_loss);
+    assert!(
+        last.reward_loss - floor < 0.2 * (first.reward_loss - floor),
+        "reward loss {} → {} (floor {floor})",
+        first.reward_loss,
+        last.reward_loss
+    );
     assert!(last.consistency_loss < first.consistency_loss, "consistency {} → {}", first.consistency_loss, last.consistency_loss);
     assert!(last.grad_norm.is_finite() && last.pi_loss.is_finite());
     // the targets moved toward the online Qs
-    let d: f32 = tr.agent.target_qs[0].infer(&vec![0.1; 17], 1).iter().zip(tr.agent.model.qs[0].infer(&vec![0.1; 17], 1)).map(|(a, b)| (a - b).abs()).sum();
+    let d: f32 =
+        tr.agent.target_qs[0].infer(&[0.1; 17], 1).iter().zip(tr.agent.model.qs[0].infer(&[0.1; 17], 1)).map(|(a, b)| (a - b).abs()).sum();
     assert!(d > 0.0 && d.is_finite());
 }
 
@@ -249,7 +255,17 @@ fn tdmpc2_resume_is_bit_identical_to_a_straight_run() {
 #[test]
 fn tdmpc2_learns_pendulum_swing_up() {
     // fixed seed; random actions score about −1200 on Pendulum, a swing-up policy above −400
-    let cfg = TdMpc2Config { latent_dim: 32, mlp_dim: 64, enc_dim: 64, num_samples: 128, num_elites: 16, num_pi_trajs: 8, batch_size: 64, seed_steps: Some(1000), ..TdMpc2Config::default() };
+    let cfg = TdMpc2Config {
+        latent_dim: 32,
+        mlp_dim: 64,
+        enc_dim: 64,
+        num_samples: 128,
+        num_elites: 16,
+        num_pi_trajs: 8,
+        batch_size: 64,
+        seed_steps: Some(1000),
+        ..TdMpc2Config::default()
+    };
     let mut tr = Trainer::new(cfg, (0..4).map(|_| Pendulum::new()).collect(), 0, 1).unwrap();
     let s = tr.train(8000, None, 1000, 1_000_000).unwrap();
     let r = evaluate_tdmpc2(&mut tr.agent, (0..8).map(|_| Pendulum::new()).collect(), 100).unwrap();
@@ -257,4 +273,3 @@ fn tdmpc2_learns_pendulum_swing_up() {
     eprintln!("tdmpc2 pendulum: train mean return {:.1}, eval {mean:.1} {r:?}", s.mean_return);
     assert!(mean > -400.0, "eval return {mean:.1}: {r:?}");
 }
-

@@ -67,7 +67,19 @@ impl<E: Env> Trainer<E> {
         let buffer = ReplayBuffer::new(venv.num_envs(), cfg.buffer_size, od, ad);
         let agent = TdMpc2::new(cfg, od, ad, limit, seed)?;
         let n = venv.num_envs();
-        Ok(Trainer { agent, venv, buffer, steps: 0, seed_steps, pretrained: false, owed: 0.0, first: vec![true; n], act_map, acc: ([0.0; 10], 0), wall_before: 0.0 })
+        Ok(Trainer {
+            agent,
+            venv,
+            buffer,
+            steps: 0,
+            seed_steps,
+            pretrained: false,
+            owed: 0.0,
+            first: vec![true; n],
+            act_map,
+            acc: ([0.0; 10], 0),
+            wall_before: 0.0,
+        })
     }
 
     /// The env's action for the agent's `a ∈ [−1, 1]`.
@@ -154,7 +166,13 @@ impl<E: Env> Trainer<E> {
                 std::fs::create_dir_all(dir.join("checkpoints")).map_err(|e| Error::io(dir, e))?;
                 let path = dir.join("metrics.csv");
                 let fresh = !path.exists() || self.steps == 0;
-                let f = std::fs::OpenOptions::new().create(true).append(!fresh).write(true).truncate(fresh).open(&path).map_err(|e| Error::io(&path, e))?;
+                let f = std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(!fresh)
+                    .write(true)
+                    .truncate(fresh)
+                    .open(&path)
+                    .map_err(|e| Error::io(&path, e))?;
                 let mut w = std::io::BufWriter::new(f);
                 if fresh {
                     let cols = ["step", "wall_s", "updates", "episodes", "mean_return", "mean_episode_length", "steps_per_s"];
@@ -213,7 +231,8 @@ impl<E: Env> Trainer<E> {
         let mut ck = Checkpoint::new();
         self.agent.save(&mut ck)?;
         self.buffer.save(&mut ck, "tdmpc2.buffer");
-        let env_state = self.venv.save_state()?.ok_or_else(|| Error::Unsupported("TD-MPC2 checkpoints need envs that save their state".into()))?;
+        let env_state =
+            self.venv.save_state()?.ok_or_else(|| Error::Unsupported("TD-MPC2 checkpoints need envs that save their state".into()))?;
         ck.insert("tdmpc2.env_state", AnyTensor::u8_vec(env_state));
         let counters = (self.steps, self.seed_steps, self.pretrained, self.owed, &self.first, wall_s);
         ck.insert("tdmpc2.trainer", AnyTensor::u8_vec(crate::envs::state::encode(&counters)?));
@@ -232,11 +251,16 @@ impl<E: Env> Trainer<E> {
         self.agent.load(ck)?;
         self.buffer.load(ck, "tdmpc2.buffer")?;
         self.venv.load_state(ck.bytes("tdmpc2.env_state")?)?;
-        let (steps, seed_steps, pretrained, owed, first, wall): (u64, u64, bool, f64, Vec<bool>, f64) = crate::envs::state::decode(ck.bytes("tdmpc2.trainer")?, "tdmpc2.trainer")?;
+        let (steps, seed_steps, pretrained, owed, first, wall): (u64, u64, bool, f64, Vec<bool>, f64) =
+            crate::envs::state::decode(ck.bytes("tdmpc2.trainer")?, "tdmpc2.trainer")?;
         if first.len() != self.venv.num_envs() {
-            return Err(Error::invalid("Trainer::restore", format!("the checkpoint holds {} envs, this trainer {}", first.len(), self.venv.num_envs())));
+            return Err(Error::invalid(
+                "Trainer::restore",
+                format!("the checkpoint holds {} envs, this trainer {}", first.len(), self.venv.num_envs()),
+            ));
         }
-        (self.steps, self.seed_steps, self.pretrained, self.owed, self.first, self.wall_before) = (steps, seed_steps, pretrained, owed, first, wall);
+        (self.steps, self.seed_steps, self.pretrained, self.owed, self.first, self.wall_before) =
+            (steps, seed_steps, pretrained, owed, first, wall);
         self.acc = ([0.0; 10], 0);
         Ok(())
     }
@@ -250,7 +274,11 @@ impl<E: Env> Trainer<E> {
 /// The config, observation and action sizes stored in a TD-MPC2 checkpoint.
 pub fn checkpoint_meta(ck: &Checkpoint) -> Result<(TdMpc2Config, usize, usize)> {
     let bytes = ck.bytes("tdmpc2.meta")?;
-    let bad = |msg: String| Error::Format { path: ck.source().map_or_else(|| PathBuf::from("<checkpoint>"), Path::to_path_buf), location: "tdmpc2.meta".into(), msg };
+    let bad = |msg: String| Error::Format {
+        path: ck.source().map_or_else(|| PathBuf::from("<checkpoint>"), Path::to_path_buf),
+        location: "tdmpc2.meta".into(),
+        msg,
+    };
     let v: serde_json::Value = serde_json::from_slice(bytes).map_err(|e| bad(e.to_string()))?;
     let cfg: TdMpc2Config = serde_json::from_value(v["config"].clone()).map_err(|e| bad(format!("config: {e}")))?;
     let dim = |k: &str| v[k].as_u64().map(|d| d as usize).ok_or_else(|| bad(format!("no `{k}`")));
@@ -269,7 +297,7 @@ pub fn evaluate_tdmpc2<E: Env>(agent: &mut TdMpc2, envs: Vec<E>, seed: u64) -> R
         let n = venv.num_envs();
         let (mut ret, mut done, mut first) = (vec![0.0f64; n], vec![false; n], vec![true; n]);
         while done.iter().any(|d| !d) {
-            let a = agent.plan(&venv.obs().to_vec(), &first, false);
+            let a = agent.plan(venv.obs(), &first, false);
             let ea: Vec<f32> = a.iter().enumerate().map(|(i, &v)| map[i % map.len()].0 + map[i % map.len()].1 * v).collect();
             venv.step(&ea)?;
             for e in 0..n {
