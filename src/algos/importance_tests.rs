@@ -248,7 +248,10 @@ fn importance_top_k_in_observation_order() {
     assert_eq!(top_k_mirrored(&m, 5).unwrap(), ["f2", "f3", "f4", "f5"], "only the pair (f0 f1) is left: k − 1");
     assert_eq!(top_k_mirrored(&m, 99).unwrap(), names(d));
     let back: ImportanceReport = serde_json::from_str(&serde_json::to_string(&m).unwrap()).unwrap();
-    assert_eq!(back, m, "the mirror names survive importance.json");
+    // (serde_json's float formatting may move the last bit of an f64, so compare the names)
+    let mirrors = |r: &ImportanceReport| r.features.iter().map(|f| f.mirror.clone()).collect::<Vec<_>>();
+    assert_eq!(mirrors(&back), mirrors(&m), "the mirror names survive importance.json");
+    assert_eq!(top_k_mirrored(&back, 3).unwrap(), ["f2", "f4", "f5"]);
     // the table for the pictures is in ranking order
     let t = r.table("t");
     assert_eq!(t.features.iter().map(|f| f.name.as_str()).collect::<Vec<_>>(), ["f5", "f4", "f3", "f2", "f1", "f0"]);
