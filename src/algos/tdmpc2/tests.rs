@@ -273,3 +273,20 @@ fn tdmpc2_learns_pendulum_swing_up() {
     eprintln!("tdmpc2 pendulum: train mean return {:.1}, eval {mean:.1} {r:?}", s.mean_return);
     assert!(mean > -400.0, "eval return {mean:.1}: {r:?}");
 }
+
+#[test]
+fn tdmpc2_simnorm_inference_matches_the_tape_and_sums_to_one_per_group() {
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let net = NormedMlp::new(5, &[12], 16, Head::SimNorm(8), false, &mut rng);
+    let x: Vec<f32> = (0..3 * 5).map(|_| rng.random_range(-2.0f32..2.0)).collect();
+    let fast = net.infer(&x, 3);
+    let mut tape: crate::nets::Tape<f32> = crate::nets::Tape::new();
+    let v = tape.constant(crate::nets::Tensor::new(&[3, 5], x).unwrap());
+    let y = net.forward(&mut tape, v, false, None).unwrap();
+    for (a, b) in fast.iter().zip(tape.value(y).data()) {
+        assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+    }
+    for g in fast.chunks_exact(8) {
+        assert!((g.iter().sum::<f32>() - 1.0).abs() < 1e-5 && g.iter().all(|&p| p > 0.0));
+    }
+}
