@@ -11,6 +11,8 @@
 //! `assets/perception/beam_depth_cnn.safetensors` to ship it), `report.json` and `views.png`
 //! (the three depth images of a few held-out samples, near = bright).
 
+mod common;
+
 use clap::Parser;
 use legged_rl::envs::legged::Task;
 use legged_rl::envs::tasks::beam::Beam;
@@ -101,11 +103,5 @@ fn run(args: Args) -> legged_rl::Result<()> {
 }
 
 fn main() -> std::process::ExitCode {
-    match run(Args::parse()) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    common::report(run(Args::parse()))
 }

@@ -16,6 +16,8 @@
 //! continues bit for bit, with the same `--envs` and `--seed`), and `eval.json` (returns of
 //! `--eval-episodes` episodes with MPPI and no exploration noise).
 
+mod common;
+
 use clap::Parser;
 use legged_rl::algos::tdmpc2::{Trainer, checkpoint_meta, evaluate_tdmpc2};
 use legged_rl::algos::{TdMpc2, TdMpc2Config};
@@ -63,13 +65,7 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    match run(Args::parse()) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    common::report(run(Args::parse()))
 }
 
 fn run(args: Args) -> Result<()> {

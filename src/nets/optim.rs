@@ -143,7 +143,8 @@ pub struct GroupStats {
     pub name: String,
     /// Global L2 norm of the group's gradients before clipping.
     pub grad_norm: f64,
-    /// Factor the gradients were multiplied by (1 when not clipped).
+    /// Factor the gradients were multiplied by (1 when not clipped): the group's clip times
+    /// the optimizer's total-norm clip.
     pub clip_scale: f64,
     /// Parameters of the group that had a gradient and were updated.
     pub num_params: usize,
@@ -182,6 +183,8 @@ pub struct Optimizer<T> {
     /// Per-group sums of squared gradients and parameter counts, reused across steps.
     sumsq: Vec<f64>,
     counts: Vec<usize>,
+    /// Clip of the joint gradient norm over all groups, on top of each group's own.
+    max_total_grad_norm: Option<f64>,
 }
 
 /// Index of the group owning `name`: longest matching prefix, else the default group 0.
@@ -217,7 +220,18 @@ impl<T: Real> Optimizer<T> {
     pub fn new(kind: OptimKind, default: ParamGroup) -> Result<Self> {
         kind.validate()?;
         default.validate()?;
-        Ok(Optimizer { kind, groups: vec![default], state: HashMap::new(), sumsq: vec![0.0], counts: vec![0] })
+        Ok(Optimizer { kind, groups: vec![default], state: HashMap::new(), sumsq: vec![0.0], counts: vec![0], max_total_grad_norm: None })
+    }
+    /// Also clips the joint norm of all groups' gradients to `max` (`torch.nn.utils.
+    /// clip_grad_norm_` over every parameter): every gradient is multiplied by
+    /// `min(1, max / (total + 1e-6))`, `total` the pre-clip norm over all groups, after its
+    /// group's own clip factor. Errors unless `max` is finite and positive.
+    pub fn with_total_grad_norm_clip(mut self, max: f64) -> Result<Self> {
+        if !(max.is_finite() && max > 0.0) {
+            return Err(Error::Config { field: "optim.max_total_grad_norm".into(), msg: format!("must be finite and > 0, got {max}") });
+        }
+        self.max_total_grad_norm = Some(max);
+        Ok(self)
     }
     /// Adds a group; errors if its name is taken or a hyper-parameter is invalid.
     pub fn with_group(mut self, group: ParamGroup) -> Result<Self> {
@@ -275,7 +289,8 @@ impl<T: Real> Optimizer<T> {
     /// (or from stored state) is an [`Error::Invalid`], a non-finite one an
     /// [`Error::NonFinite`] naming the first such parameter in visiting order; in both cases
     /// nothing is changed. Then each group's gradients are scaled by
-    /// `min(1, max_grad_norm / (norm + 1e-6))` and the update rule is applied.
+    /// `min(1, max_grad_norm / (norm + 1e-6))` (times the total-norm clip, see
+    /// [`Optimizer::with_total_grad_norm_clip`]) and the update rule is applied.
     pub fn step(&mut self, model: &mut dyn Module<T>, grads: &Grads<T>) -> Result<StepStats> {
         self.sumsq.iter_mut().for_each(|s| *s = 0.0);
         self.counts.iter_mut().for_each(|c| *c = 0);
@@ -310,7 +325,7 @@ impl<T: Real> Optimizer<T> {
         if let Some(e) = err {
             return Err(e);
         }
-        let stats = StepStats {
+        let mut stats = StepStats {
             groups: self
                 .groups
                 .iter()
@@ -322,6 +337,10 @@ impl<T: Real> Optimizer<T> {
                 })
                 .collect(),
         };
+        if let Some(m) = self.max_total_grad_norm {
+            let total = (m / (stats.total_grad_norm() + 1e-6)).min(1.0);
+            stats.groups.iter_mut().for_each(|g| g.clip_scale *= total);
+        }
         let (kind, groups, state) = (self.kind, &self.groups, &mut self.state);
         model.visit_mut("", &mut |name, p| {
             let Some(g) = grads.param(p) else { return };

@@ -32,7 +32,7 @@ pub use net::{Head, NormedMlp};
 pub use train::{TdMpc2Summary, Trainer, checkpoint_meta, evaluate_tdmpc2};
 
 use crate::nets::init::normal;
-use crate::nets::{Checkpoint, Grads, Module, OptimKind, Optimizer, Param, ParamGroup, Tape, Tensor, Var, join};
+use crate::nets::{Checkpoint, Module, OptimKind, Optimizer, Param, ParamGroup, Tape, Tensor, Var, join};
 use crate::{Error, Result};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -285,6 +285,34 @@ impl UpdateStats {
         "pi_scale",
     ];
 
+    /// The figures in [`UpdateStats::COLUMNS`] order, as [`UpdateStats::values`] gives them.
+    pub fn from_values(v: [f64; 10]) -> Self {
+        let [
+            consistency_loss,
+            reward_loss,
+            value_loss,
+            termination_loss,
+            total_loss,
+            grad_norm,
+            pi_loss,
+            pi_grad_norm,
+            pi_entropy,
+            pi_scale,
+        ] = v;
+        UpdateStats {
+            consistency_loss,
+            reward_loss,
+            value_loss,
+            termination_loss,
+            total_loss,
+            grad_norm,
+            pi_loss,
+            pi_grad_norm,
+            pi_entropy,
+            pi_scale,
+        }
+    }
+
     pub fn values(&self) -> [f64; 10] {
         [
             self.consistency_loss,
@@ -359,7 +387,8 @@ impl TdMpc2 {
             .collect();
         let target_qs = qs.clone();
         let optim = Optimizer::new(OptimKind::adam(), ParamGroup::new("model", cfg.lr))?
-            .with_group(ParamGroup::new("encoder", cfg.lr * cfg.enc_lr_scale).prefix("encoder"))?;
+            .with_group(ParamGroup::new("encoder", cfg.lr * cfg.enc_lr_scale).prefix("encoder"))?
+            .with_total_grad_norm_clip(cfg.grad_clip_norm)?;
         let pi_optim = Optimizer::new(
             OptimKind::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-5 },
             ParamGroup::new("pi", cfg.lr).max_grad_norm(cfg.grad_clip_norm),
@@ -533,9 +562,8 @@ impl TdMpc2 {
             let tb = tape.mul_scalar(bce, self.cfg.termination_coef);
             total = tape.add(total, tb)?;
         }
-        let mut grads = tape.backward(total)?;
-        let grad_norm = clip_total_norm(&self.model, &mut grads, self.cfg.grad_clip_norm);
-        self.optim.step(&mut self.model, &grads)?;
+        let grads = tape.backward(total)?;
+        let grad_norm = self.optim.step(&mut self.model, &grads)?.total_grad_norm();
         let mut stats = UpdateStats {
             consistency_loss: tape.value(consistency).data()[0] as f64,
             reward_loss: tape.value(reward_loss).data()[0] as f64,
@@ -795,21 +823,4 @@ impl TdMpc2 {
         (self.scale.value, self.updates, self.prev_mean, self.rng) = (scale, updates, prev_mean, rng);
         Ok(())
     }
-}
-
-/// Scales `grads` of `model`'s parameters so that their joint norm is at most `max`
-/// (`torch.nn.utils.clip_grad_norm_` over the whole model); returns the norm before.
-fn clip_total_norm(model: &dyn Module<f32>, grads: &mut Grads<f32>, max: f64) -> f64 {
-    let mut ss = 0.0f64;
-    model.visit("", &mut |_, p| {
-        if let Some(g) = grads.param(p) {
-            ss += g.data().iter().map(|&v| (v as f64) * (v as f64)).sum::<f64>();
-        }
-    });
-    let norm = ss.sqrt();
-    let scale = (max / (norm + 1e-6)).min(1.0);
-    if scale < 1.0 {
-        grads.scale(scale as f32);
-    }
-    norm
 }

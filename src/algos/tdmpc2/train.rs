@@ -56,6 +56,11 @@ fn action_map(space: &Space) -> Result<Vec<(f32, f32)>> {
     }
 }
 
+/// The env's actions `[N, A]` for the agent's `a ∈ [−1, 1]` under `map` ([`action_map`]).
+fn to_env(map: &[(f32, f32)], a: &[f32]) -> Vec<f32> {
+    a.iter().enumerate().map(|(i, &v)| map[i % map.len()].0 + map[i % map.len()].1 * v).collect()
+}
+
 impl<E: Env> Trainer<E> {
     /// Builds the agent for `envs` (seeded `seed`; `threads` step the envs).
     pub fn new(cfg: TdMpc2Config, envs: Vec<E>, seed: u64, threads: usize) -> Result<Self> {
@@ -82,12 +87,6 @@ impl<E: Env> Trainer<E> {
         })
     }
 
-    /// The env's action for the agent's `a ∈ [−1, 1]`.
-    fn to_env(&self, a: &[f32]) -> Vec<f32> {
-        let ad = self.act_map.len();
-        a.iter().enumerate().map(|(i, &v)| self.act_map[i % ad].0 + self.act_map[i % ad].1 * v).collect()
-    }
-
     /// One step of every env (random actions in the seed phase, else MPPI with exploration
     /// noise), its transitions stored, then the updates due: `seed_steps` at once when the seed
     /// phase ends, `utd_ratio` per transition after it. Returns the mean update figures of
@@ -100,7 +99,7 @@ impl<E: Env> Trainer<E> {
         } else {
             self.agent.plan(&obs, &self.first, true)
         };
-        let env_actions = self.to_env(&actions);
+        let env_actions = to_env(&self.act_map, &actions);
         self.venv.step(&env_actions)?;
         for e in 0..n {
             let done = self.venv.has_final()[e];
@@ -138,19 +137,7 @@ impl<E: Env> Trainer<E> {
         }
         self.acc.0.iter_mut().zip(sum).for_each(|(a, s)| *a += s);
         self.acc.1 += updates;
-        let m = sum.map(|s| s / updates as f64);
-        Ok(Some(UpdateStats {
-            consistency_loss: m[0],
-            reward_loss: m[1],
-            value_loss: m[2],
-            termination_loss: m[3],
-            total_loss: m[4],
-            grad_norm: m[5],
-            pi_loss: m[6],
-            pi_grad_norm: m[7],
-            pi_entropy: m[8],
-            pi_scale: m[9],
-        }))
+        Ok(Some(UpdateStats::from_values(sum.map(|s| s / updates as f64))))
     }
 
     /// Trains until `total_steps` transitions (counting those before a resume). With `out`,
@@ -298,8 +285,7 @@ pub fn evaluate_tdmpc2<E: Env>(agent: &mut TdMpc2, envs: Vec<E>, seed: u64) -> R
         let (mut ret, mut done, mut first) = (vec![0.0f64; n], vec![false; n], vec![true; n]);
         while done.iter().any(|d| !d) {
             let a = agent.plan(venv.obs(), &first, false);
-            let ea: Vec<f32> = a.iter().enumerate().map(|(i, &v)| map[i % map.len()].0 + map[i % map.len()].1 * v).collect();
-            venv.step(&ea)?;
+            venv.step(&to_env(&map, &a))?;
             for e in 0..n {
                 if !done[e] {
                     ret[e] += venv.rewards()[e] as f64;

@@ -192,6 +192,31 @@ fn grad_clipping_scales_each_group_by_its_norm() {
 }
 
 #[test]
+fn total_norm_clipping_scales_every_group_by_the_joint_norm() {
+    let mut m = Bag::<f64>::new(&[("a", vec![0.0, 0.0]), ("b", vec![0.0])]);
+    let mut opt = Optimizer::new(OptimKind::sgd(0.0), ParamGroup::new("default", 1.0))
+        .unwrap()
+        .with_group(ParamGroup::new("a", 0.5).prefix("a"))
+        .unwrap()
+        .with_total_grad_norm_clip(2.6)
+        .unwrap();
+    // joint norm ‖(3, 4, 12)‖ = 13 over both groups → every gradient × 2.6/(13 + 1e-6)
+    let grads = m.grads(&[("a", vec![3.0, 4.0]), ("b", vec![12.0])]);
+    let stats = opt.step(&mut m, &grads).unwrap();
+    let s = 2.6 / (13.0 + 1e-6);
+    assert_eq!(stats.total_grad_norm(), 13.0, "the reported norm is before clipping");
+    assert!(stats.groups.iter().all(|g| (g.clip_scale - s).abs() < 1e-15));
+    let a = m.get("a");
+    assert!((a[0] + 0.5 * 3.0 * s).abs() < 1e-15 && (a[1] + 0.5 * 4.0 * s).abs() < 1e-15, "group lr still applies");
+    assert!((m.get("b")[0] + 12.0 * s).abs() < 1e-15);
+    // below the limit nothing is scaled; a bad limit is a config error
+    let grads = m.grads(&[("a", vec![0.3, 0.4])]);
+    assert!(opt.step(&mut m, &grads).unwrap().groups.iter().all(|g| g.clip_scale == 1.0));
+    let bad = Optimizer::<f64>::new(OptimKind::adam(), ParamGroup::new("a", 1.0)).unwrap().with_total_grad_norm_clip(0.0);
+    assert!(matches!(bad, Err(crate::Error::Config { .. })));
+}
+
+#[test]
 fn state_round_trip_gives_identical_subsequent_steps() {
     fn grads_at(k: usize) -> Vec<(&'static str, Vec<f64>)> {
         vec![("actor.w", vec![0.3 - k as f64 * 0.1, 1.0]), ("critic.w", vec![(k as f64).sin()])]
