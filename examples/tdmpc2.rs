@@ -14,17 +14,21 @@
 //! gradient norms, policy entropy and Q scale since the previous row), checkpoints every
 //! `--save-every` transitions and at the end (agent, replay buffer, envs, counters: `--resume`
 //! continues bit for bit, with the same `--envs` and `--seed`), and `eval.json` (returns of
-//! `--eval-episodes` episodes with MPPI and no exploration noise).
+//! `--eval-episodes` episodes with MPPI and no exploration noise; on `walk` also the 45-command
+//! sweep's tracking errors and falls, the figures PPO's `walk` example reports).
+//!
+//! Per-task defaults under the `--config` file: `walk` bounds the actions to ±2 (joint targets
+//! within ±0.5 rad of the default pose; the env's box is its ±100 clip).
 
 mod common;
 
 use clap::Parser;
-use legged_rl::algos::tdmpc2::{Trainer, checkpoint_meta, evaluate_tdmpc2};
+use legged_rl::algos::tdmpc2::{Trainer, batch_policy, checkpoint_meta, evaluate_tdmpc2};
 use legged_rl::algos::{TdMpc2, TdMpc2Config};
 use legged_rl::envs::Env;
 use legged_rl::envs::classic::Pendulum;
 use legged_rl::envs::legged::{LeggedEnv, Task};
-use legged_rl::envs::tasks::walk::Walk;
+use legged_rl::envs::tasks::walk::{self, Walk};
 use legged_rl::nets::Checkpoint;
 use legged_rl::{Error, Result};
 use std::path::{Path, PathBuf};
@@ -70,30 +74,60 @@ fn main() -> std::process::ExitCode {
 
 fn run(args: Args) -> Result<()> {
     match args.task.as_str() {
-        "pendulum" => task(&args, 20_000, Pendulum::new),
+        "pendulum" => task(&args, 20_000, TdMpc2Config::default(), Pendulum::new, None),
         "walk" => {
             let cfg = Walk::default_config();
             LeggedEnv::<Walk>::new(cfg.clone())?; // the config error, before anything else
-            task(&args, 200_000, move || LeggedEnv::<Walk>::new(cfg.clone()).expect("checked above"))
+            let base = TdMpc2Config { action_bound: Some(2.0), ..TdMpc2Config::default() };
+            let sweep = cfg.clone();
+            let sweep: SweepFn = Box::new(move |agent, seed| {
+                let space = LeggedEnv::<Walk>::new(sweep.clone())?.action_space();
+                let saved = agent.rng.clone();
+                let r = walk::evaluate_sweep(&sweep, seed, batch_policy(agent, &space)?);
+                agent.rng = saved;
+                let r = r?;
+                println!(
+                    "tdmpc2 walk sweep: lin_vel_error {:.3} m/s, yaw_rate_error {:.3} rad/s, fall_rate {:.1} %, solved {}/{}",
+                    r.lin_vel_error,
+                    r.yaw_rate_error,
+                    100.0 * r.fall_rate,
+                    r.solved,
+                    r.num_commands
+                );
+                Ok(serde_json::to_value(&r).unwrap_or_default())
+            });
+            task(&args, 200_000, base, move || LeggedEnv::<Walk>::new(cfg.clone()).expect("checked above"), Some(sweep))
         }
         other => Err(Error::Config { field: "--task".into(), msg: format!("unknown task `{other}` (known: pendulum, walk)") }),
     }
 }
 
-/// The default config with the `[tdmpc2]` table of `--config` merged over it.
-fn config(path: Option<&Path>) -> Result<TdMpc2Config> {
-    let Some(p) = path else { return Ok(TdMpc2Config::default()) };
+/// A task's extra evaluation (the walk sweep): its figures as JSON, for `eval.json`.
+type SweepFn = Box<dyn Fn(&mut TdMpc2, u64) -> Result<serde_json::Value>>;
+
+/// The task's default config with the `[tdmpc2]` table of `--config` merged over it.
+fn config(path: Option<&Path>, base: TdMpc2Config) -> Result<TdMpc2Config> {
+    let Some(p) = path else { return Ok(base) };
     let text = std::fs::read_to_string(p).map_err(|e| Error::Io { path: p.into(), source: e })?;
     let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| Error::Format {
         path: p.into(),
         location: format!("{:?}", e.span()),
         msg: e.message().to_string(),
     })?;
-    let section = table.remove("tdmpc2").unwrap_or(toml::Value::Table(toml::Table::new()));
+    let section = match table.remove("tdmpc2") {
+        Some(toml::Value::Table(t)) => t,
+        None => toml::Table::new(),
+        Some(_) => return Err(Error::Format { path: p.into(), location: "tdmpc2".into(), msg: "must be a table".into() }),
+    };
     if let Some(k) = table.keys().next() {
         return Err(Error::Format { path: p.into(), location: k.clone(), msg: "only a [tdmpc2] table is read".into() });
     }
-    let cfg: TdMpc2Config = section.try_into().map_err(|e: toml::de::Error| Error::Format {
+    let mut merged = match toml::Value::try_from(&base) {
+        Ok(toml::Value::Table(t)) => t,
+        _ => toml::Table::new(),
+    };
+    merged.extend(section);
+    let cfg: TdMpc2Config = toml::Value::Table(merged).try_into().map_err(|e: toml::de::Error| Error::Format {
         path: p.into(),
         location: "[tdmpc2]".into(),
         msg: e.message().to_string(),
@@ -102,7 +136,7 @@ fn config(path: Option<&Path>) -> Result<TdMpc2Config> {
     Ok(cfg)
 }
 
-fn task<E: Env + 'static>(args: &Args, default_steps: u64, make: impl Fn() -> E) -> Result<()> {
+fn task<E: Env + 'static>(args: &Args, default_steps: u64, base: TdMpc2Config, make: impl Fn() -> E, sweep: Option<SweepFn>) -> Result<()> {
     let eval_envs = || (0..args.eval_episodes.max(1)).map(|_| make()).collect::<Vec<E>>();
     if let Some(path) = &args.eval {
         let ck = Checkpoint::load(path)?;
@@ -123,10 +157,11 @@ fn task<E: Env + 'static>(args: &Args, default_steps: u64, make: impl Fn() -> E)
         let mut agent = TdMpc2::new(cfg, od, ad, probe.max_episode_steps(), 0)?;
         agent.load(&ck)?;
         let returns = evaluate_tdmpc2(&mut agent, eval_envs(), args.seed + 1000)?;
-        report(&args.task, &returns, path.parent().and_then(Path::parent))?;
+        let extra = sweep.as_ref().map(|f| f(&mut agent, args.seed + 2000)).transpose()?;
+        report(&args.task, &returns, extra, path.parent().and_then(Path::parent))?;
         return Ok(());
     }
-    let cfg = config(args.config.as_deref())?;
+    let cfg = config(args.config.as_deref(), base)?;
     let mut tr = Trainer::new(cfg, (0..args.envs.max(1)).map(|_| make()).collect(), args.seed, args.threads)?;
     println!(
         "tdmpc2 {}: {} parameters, {} envs, discount {:.3}, {} seed steps, {} MPPI samples × {} iterations, horizon {}",
@@ -168,11 +203,13 @@ fn task<E: Env + 'static>(args: &Args, default_steps: u64, make: impl Fn() -> E)
         dir.display()
     );
     let returns = evaluate_tdmpc2(&mut tr.agent, eval_envs(), args.seed + 1000)?;
-    report(&args.task, &returns, Some(&dir))
+    let extra = sweep.as_ref().map(|f| f(&mut tr.agent, args.seed + 2000)).transpose()?;
+    report(&args.task, &returns, extra, Some(&dir))
 }
 
-/// Prints the evaluation and writes `eval.json` into `dir`.
-fn report(task: &str, returns: &[f64], dir: Option<&Path>) -> Result<()> {
+/// Prints the evaluation and writes `eval.json` into `dir` (the task's extra figures under
+/// `sweep`).
+fn report(task: &str, returns: &[f64], sweep: Option<serde_json::Value>, dir: Option<&Path>) -> Result<()> {
     let n = returns.len() as f64;
     let mean = returns.iter().sum::<f64>() / n;
     let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
@@ -180,7 +217,7 @@ fn report(task: &str, returns: &[f64], dir: Option<&Path>) -> Result<()> {
     println!("tdmpc2 {task} eval over {} episodes: mean {mean:.1} ± {std:.1}, min {min:.1}, max {max:.1}", returns.len());
     if let Some(d) = dir {
         let p = d.join("eval.json");
-        let j = serde_json::json!({ "task": task, "episodes": returns.len(), "mean_return": mean, "std_return": std, "min_return": min, "max_return": max, "returns": returns });
+        let j = serde_json::json!({ "task": task, "episodes": returns.len(), "mean_return": mean, "std_return": std, "min_return": min, "max_return": max, "returns": returns, "sweep": sweep });
         std::fs::write(&p, serde_json::to_string_pretty(&j).unwrap_or_default()).map_err(|e| Error::Io { path: p.clone(), source: e })?;
         println!("wrote {}", p.display());
     }

@@ -3,7 +3,8 @@
 //! ranks ([`comm`]: MPI with the `mpi` feature) and the [`Runner`] that owns the training loop: rollouts on a [`VecEnv`], updates,
 //! metrics, checkpoints, exact resume and the non-finite guard; and the sensitivity-based
 //! feature importance of a trained policy ([`importance`]); and [`TdMpc2`], a latent world model
-//! with MPPI planning, trained off-policy by its own [`tdmpc2::Trainer`].
+//! with MPPI planning, trained off-policy by its own [`tdmpc2::Trainer`]; and [`vmp`], the
+//! motion VAE whose latents condition a tracking policy.
 //!
 //! [`VecEnv`]: crate::envs::VecEnv
 
@@ -16,6 +17,7 @@ pub mod ppo;
 pub mod rollout;
 pub mod runner;
 pub mod tdmpc2;
+pub mod vmp;
 
 pub use amp::{Amp, AmpConfig, AmpStats, Discriminator};
 #[cfg(feature = "mpi")]

@@ -10,6 +10,8 @@
 
 use std::path::Path;
 
+use rapier3d::prelude::{Rotation, Vector};
+
 use serde_json::Value;
 
 use crate::error::{Error, Result};
@@ -50,12 +52,37 @@ pub fn amp_obs_dim(joints: usize, feet: usize) -> usize {
     2 * joints + 3 * feet + 7
 }
 
+/// Width of [`Frame::features_into`]: `13 + 2J + 3F`.
+pub fn feature_dim(joints: usize, feet: usize) -> usize {
+    13 + 2 * joints + 3 * feet
+}
+
 /// Values per file frame: `7 + 2J + 6F + 6` (61 for the Go2).
 pub fn file_frame_width(joints: usize, feet: usize) -> usize {
     13 + 2 * joints + 6 * feet
 }
 
 impl Frame {
+    /// The frame's heading-invariant features, `13 + 2J + 3F` values appended to `out` (49 on
+    /// the Go2): base height (1, m), the base orientation with its yaw removed as a 6-D
+    /// rotation (the first two columns of its matrix, 6), base linear and angular velocity in
+    /// the base frame (6), joint positions and velocities (2J) and toe positions in the base
+    /// frame (3F). What VMP's windows are made of, and the tracking task's frame conditioning.
+    pub fn features_into(&self, out: &mut Vec<f32>) {
+        let [x, y, z, w] = self.base_quat;
+        let q = Rotation::from_xyzw(x, y, z, w).normalize();
+        let fwd = q * Vector::X;
+        let tilt = Rotation::from_rotation_z(-fwd.y.atan2(fwd.x)) * q;
+        let (c0, c1) = (tilt * Vector::X, tilt * Vector::Y);
+        out.push(self.base_pos[2]);
+        out.extend_from_slice(&[c0.x, c0.y, c0.z, c1.x, c1.y, c1.z]);
+        out.extend_from_slice(&self.base_lin_vel);
+        out.extend_from_slice(&self.base_ang_vel);
+        out.extend_from_slice(&self.joint_pos);
+        out.extend_from_slice(&self.joint_vel);
+        out.extend_from_slice(&self.foot_pos);
+    }
+
     /// Number of joints `J`.
     pub fn num_joints(&self) -> usize {
         self.joint_pos.len()
@@ -276,6 +303,20 @@ impl MotionClip {
             return self.frames[0].clone();
         }
         self.frames[i].lerp(&self.frames[i + 1], a)
+    }
+
+    /// Frames at `t = k·dt` for `k = 0 ..= ⌊duration / dt⌋` ([`MotionClip::frame_at`]): the
+    /// clip on a policy's time grid. Errors on a clip with fewer than two frames or a `dt`
+    /// that is not positive.
+    pub fn resample(&self, dt: f64) -> Result<Vec<Frame>> {
+        if self.frames.len() < 2 || !(dt > 0.0 && dt.is_finite()) {
+            return Err(Error::invalid(
+                "MotionClip::resample",
+                format!("clip `{}` has {} frames, dt {dt} (needs ≥ 2 frames and dt > 0)", self.name, self.frames.len()),
+            ));
+        }
+        let n = (self.duration() / dt + 1e-9).floor() as usize + 1;
+        Ok((0..n).map(|k| self.frame_at(k as f64 * dt)).collect())
     }
 
     /// The left–right mirror of every frame ([`Frame::mirrored`]); the name gains `_mirror`.

@@ -52,7 +52,7 @@ mod keypoints_tests;
 mod tests;
 
 pub use camera_data::{CameraTrajectory, DepthMap, Intrinsics, Pose, PoseLookup};
-pub use clip::{Frame, LoopMode, MotionClip, amp_obs_dim};
+pub use clip::{Frame, LoopMode, MotionClip, amp_obs_dim, feature_dim};
 pub use gaits::{Gait, GaitParams, Scenario, generate, keyframe_clip, manual_library, start_stop};
 pub use keypoints::{DlcCoords, KeypointTracks};
 pub use library::MotionLibrary;

@@ -29,7 +29,7 @@ mod train;
 pub use buffer::{Batch, ReplayBuffer};
 pub use math::{Bins, RunningScale, discount_heuristic, symexp, symlog};
 pub use net::{Head, NormedMlp};
-pub use train::{TdMpc2Summary, Trainer, checkpoint_meta, evaluate_tdmpc2};
+pub use train::{TdMpc2Summary, Trainer, batch_policy, checkpoint_meta, evaluate_tdmpc2};
 
 use crate::nets::init::normal;
 use crate::nets::{Checkpoint, Module, OptimKind, Optimizer, Param, ParamGroup, Tape, Tensor, Var, join};
@@ -106,6 +106,11 @@ pub struct TdMpc2Config {
     pub seed_steps: Option<usize>,
     /// Updates per env transition after the seed phase (the reference's 1 for one env).
     pub utd_ratio: f64,
+    /// The agent's `[−1, 1]` maps onto the env's action box intersected with `[−b, b]`;
+    /// `None`: the box itself. Legged envs declare their clip (±100) as the box, far wider
+    /// than any useful action, so they need a bound (the `tdmpc2` example uses 2 on `walk`:
+    /// joint targets within ±0.5 rad of the default pose at action scale 0.25).
+    pub action_bound: Option<f32>,
 }
 
 impl Default for TdMpc2Config {
@@ -148,6 +153,7 @@ impl Default for TdMpc2Config {
             buffer_size: 1_000_000,
             seed_steps: None,
             utd_ratio: 1.0,
+            action_bound: None,
         }
     }
 }
@@ -204,6 +210,9 @@ impl TdMpc2Config {
         }
         if !(self.rho > 0.0 && self.rho <= 1.0 && self.tau > 0.0 && self.tau <= 1.0) {
             return bad("rho", format!("rho {} and tau {} must be in (0, 1]", self.rho, self.tau));
+        }
+        if let Some(b) = self.action_bound.filter(|b| !(b.is_finite() && *b > 0.0)) {
+            return bad("action_bound", format!("must be finite and > 0, got {b}"));
         }
         if let Some(g) = self.discount.filter(|g| !(0.0..1.0).contains(g)) {
             return bad("discount", format!("must be in [0, 1), got {g}"));

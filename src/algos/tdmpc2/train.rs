@@ -44,13 +44,18 @@ pub struct Trainer<E: Env> {
     wall_before: f64,
 }
 
-/// Per action value `(offset, half range)` mapping `[−1, 1]` onto the env's box.
-fn action_map(space: &Space) -> Result<Vec<(f32, f32)>> {
+/// Per action value `(offset, half range)` mapping `[−1, 1]` onto the env's box, intersected
+/// with `[−bound, bound]` when a bound is given (an infinite side without a bound: ±1).
+fn action_map(space: &Space, bound: Option<f32>) -> Result<Vec<(f32, f32)>> {
+    let b = bound.unwrap_or(f32::INFINITY);
     match space {
         Space::Box { low, high } => Ok(low
             .iter()
             .zip(high)
-            .map(|(&l, &h)| if l.is_finite() && h.is_finite() { (0.5 * (l + h), 0.5 * (h - l)) } else { (0.0, 1.0) })
+            .map(|(&l, &h)| {
+                let (l, h) = (l.max(-b), h.min(b));
+                if l.is_finite() && h.is_finite() { (0.5 * (l + h), 0.5 * (h - l)) } else { (0.0, 1.0) }
+            })
             .collect()),
         Space::Discrete(_) => Err(Error::Unsupported("TD-MPC2 needs a continuous (Box) action space".into())),
     }
@@ -66,7 +71,7 @@ impl<E: Env> Trainer<E> {
     pub fn new(cfg: TdMpc2Config, envs: Vec<E>, seed: u64, threads: usize) -> Result<Self> {
         let venv = VecEnv::new(envs, seed, threads)?;
         let (od, ad) = (venv.obs_dim(), venv.act_dim());
-        let act_map = action_map(venv.action_space())?;
+        let act_map = action_map(venv.action_space(), cfg.action_bound)?;
         let limit = venv.max_episode_steps();
         let seed_steps = cfg.seed_steps.unwrap_or_else(|| 1000.max(5 * limit.unwrap_or(200))) as u64;
         let buffer = ReplayBuffer::new(venv.num_envs(), cfg.buffer_size, od, ad);
@@ -272,6 +277,24 @@ pub fn checkpoint_meta(ck: &Checkpoint) -> Result<(TdMpc2Config, usize, usize)> 
     Ok((cfg, dim("obs_dim")?, dim("act_dim")?))
 }
 
+/// A batched deterministic acting closure for evaluations that call `policy(obs [n × obs_dim],
+/// actions [n × act_dim])` on a shrinking set of envs (e.g. `walk::evaluate_sweep`): MPPI
+/// without exploration noise, env actions through the same map as training; the warm start
+/// restarts whenever `n` changes (the remaining envs move up in the batch). The caller saves
+/// and restores the agent's RNG if training continues afterwards.
+pub fn batch_policy<'a>(agent: &'a mut TdMpc2, space: &Space) -> Result<impl FnMut(&[f32], &mut [f32]) -> Result<()> + 'a> {
+    let map = action_map(space, agent.cfg.action_bound)?;
+    let mut last_n = usize::MAX;
+    Ok(move |obs: &[f32], out: &mut [f32]| {
+        let n = obs.len() / agent.obs_dim;
+        let first = vec![n != last_n; n];
+        last_n = n;
+        let a = agent.plan(obs, &first, false);
+        out.copy_from_slice(&to_env(&map, &a));
+        Ok(())
+    })
+}
+
 /// Returns of one episode in each of `envs` (env `i` seeded `derive_seed(seed, i)`), acting
 /// by MPPI without exploration noise (or the policy prior when `mpc` is off). The agent's RNG
 /// and warm start are put back afterwards, so evaluating does not change training.
@@ -280,7 +303,7 @@ pub fn evaluate_tdmpc2<E: Env>(agent: &mut TdMpc2, envs: Vec<E>, seed: u64) -> R
     agent.rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x7d_3c2);
     let r = (|| {
         let mut venv = VecEnv::new(envs, seed, 1)?;
-        let map = action_map(venv.action_space())?;
+        let map = action_map(venv.action_space(), agent.cfg.action_bound)?;
         let n = venv.num_envs();
         let (mut ret, mut done, mut first) = (vec![0.0f64; n], vec![false; n], vec![true; n]);
         while done.iter().any(|d| !d) {

@@ -121,6 +121,13 @@ pub trait Task: Send + Sized {
     fn reset(&mut self, core: &mut LeggedCore<Self::Params>) -> Spawn {
         core.default_spawn()
     }
+    /// The reference frame the episode starts from, asked right after [`Task::reset`]: the
+    /// robot takes its joint positions and velocities, base height, roll and pitch and base
+    /// velocities under the spawn heading. `None` (the default): the attached AMP reference
+    /// state initialization if any, else the default pose at rest.
+    fn start_frame(&mut self, _core: &mut LeggedCore<Self::Params>) -> Option<crate::motion::Frame> {
+        None
+    }
     /// Draws a new command (at reset and whenever the resampling timer runs out).
     fn resample_command(&mut self, core: &mut LeggedCore<Self::Params>) {
         core.sample_velocity_command();
@@ -981,9 +988,12 @@ impl<T: Task> Env for LeggedEnv<T> {
             ang_vel: Vector::ZERO,
         };
         c.origin = base.position;
-        let reference = match &c.reference {
-            Some((lib, p)) if c.rng.random::<f32>() < *p => Some(lib.sample_frame(&mut c.rng)),
-            _ => None,
+        let reference = match self.task.start_frame(c) {
+            Some(f) => Some(f),
+            None => match &c.reference {
+                Some((lib, p)) if c.rng.random::<f32>() < *p => Some(lib.sample_frame(&mut c.rng)),
+                _ => None,
+            },
         };
         match reference {
             None => {

@@ -4,6 +4,7 @@
 pub mod beam;
 pub mod box_climb;
 pub mod humanoid;
+pub mod motion_tracking;
 pub mod stairs;
 pub mod stand_up;
 pub mod walk;
@@ -11,6 +12,7 @@ pub mod walk;
 pub use beam::{Beam, BeamConfig, BeamEnv};
 pub use box_climb::{BoxClimb, BoxConfig, BoxEnv};
 pub use humanoid::{HumanoidConfig, HumanoidEnv, HumanoidWalk};
+pub use motion_tracking::{MotionTracking, MotionTrackingConfig, MotionTrackingEnv, TrackingReference};
 pub use stairs::{Stairs, StairsConfig, StairsEnv};
 pub use stand_up::{StandUp, StandUpConfig, StandUpEnv};
 pub use walk::{RewardPreset, Walk, WalkConfig, WalkEnv};
