@@ -120,6 +120,7 @@ fn main() -> std::process::ExitCode {
         pictures,
         // the elevated course (the last row)
         tune: |_| {},
+        attach: |_| Ok(()),
         prepare: |env| {
             let top = env.config().task.soft_levels + 1;
             env.set_level(top);

@@ -32,6 +32,7 @@ fn main() -> std::process::ExitCode {
         // row 5 of 10 (5 → 40 cm): a 24 cm box
         pictures: |_, _| Ok(()),
         tune: |_| {},
+        attach: |_| Ok(()),
         prepare: |env| {
             env.set_level(5);
         },

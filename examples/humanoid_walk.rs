@@ -77,6 +77,7 @@ fn main() -> std::process::ExitCode {
             c.ppo.symmetry = Some(SymmetryConfig::default());
             c.ppo.empirical_normalization = true;
         },
+        attach: |_| Ok(()),
         prepare: |_| {},
         pictures: |_, _| Ok(()),
     };

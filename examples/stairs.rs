@@ -33,6 +33,7 @@ fn main() -> std::process::ExitCode {
         // the 15 cm flight (row 4 of 5 → 25 cm in 2.5 cm steps) of a stairs-up column
         pictures: |_, _| Ok(()),
         tune: |_| {},
+        attach: |_| Ok(()),
         prepare: |env| {
             env.set_level(4);
         },

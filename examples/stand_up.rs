@@ -31,6 +31,7 @@ fn main() -> std::process::ExitCode {
         video: RolloutVideo { seconds: 8.0, command: None, ..RolloutVideo::default() },
         pictures: |_, _| Ok(()),
         tune: |_| {},
+        attach: |_| Ok(()),
         prepare: |_| {},
     };
     common::report(example.run(common::Args::parse()))

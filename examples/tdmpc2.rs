@@ -4,6 +4,7 @@
 //! ```text
 //! cargo run --release --example tdmpc2 -- --task pendulum                  # 20k steps, the 1 M-parameter model
 //! cargo run --release --example tdmpc2 -- --task walk --envs 16 --steps 200000
+//! cargo run --release --example tdmpc2 -- --task vmp --vae runs/vmp/vae_<stamp>/vae.safetensors   # VMP + TD-MPC2
 //! cargo run --release --example tdmpc2 -- --task pendulum --resume runs/tdmpc2_pendulum/<stamp>/checkpoints/model_<step>.safetensors
 //! cargo run --release --example tdmpc2 -- --task pendulum --eval runs/tdmpc2_pendulum/<stamp>/checkpoints/model_<step>.safetensors
 //! cargo run --release --example tdmpc2 -- --task pendulum --config my.toml   # a [tdmpc2] table overrides the defaults
@@ -15,27 +16,35 @@
 //! `--save-every` transitions and at the end (agent, replay buffer, envs, counters: `--resume`
 //! continues bit for bit, with the same `--envs` and `--seed`), and `eval.json` (returns of
 //! `--eval-episodes` episodes with MPPI and no exploration noise; on `walk` also the 45-command
-//! sweep's tracking errors and falls, the figures PPO's `walk` example reports).
+//! sweep's tracking errors and falls, the figures PPO's `walk` example reports; on `vmp` the
+//! tracking errors per MoCap clip, as the `vmp` example reports them).
 //!
-//! Per-task defaults under the `--config` file: `walk` bounds the actions to ±2 (joint targets
-//! within ±0.5 rad of the default pose; the env's box is its ±100 clip).
+//! Per-task defaults under the `--config` file: `walk` and `vmp` bound the actions to ±2
+//! (joint targets within ±0.5 rad of the default pose or the reference; the env's box is its
+//! ±100 clip).
 
 mod common;
 
 use clap::Parser;
 use legged_rl::algos::tdmpc2::{Trainer, batch_policy, checkpoint_meta, evaluate_tdmpc2};
+use legged_rl::algos::vmp::{TrainedVae, tracking_references};
 use legged_rl::algos::{TdMpc2, TdMpc2Config};
 use legged_rl::envs::Env;
 use legged_rl::envs::classic::Pendulum;
 use legged_rl::envs::legged::{LeggedEnv, Task};
+use legged_rl::envs::tasks::motion_tracking::{self, MotionTracking, MotionTrackingConfig, MotionTrackingEnv, TrackingReference};
 use legged_rl::envs::tasks::walk::{self, Walk};
+use legged_rl::motion::load_mocap_go2;
 use legged_rl::nets::Checkpoint;
+use legged_rl::sim::Robot;
 use legged_rl::{Error, Result};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 #[derive(Parser)]
 struct Args {
-    /// `pendulum` or `walk` (the Go2 velocity-tracking task with its default config).
+    /// `pendulum`, `walk` (the Go2 velocity-tracking task with its default config) or `vmp`
+    /// (the MoCap tracking task of the `vmp` example, conditioned on the latent of `--vae`).
     #[arg(long, default_value = "pendulum")]
     task: String,
     /// Transitions to train for, over all envs (default: 20 000 on pendulum, 200 000 on walk).
@@ -66,6 +75,10 @@ struct Args {
     save_every: u64,
     #[arg(long, default_value = "runs")]
     out: PathBuf,
+    /// `--task vmp`: the VAE of the `vmp` example's stage 1 (without it the policy sees the
+    /// next reference frame).
+    #[arg(long)]
+    vae: Option<PathBuf>,
 }
 
 fn main() -> std::process::ExitCode {
@@ -98,7 +111,43 @@ fn run(args: Args) -> Result<()> {
             });
             task(&args, 200_000, base, move || LeggedEnv::<Walk>::new(cfg.clone()).expect("checked above"), Some(sweep))
         }
-        other => Err(Error::Config { field: "--task".into(), msg: format!("unknown task `{other}` (known: pendulum, walk)") }),
+        "vmp" => {
+            // the VMP tracking task on the MoCap clips (trot2 held out), conditioned on the latent
+            // of `--vae` (or on the next frame without one): TD-MPC2 in VMP's stage 2
+            let mut cfg = MotionTracking::default_config();
+            let dt = (cfg.sim.dt * cfg.sim.decimation as f32) as f64;
+            let lib = load_mocap_go2(&Robot::load(&cfg.sim.robot)?)?;
+            let vae = args.vae.as_deref().map(TrainedVae::load).transpose()?;
+            let (train, eval, _) = tracking_references(&lib, &["trot2".to_string()], true, vae.as_ref(), dt)?;
+            cfg.task.latent_dim = train.latent_dim;
+            let (train, eval) = (Arc::new(train), Arc::new(eval));
+            let make_env = move |r: &Arc<TrackingReference>, cfg: &MotionTrackingConfig| -> Result<MotionTrackingEnv> {
+                let mut e = MotionTrackingEnv::new(cfg.clone())?;
+                e.set_tracking_reference(r.clone())?;
+                Ok(e)
+            };
+            make_env(&train, &cfg)?; // the config error, before anything else
+            let base = TdMpc2Config { action_bound: Some(2.0), ..TdMpc2Config::default() };
+            let ecfg = cfg.clone();
+            let sweep: SweepFn = Box::new(move |agent, seed| {
+                let space = make_env(&eval, &ecfg)?.action_space();
+                let saved = agent.rng.clone();
+                let clips: Vec<usize> = (0..eval.clips.len()).collect();
+                let r = motion_tracking::evaluate(&ecfg, &eval, &clips, 5.0, seed, batch_policy(agent, &space)?);
+                agent.rng = saved;
+                let r = r?;
+                let ho = eval.clip_index("trot2").map_or(f64::NAN, |i| r.clips[i].errors.joint_pos);
+                println!(
+                    "tdmpc2 vmp tracking: mean joint error {:.3} rad over {} clips, held out (trot2) {ho:.3} rad, fall_rate {:.2}",
+                    r.mean.joint_pos,
+                    r.clips.len(),
+                    r.fall_rate
+                );
+                Ok(serde_json::to_value(&r).unwrap_or_default())
+            });
+            task(&args, 200_000, base, move || make_env(&train, &cfg).expect("checked above"), Some(sweep))
+        }
+        other => Err(Error::Config { field: "--task".into(), msg: format!("unknown task `{other}` (known: pendulum, walk, vmp)") }),
     }
 }
 

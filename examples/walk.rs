@@ -57,6 +57,7 @@ fn main() -> std::process::ExitCode {
         // left–right symmetry augmentation (issue 16): every command and its mirror image are
         // learned from the same data
         tune: |c| c.ppo.symmetry = Some(SymmetryConfig::default()),
+        attach: |_| Ok(()),
         prepare: |_| {},
         pictures: |r, dir| {
             let cells: Vec<_> = r.per_command.iter().map(|&(c, lin, yaw, fell, _)| (c, lin, yaw, fell)).collect();

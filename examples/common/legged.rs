@@ -154,6 +154,9 @@ pub struct TaskExample<T: Task, R> {
     pub tune: fn(&mut TrainConfig),
     /// Prepares the filmed env (e.g. puts it on a terrain level) before the rollout starts.
     pub prepare: fn(&mut LeggedEnv<T>),
+    /// Gives every training env and the filmed env what the config cannot hold (the tracking
+    /// task's reference), right after it is built.
+    pub attach: fn(&mut LeggedEnv<T>) -> Result<()>,
     /// Draws pictures of the figures into the run folder, beside `eval.json`.
     pub pictures: fn(&R, &Path) -> Result<()>,
 }
@@ -200,6 +203,11 @@ impl<T: Task, R: Serialize> TaskExample<T, R> {
         }
         let runner = Runner::new_distributed(cfg, comm.clone(), |i| LeggedEnv::<T>::with_index(tcfg.clone(), i).expect("checked above"))?;
         let mut runner = with_motion_prior(runner, &tcfg, args.motions.as_deref())?;
+        for i in 0..runner.env.num_envs() {
+            if let Some(e) = runner.env.env_mut(i) {
+                (self.attach)(e)?;
+            }
+        }
         maybe_resume(args, &mut runner)?;
         let s = runner.learn()?;
         Ok((s, runner.checkpoint_all()?))
@@ -284,6 +292,7 @@ impl<T: Task, R: Serialize> TaskExample<T, R> {
         vcfg.observation_noise = false;
         vcfg.curriculum.enabled = false; // the filmed level stays the one `prepare` chose
         let mut env = LeggedEnv::<T>::new(vcfg)?;
+        (self.attach)(&mut env)?;
         (self.prepare)(&mut env);
         let video =
             RolloutVideo { seed: seed + 2_000, still: Some((self.video.seconds / 2.0, dir.join("rollout.png"))), ..self.video.clone() };

@@ -655,9 +655,19 @@ impl QuadrupedSim {
 
     /// Policy step from a normalised action: `q* = q0 + action_scale·a`.
     pub fn step_action(&mut self, action: &[f32]) -> &SimStatus {
+        let q0 = std::mem::take(&mut self.default_q);
+        self.step_action_about(&q0, action);
+        self.default_q = q0;
+        &self.status
+    }
+
+    /// Policy step from a normalised action about the joint positions `centre` instead of
+    /// the default pose: `q* = centre + action_scale·a` (a reference motion's pose as the
+    /// feed-forward, the action a correction).
+    pub fn step_action_about(&mut self, centre: &[f32], action: &[f32]) -> &SimStatus {
         let mut t = std::mem::take(&mut self.action_targets);
         t.resize(self.nj, 0.0);
-        super::actuator::action_to_targets(&self.default_q, action, self.cfg.action_scale, &mut t);
+        super::actuator::action_to_targets(centre, action, self.cfg.action_scale, &mut t);
         self.step(&t);
         self.action_targets = t;
         &self.status

@@ -12,8 +12,9 @@ mod vae;
 pub use vae::{MotionVae, ResBlock, VaeOutput, kl_divergence};
 
 use crate::envs::derive_seed;
+use crate::envs::tasks::motion_tracking::TrackingReference;
 pub use crate::motion::feature_dim;
-use crate::motion::{Frame, LoopMode, MotionClip};
+use crate::motion::{Frame, LoopMode, MotionClip, MotionLibrary};
 use crate::nets::{AnyTensor, Checkpoint, OptimKind, Optimizer, ParamGroup, Tape, Tensor};
 use crate::{Error, Result};
 use rand::{Rng, SeedableRng};
@@ -393,6 +394,42 @@ impl TrainedVae {
         }
         Ok(out)
     }
+}
+
+/// The tracking references of a VMP run: the training clips (those not held out, with their
+/// left–right mirrors when `mirror`), every clip of the library for evaluation (no mirrors),
+/// and the held-out clips' indices in the latter; with latents from `vae` when given (else
+/// for frame conditioning). Errors name a held-out clip the library lacks.
+pub fn tracking_references(
+    lib: &MotionLibrary,
+    held_out: &[String],
+    mirror: bool,
+    vae: Option<&TrainedVae>,
+    dt: f64,
+) -> Result<(TrackingReference, TrackingReference, Vec<usize>)> {
+    for h in held_out {
+        if !lib.clips().iter().any(|c| &c.name == h) {
+            return Err(Error::Config { field: "held_out".into(), msg: format!("no clip `{h}` in the motions") });
+        }
+    }
+    let kept = lib.clips().iter().filter(|c| !held_out.contains(&c.name));
+    let train: Vec<MotionClip> = if mirror { kept.flat_map(|c| [c.clone(), c.mirrored()]).collect() } else { kept.cloned().collect() };
+    let (mut t, mut e) = (TrackingReference::new(&MotionLibrary::new(train)?, dt)?, TrackingReference::new(lib, dt)?);
+    if let Some(v) = vae {
+        if (v.dt - dt).abs() > 1e-9 {
+            return Err(Error::Config {
+                field: "vae".into(),
+                msg: format!("trained on windows every {} s, the policy steps every {dt} s", v.dt),
+            });
+        }
+        let d = v.cfg.latent_dim;
+        let lt = v.reference_latents(t.clip_frames())?;
+        t = t.with_latents(d, lt)?;
+        let le = v.reference_latents(e.clip_frames())?;
+        e = e.with_latents(d, le)?;
+    }
+    let idx = held_out.iter().filter_map(|h| e.clip_index(h)).collect();
+    Ok((t, e, idx))
 }
 
 #[cfg(test)]

@@ -128,6 +128,11 @@ pub trait Task: Send + Sized {
     fn start_frame(&mut self, _core: &mut LeggedCore<Self::Params>) -> Option<crate::motion::Frame> {
         None
     }
+    /// The joint positions this step's action is centred on (`q* = centre + action_scale·a`);
+    /// `None` (the default): the default pose.
+    fn action_centre(&self) -> Option<&[f32]> {
+        None
+    }
     /// Draws a new command (at reset and whenever the resampling timer runs out).
     fn resample_command(&mut self, core: &mut LeggedCore<Self::Params>) {
         core.sample_velocity_command();
@@ -1043,7 +1048,11 @@ impl<T: Task> Env for LeggedEnv<T> {
             *d = s.clamp(-clip, clip);
         }
         let before = c.sim.base_state().position;
-        let status = c.sim.step_action(&c.action).clone();
+        let status = match self.task.action_centre() {
+            Some(centre) => c.sim.step_action_about(centre, &c.action),
+            None => c.sim.step_action(&c.action),
+        }
+        .clone();
         c.step_count += 1;
         if let SimStatus::Failed(_) = status {
             obs.iter_mut().for_each(|o| *o = 0.0);

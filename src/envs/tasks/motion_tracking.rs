@@ -31,7 +31,9 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 /// Parameters of the tracking task (`[env.task]`): weight and scale `k` of every term,
-/// conditioning and early termination.
+/// conditioning, feed-forward and early termination. The default scales (2 on the joint sum,
+/// 10 on the feet, 50 on the height) are broader than Peng et al. 2020's imitation terms (5,
+/// 40, 20), so that the errors of an untrained policy still give a gradient.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MotionTrackingParams {
@@ -55,6 +57,10 @@ pub struct MotionTrackingParams {
     /// Early termination when the mean absolute joint error exceeds this, rad (DeepMimic's
     /// early termination beyond falls); ≤ 0 turns it off. Default 0.5.
     pub max_joint_error: f32,
+    /// Centre the action on the target frame's joint positions (`q* = q̂ + action_scale·a`:
+    /// the reference as feed-forward, the policy's action a correction) instead of the
+    /// default pose. Default true.
+    pub feedforward: bool,
 }
 
 impl Default for MotionTrackingParams {
@@ -62,11 +68,11 @@ impl Default for MotionTrackingParams {
         MotionTrackingParams {
             latent_dim: 0,
             joint_pos_weight: 0.6,
-            joint_pos_scale: 5.0,
+            joint_pos_scale: 2.0,
             joint_vel_weight: 0.1,
             joint_vel_scale: 0.05,
             root_height_weight: 0.1,
-            root_height_scale: 100.0,
+            root_height_scale: 50.0,
             root_orientation_weight: 0.1,
             root_orientation_scale: 5.0,
             lin_vel_weight: 0.15,
@@ -74,8 +80,9 @@ impl Default for MotionTrackingParams {
             ang_vel_weight: 0.05,
             ang_vel_scale: 0.5,
             foot_pos_weight: 0.2,
-            foot_pos_scale: 40.0,
+            foot_pos_scale: 10.0,
             max_joint_error: 0.5,
+            feedforward: true,
         }
     }
 }
@@ -214,6 +221,8 @@ pub struct MotionTracking {
     last_joint_error: f32,
     /// `task.latent_dim`: fixes the observation width at construction.
     latent_width: usize,
+    /// `task.feedforward`.
+    feedforward: bool,
 }
 
 /// The tracking environment.
@@ -428,6 +437,7 @@ impl Task for MotionTracking {
             errors: TrackingErrors::default(),
             last_joint_error: 0.0,
             latent_width: p.latent_dim,
+            feedforward: p.feedforward,
         })
     }
 
@@ -506,6 +516,10 @@ impl Task for MotionTracking {
 
     fn start_frame(&mut self, _core: &mut LeggedCore<MotionTrackingParams>) -> Option<Frame> {
         Some(self.frames(self.clip)[self.frame].clone())
+    }
+
+    fn action_centre(&self) -> Option<&[f32]> {
+        self.feedforward.then(|| self.target().joint_pos.as_slice())
     }
 
     fn resample_command(&mut self, core: &mut LeggedCore<MotionTrackingParams>) {
@@ -592,7 +606,7 @@ pub struct ClipTracking {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrackingEval {
     pub clips: Vec<ClipTracking>,
-    /// Mean over the clips of each mean error.
+    /// Mean over the clips of each clip's mean error (`steps`: the steps of all clips).
     pub mean: TrackingErrors,
     pub fall_rate: f64,
 }
@@ -635,6 +649,7 @@ pub fn evaluate(
     // the mean over clips: each clip's mean error counts once, whatever its length
     sum.steps = clips.len();
     r.mean = sum.mean();
+    r.mean.steps = r.clips.iter().map(|c| c.errors.steps).sum();
     r.fall_rate /= clips.len().max(1) as f64;
     Ok(r)
 }
