@@ -3,6 +3,7 @@
 //!
 //! ```text
 //! cargo run --release --example tdmpc2 -- --task pendulum                  # 20k steps, the 1 M-parameter model
+//! cargo run --release --example tdmpc2 -- --task cartpole                  # continuous force, episodic
 //! cargo run --release --example tdmpc2 -- --task walk --envs 16 --steps 200000
 //! cargo run --release --example tdmpc2 -- --task vmp --vae runs/vmp/vae_<stamp>/vae.safetensors   # VMP + TD-MPC2
 //! cargo run --release --example tdmpc2 -- --task pendulum --resume runs/tdmpc2_pendulum/<stamp>/checkpoints/model_<step>.safetensors
@@ -30,7 +31,7 @@ use legged_rl::algos::tdmpc2::{Trainer, batch_policy, checkpoint_meta, evaluate_
 use legged_rl::algos::vmp::{TrainedVae, tracking_references};
 use legged_rl::algos::{TdMpc2, TdMpc2Config};
 use legged_rl::envs::Env;
-use legged_rl::envs::classic::Pendulum;
+use legged_rl::envs::classic::{CartPole, Pendulum};
 use legged_rl::envs::legged::{LeggedEnv, Task};
 use legged_rl::envs::tasks::motion_tracking::{self, MotionTracking, MotionTrackingConfig, MotionTrackingEnv, TrackingReference};
 use legged_rl::envs::tasks::walk::{self, Walk};
@@ -43,7 +44,7 @@ use std::sync::Arc;
 
 #[derive(Parser)]
 struct Args {
-    /// `pendulum`, `walk` (the Go2 velocity-tracking task with its default config) or `vmp`
+    /// `pendulum`, `cartpole` (CartPole-v1 with a continuous force, episodic), `walk` (the Go2 velocity-tracking task with its default config) or `vmp`
     /// (the MoCap tracking task of the `vmp` example, conditioned on the latent of `--vae`).
     #[arg(long, default_value = "pendulum")]
     task: String,
@@ -88,6 +89,8 @@ fn main() -> std::process::ExitCode {
 fn run(args: Args) -> Result<()> {
     match args.task.as_str() {
         "pendulum" => task(&args, 20_000, TdMpc2Config::default(), Pendulum::new, None),
+        // terminations: the episodic variant (termination head, no bootstrap past a fall)
+        "cartpole" => task(&args, 20_000, TdMpc2Config { episodic: true, ..TdMpc2Config::default() }, CartPole::continuous, None),
         "walk" => {
             let cfg = Walk::default_config();
             LeggedEnv::<Walk>::new(cfg.clone())?; // the config error, before anything else
@@ -147,7 +150,9 @@ fn run(args: Args) -> Result<()> {
             });
             task(&args, 200_000, base, move || make_env(&train, &cfg).expect("checked above"), Some(sweep))
         }
-        other => Err(Error::Config { field: "--task".into(), msg: format!("unknown task `{other}` (known: pendulum, walk, vmp)") }),
+        other => {
+            Err(Error::Config { field: "--task".into(), msg: format!("unknown task `{other}` (known: pendulum, cartpole, walk, vmp)") })
+        }
     }
 }
 

@@ -290,3 +290,31 @@ fn tdmpc2_simnorm_inference_matches_the_tape_and_sums_to_one_per_group() {
         assert!((g.iter().sum::<f32>() - 1.0).abs() < 1e-5 && g.iter().all(|&p| p > 0.0));
     }
 }
+
+/// The episodic variant (termination head, no bootstrap past a fall) on CartPole with a
+/// continuous force: random actions hold the pole ≈ 20 steps; measured on seed 0: eval 415.4
+/// (2000 steps: 318).
+#[test]
+fn tdmpc2_learns_continuous_cartpole_with_terminations() {
+    use crate::envs::classic::CartPole;
+    let cfg = TdMpc2Config {
+        latent_dim: 32,
+        mlp_dim: 64,
+        enc_dim: 64,
+        num_samples: 128,
+        num_elites: 16,
+        num_pi_trajs: 8,
+        batch_size: 64,
+        seed_steps: Some(500),
+        episodic: true,
+        ..TdMpc2Config::default()
+    };
+    let mut tr = Trainer::new(cfg, (0..4).map(|_| CartPole::continuous()).collect(), 0, 1).unwrap();
+    let s = tr.train(CARTPOLE_STEPS, None, 500, 1_000_000).unwrap();
+    let r = evaluate_tdmpc2(&mut tr.agent, (0..8).map(|_| CartPole::continuous()).collect(), 100).unwrap();
+    let mean = r.iter().sum::<f64>() / r.len() as f64;
+    eprintln!("tdmpc2 cartpole: train mean return {:.1} ({} episodes), eval {mean:.1} {r:?}", s.mean_return, s.episodes);
+    assert!(mean > 300.0, "eval return {mean:.1}: {r:?}");
+}
+
+const CARTPOLE_STEPS: u64 = 3000;

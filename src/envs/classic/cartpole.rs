@@ -12,7 +12,8 @@ const DEFAULT_SEED: u64 = 0;
 ///
 /// - State `(x, ẋ, θ, θ̇)`; the observation is the state as f32, in
 ///   `[−4.8, 4.8] × ℝ × [−24°, 24°] × ℝ` (twice the termination thresholds).
-/// - Action: `Discrete(2)`; 0 pushes left with 10 N, 1 pushes right.
+/// - Action: `Discrete(2)`; 0 pushes left with 10 N, 1 pushes right
+///   ([`CartPole::continuous`]: `Box[−1, 1]`, `10·a` N).
 /// - Explicit Euler with τ = 0.02 s on the Barto–Sutton–Anderson equations (gravity 9.8,
 ///   cart 1.0 kg, pole 0.1 kg, half-length 0.5 m).
 /// - Terminates when `|x| > 2.4` or `|θ| > 12°`; reward 1 on every step including the
@@ -28,6 +29,8 @@ pub struct CartPole {
     max_steps: Option<usize>,
     /// Set once the episode has terminated; later steps pay no reward.
     done: bool,
+    /// Continuous force (`Box[−1, 1]`, force `10·a` N) instead of the two pushes.
+    continuous: bool,
     rng: ChaCha8Rng,
 }
 
@@ -59,8 +62,16 @@ impl CartPole {
             steps: 0,
             max_steps: Some(Self::MAX_EPISODE_STEPS),
             done: false,
+            continuous: false,
             rng: ChaCha8Rng::seed_from_u64(DEFAULT_SEED),
         }
+    }
+
+    /// The same cart-pole with a continuous action `a ∈ Box[−1, 1]` pushing with `10·a` N
+    /// (clipped to ±10 N): the variant continuous-control learners (TD-MPC2) run on; dynamics,
+    /// reward, terminations and time limit unchanged.
+    pub fn continuous() -> Self {
+        CartPole { continuous: true, ..Self::new() }
     }
 
     /// Replaces the time limit (`None`: only termination ends an episode).
@@ -108,7 +119,7 @@ impl Env for CartPole {
     }
 
     fn action_space(&self) -> Space {
-        Space::Discrete(2)
+        if self.continuous { Space::uniform(1, -1.0, 1.0) } else { Space::Discrete(2) }
     }
 
     fn reward_terms(&self) -> &[&'static str] {
@@ -132,8 +143,14 @@ impl Env for CartPole {
     }
 
     fn step_into(&mut self, action: &[f32], obs: &mut [f32], terms: &mut [f32]) -> Step {
-        // Action 1 pushes right; anything else (0, or an invalid value) pushes left.
-        let force = if action.first() == Some(&1.0) { Self::FORCE_MAG } else { -Self::FORCE_MAG };
+        // Discrete: action 1 pushes right; anything else (0, or an invalid value) pushes left.
+        // Continuous: 10·a N, a clipped to [−1, 1] (a non-finite a pushes with 0 N).
+        let force = match (self.continuous, action.first()) {
+            (true, Some(&a)) if a.is_finite() => Self::FORCE_MAG * (a as f64).clamp(-1.0, 1.0),
+            (true, _) => 0.0,
+            (false, Some(&a)) if a == 1.0 => Self::FORCE_MAG,
+            (false, _) => -Self::FORCE_MAG,
+        };
         let [mut x, mut x_dot, mut theta, mut theta_dot] = self.state;
         let total_mass = Self::MASS_POLE + Self::MASS_CART;
         let polemass_length = Self::MASS_POLE * Self::LENGTH;
@@ -172,6 +189,24 @@ mod tests {
     #[test]
     fn cartpole_passes_check_env() {
         check_env(&mut CartPole::new()).unwrap();
+    }
+
+    /// The continuous variant passes the checker; ±1 equals the discrete pushes, 0.5 half of
+    /// one, a non-finite action no push.
+    #[test]
+    fn continuous_force_matches_the_discrete_pushes() {
+        check_env(&mut CartPole::continuous()).unwrap();
+        let after = |mut env: CartPole, a: f32| {
+            env.reset(Some(0));
+            env.set_state([0.0; 4]);
+            env.step(&[a]);
+            env.state()
+        };
+        assert_eq!(after(CartPole::continuous(), 1.0), after(CartPole::new(), 1.0));
+        assert_eq!(after(CartPole::continuous(), -3.0), after(CartPole::new(), 0.0));
+        let half = after(CartPole::continuous(), 0.5)[1];
+        assert!((half - 0.5 * after(CartPole::continuous(), 1.0)[1]).abs() < 1e-12);
+        assert_eq!(after(CartPole::continuous(), f32::NAN), [0.0; 4]);
     }
 
     #[test]
