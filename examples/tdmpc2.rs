@@ -15,7 +15,7 @@
 //! mean return and episode length of the last 100 episodes, steps/s, then the mean losses,
 //! gradient norms, policy entropy and Q scale since the previous row), checkpoints every
 //! `--save-every` transitions and at the end (agent, replay buffer, envs, counters: `--resume`
-//! continues bit for bit, with the same `--envs` and `--seed`), and `eval.json` (returns of
+//! continues bit for bit with the checkpoint's config, the same `--envs` and `--seed`), and `eval.json` (returns of
 //! `--eval-episodes` episodes with MPPI and no exploration noise; on `walk` also the 45-command
 //! sweep's tracking errors and falls, the figures PPO's `walk` example reports; on `vmp` the
 //! tracking errors per MoCap clip, as the `vmp` example reports them).
@@ -62,7 +62,7 @@ struct Args {
     /// A TOML file whose `[tdmpc2]` table overrides the defaults (field names of `TdMpc2Config`).
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Continue a run from one of its checkpoints (same config, `--envs` and `--seed`).
+    /// Continue a run from one of its checkpoints (its config; the same `--envs` and `--seed`).
     #[arg(long)]
     resume: Option<PathBuf>,
     /// Evaluate a checkpoint instead of training.
@@ -215,7 +215,12 @@ fn task<E: Env + 'static>(args: &Args, default_steps: u64, base: TdMpc2Config, m
         report(&args.task, &returns, extra, path.parent().and_then(Path::parent))?;
         return Ok(());
     }
-    let cfg = config(args.config.as_deref(), base)?;
+    // a resumed run keeps the config its checkpoint was trained with (unless `--config` says
+    // otherwise, which the checkpoint then refuses if it differs)
+    let cfg = match (&args.resume, &args.config) {
+        (Some(p), None) => checkpoint_meta(&Checkpoint::load(p)?)?.0,
+        _ => config(args.config.as_deref(), base)?,
+    };
     let mut tr = Trainer::new(cfg, (0..args.envs.max(1)).map(|_| make()).collect(), args.seed, args.threads)?;
     println!(
         "tdmpc2 {}: {} parameters, {} envs, discount {:.3}, {} seed steps, {} MPPI samples × {} iterations, horizon {}",
