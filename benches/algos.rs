@@ -71,8 +71,7 @@ fn main() {
         let norm = FeatureNorm::fit(&feats, feature_dim(12, 4));
         let set = WindowSet::new(lib.clips(), dt, 7, &norm).expect("windows");
         let cfg = VaeConfig { epochs: 1, ..VaeConfig::default() };
-        let one = VaeConfig { epochs: 1, batch_size: 64, ..cfg.clone() };
-        train_vae(&one, &norm, &set, &set, dt, 0, |_| {}).expect("warm-up");
+        train_vae(&cfg, &norm, &set, &set, dt, 0, |_| {}).expect("warm-up");
         let t = Instant::now();
         let epochs = 3;
         train_vae(&VaeConfig { epochs, ..cfg }, &norm, &set, &set, dt, 0, |_| {}).expect("train");

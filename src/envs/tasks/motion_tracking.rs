@@ -99,6 +99,17 @@ pub struct ReferenceClip {
     pub frames: Vec<Frame>,
     /// `[frames × latent_dim]`, empty without latents.
     pub latents: Vec<f32>,
+    /// [`Frame::features_into`] of every frame, `[frames × (13 + 2J + 3F)]` (the frame
+    /// conditioning, computed once).
+    pub features: Vec<f32>,
+}
+
+impl ReferenceClip {
+    fn new(name: String, looping: bool, weight: f64, frames: Vec<Frame>) -> ReferenceClip {
+        let mut features = Vec::new();
+        frames.iter().for_each(|f| f.features_into(&mut features));
+        ReferenceClip { name, looping, weight, frames, latents: Vec::new(), features }
+    }
 }
 
 /// The clips a tracking env follows, resampled at its policy period, with optional latents.
@@ -117,15 +128,7 @@ impl TrackingReference {
         let clips = lib
             .clips()
             .iter()
-            .map(|c| {
-                Ok(ReferenceClip {
-                    name: c.name.clone(),
-                    looping: c.loop_mode == LoopMode::Wrap,
-                    weight: c.weight,
-                    frames: c.resample(dt)?,
-                    latents: Vec::new(),
-                })
-            })
+            .map(|c| Ok(ReferenceClip::new(c.name.clone(), c.loop_mode == LoopMode::Wrap, c.weight, c.resample(dt)?)))
             .collect::<Result<Vec<_>>>()?;
         Ok(TrackingReference { clips, dt, latent_dim: 0 })
     }
@@ -210,7 +213,7 @@ impl TrackingErrors {
 pub struct MotionTracking {
     reference: Option<Arc<TrackingReference>>,
     /// Standing still in the default pose: the reference without one attached.
-    stand: Frame,
+    stand: ReferenceClip,
     /// Clip and frame of the current state.
     clip: usize,
     frame: usize,
@@ -255,16 +258,19 @@ impl MotionTracking {
     fn clips_len(&self) -> usize {
         self.reference.as_ref().map_or(1, |r| r.clips.len())
     }
-    fn frames(&self, clip: usize) -> &[Frame] {
+    fn clip(&self, clip: usize) -> &ReferenceClip {
         match &self.reference {
-            Some(r) => &r.clips[clip].frames,
-            None => std::slice::from_ref(&self.stand),
+            Some(r) => &r.clips[clip],
+            None => &self.stand,
         }
+    }
+    fn frames(&self, clip: usize) -> &[Frame] {
+        &self.clip(clip).frames
     }
     /// Index of the frame after `k` in `clip` (wrapping or held at the end).
     fn next_index(&self, clip: usize, k: usize) -> usize {
         let n = self.frames(clip).len();
-        let looping = self.reference.as_ref().is_none_or(|r| r.clips[clip].looping);
+        let looping = self.clip(clip).looping;
         if k + 1 < n {
             k + 1
         } else if looping {
@@ -430,7 +436,7 @@ impl Task for MotionTracking {
         };
         Ok(MotionTracking {
             reference: None,
-            stand,
+            stand: ReferenceClip::new("stand".into(), true, 1.0, vec![stand]),
             clip: 0,
             frame: 0,
             pinned: None,
@@ -447,7 +453,7 @@ impl Task for MotionTracking {
 
     fn obs_dim(&self) -> usize {
         match self.latent_width {
-            0 => feature_dim(self.stand.joint_pos.len(), self.stand.foot_pos.len() / 3),
+            0 => feature_dim(self.stand.frames[0].joint_pos.len(), self.stand.frames[0].foot_pos.len() / 3),
             d => d,
         }
     }
@@ -464,13 +470,11 @@ impl Task for MotionTracking {
             }
             return;
         }
-        let mut v = Vec::with_capacity(out.len());
-        self.frames(self.clip)[k].features_into(&mut v);
-        let j0 = 13;
-        for (j, q0) in core.default_pose.iter().enumerate() {
-            v[j0 + j] -= q0;
+        let d = out.len();
+        out.copy_from_slice(&self.clip(self.clip).features[k * d..(k + 1) * d]);
+        for (o, q0) in out[13..].iter_mut().zip(&core.default_pose) {
+            *o -= q0;
         }
-        out.copy_from_slice(&v);
     }
 
     fn obs_note(&self) -> (&'static str, &'static str) {

@@ -111,3 +111,19 @@ fn evaluation_reports_per_clip_errors() {
     assert!(ev.mean.joint_pos > 0.0 && ev.mean.joint_pos == ev.clips[0].errors.joint_pos);
     assert!(evaluate(&cfg, &r, &[3], 1.0, 0, |_, _| Ok(())).is_err());
 }
+
+#[test]
+fn frame_conditioning_reads_the_target_frames_features() {
+    let mut cfg = MotionTracking::default_config();
+    cfg.observation_noise = false;
+    let r = trot_reference(&cfg);
+    let mut e = env_with(&cfg, &r);
+    assert_eq!(e.observation_space().dim(), 48 + 49);
+    let obs = e.reset(Some(2));
+    let mut want = Vec::new();
+    e.task().target().features_into(&mut want);
+    for (w, q0) in want[13..25].iter_mut().zip(&e.core().default_pose) {
+        *w -= q0;
+    }
+    assert_eq!(&obs[48..], &want[..]);
+}
