@@ -70,12 +70,13 @@ fn main() {
         }
         let norm = FeatureNorm::fit(&feats, feature_dim(12, 4));
         let set = WindowSet::new(lib.clips(), dt, 7, &norm).expect("windows");
+        // the per-epoch validation pass runs on one clip only
+        let val = WindowSet::new(&lib.clips()[10..11], dt, 7, &norm).expect("windows");
         let cfg = VaeConfig { epochs: 1, ..VaeConfig::default() };
-        train_vae(&cfg, &norm, &set, &set, dt, 0, |_| {}).expect("warm-up");
+        train_vae(&cfg, &norm, &set, &val, dt, 0, |_| {}).expect("warm-up");
         let t = Instant::now();
         let epochs = 3;
-        train_vae(&VaeConfig { epochs, ..cfg }, &norm, &set, &set, dt, 0, |_| {}).expect("train");
-        // each epoch also encodes the validation set once (here the same windows)
+        train_vae(&VaeConfig { epochs, ..cfg }, &norm, &set, &val, dt, 0, |_| {}).expect("train");
         line(
             "vae_train_windows_per_s",
             (set.len() * epochs) as f64 / t.elapsed().as_secs_f64(),
