@@ -1,6 +1,6 @@
 //! VMP, stage 1 (algorithms.md §5; Serifi et al., SCA 2024): a β-VAE trained on short windows
 //! of reference motion, whose frozen encoder gives the latent that conditions the tracking
-//! policy of stage 2 (`envs::tasks::motion_tracking`, attached by [`reference_latents`]).
+//! policy of stage 2 (`envs::tasks::motion_tracking`, attached by [`TrainedVae::reference_latents`] and [`tracking_references`]).
 //!
 //! A frame's features are [`Frame::features_into`] (heading-invariant, `13 + 2J + 3F` values,
 //! 49 on the Go2). A window is the `2W + 1` frames centred on a frame of a clip resampled at the policy period,

@@ -148,7 +148,7 @@ impl Env for CartPole {
         let force = match (self.continuous, action.first()) {
             (true, Some(&a)) if a.is_finite() => Self::FORCE_MAG * (a as f64).clamp(-1.0, 1.0),
             (true, _) => 0.0,
-            (false, Some(&a)) if a == 1.0 => Self::FORCE_MAG,
+            (false, Some(&1.0)) => Self::FORCE_MAG,
             (false, _) => -Self::FORCE_MAG,
         };
         let [mut x, mut x_dot, mut theta, mut theta_dot] = self.state;
