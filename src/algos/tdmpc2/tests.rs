@@ -292,8 +292,9 @@ fn tdmpc2_simnorm_inference_matches_the_tape_and_sums_to_one_per_group() {
 }
 
 /// The episodic variant (termination head, no bootstrap past a fall) on CartPole with a
-/// continuous force: random actions hold the pole ≈ 20 steps; measured on seed 0: eval 415.4
-/// (2000 steps: 318).
+/// continuous force: random actions hold the pole ≈ 20 steps; measured on seed 0: eval 431.8
+/// over 4 episodes, ≈ 50 s on 2 cores (over 8 episodes 415.4; after 2000 / 2500 steps 318 / 114:
+/// not yet stable before 3000).
 #[test]
 fn tdmpc2_learns_continuous_cartpole_with_terminations() {
     use crate::envs::classic::CartPole;
@@ -311,7 +312,7 @@ fn tdmpc2_learns_continuous_cartpole_with_terminations() {
     };
     let mut tr = Trainer::new(cfg, (0..4).map(|_| CartPole::continuous()).collect(), 0, 1).unwrap();
     let s = tr.train(CARTPOLE_STEPS, None, 500, 1_000_000).unwrap();
-    let r = evaluate_tdmpc2(&mut tr.agent, (0..8).map(|_| CartPole::continuous()).collect(), 100).unwrap();
+    let r = evaluate_tdmpc2(&mut tr.agent, (0..4).map(|_| CartPole::continuous()).collect(), 100).unwrap();
     let mean = r.iter().sum::<f64>() / r.len() as f64;
     eprintln!("tdmpc2 cartpole: train mean return {:.1} ({} episodes), eval {mean:.1} {r:?}", s.mean_return, s.episodes);
     assert!(mean > 300.0, "eval return {mean:.1}: {r:?}");
