@@ -123,6 +123,13 @@ fn run(args: VmpArgs) -> Result<()> {
     let robot = Robot::load(&tcfg.sim.robot)?;
     let lib = load_mocap_go2(&robot)?;
     let dt = (tcfg.sim.dt * tcfg.sim.decimation as f32) as f64;
+    if args.common.eval.is_some() && args.vae.is_none() && !args.frame {
+        // a fresh stage 1 would give other latents than the policy was trained on
+        return Err(Error::Config {
+            field: "--eval".into(),
+            msg: "needs the --vae the policy was trained with (or --frame for a frame-conditioned policy)".into(),
+        });
+    }
     let vae = match (&args.vae, args.frame) {
         (_, true) => None,
         (Some(p), false) => Some(TrainedVae::load(p)?),
