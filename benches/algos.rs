@@ -4,14 +4,13 @@
 //!
 //! - `tdmpc2_env_steps_per_s`: TD-MPC2 training on Pendulum-v1 past its seed phase — a
 //!   batched MPPI plan for 4 envs per env step plus one update per transition, the envs
-//!   stepped on 2 threads — for the 1 M-parameter default and the small CPU config of
-//!   docs/results.md (latent 32, MLP 64, 128 samples).
+//!   stepped on 2 threads — for the 1 M-parameter default and `TdMpc2Config::small()`.
 //! - `vae_train_windows_per_s`: VMP's VAE training (default network: 64 channels, 4 residual
 //!   blocks, latent 64, W = 7, batch 512) on the shipped MoCap windows, one epoch timed.
 
 use legged_rl::algos::TdMpc2Config;
 use legged_rl::algos::tdmpc2::Trainer;
-use legged_rl::algos::vmp::{FeatureNorm, VaeConfig, WindowSet, feature_dim, train_vae};
+use legged_rl::algos::vmp::{FeatureNorm, VaeConfig, WindowSet, train_vae};
 use legged_rl::envs::classic::Pendulum;
 use legged_rl::motion::load_mocap_go2;
 use legged_rl::sim::{Robot, RobotConfig};
@@ -28,17 +27,7 @@ fn line(bench: &str, value: f64, unit: &str, extra: &str) {
 
 fn main() {
     if wanted("tdmpc2_env_steps_per_s") {
-        let small = TdMpc2Config {
-            latent_dim: 32,
-            mlp_dim: 64,
-            enc_dim: 64,
-            num_samples: 128,
-            num_elites: 16,
-            num_pi_trajs: 8,
-            batch_size: 64,
-            ..TdMpc2Config::default()
-        };
-        for (name, cfg, timed) in [("default_1m", TdMpc2Config::default(), 24u64), ("small", small, 400)] {
+        for (name, cfg, timed) in [("default_1m", TdMpc2Config::default(), 24u64), ("small", TdMpc2Config::small(), 400)] {
             let cfg = TdMpc2Config { seed_steps: Some(64), ..cfg };
             let envs = (0..4).map(|_| Pendulum::new()).collect();
             let mut tr = Trainer::new(cfg, envs, 0, 2).expect("trainer");
@@ -62,13 +51,8 @@ fn main() {
         let robot = Robot::load(&RobotConfig::default()).expect("go2");
         let lib = load_mocap_go2(&robot).expect("mocap");
         let dt = 0.02;
-        let mut feats = Vec::new();
-        for c in lib.clips() {
-            for f in c.resample(dt).expect("resample") {
-                f.features_into(&mut feats);
-            }
-        }
-        let norm = FeatureNorm::fit(&feats, feature_dim(12, 4));
+        let frames: Vec<_> = lib.clips().iter().flat_map(|c| c.resample(dt).expect("resample")).collect();
+        let norm = FeatureNorm::of_frames(&frames).expect("frames");
         let set = WindowSet::new(lib.clips(), dt, 7, &norm).expect("windows");
         // the per-epoch validation pass runs on one clip only
         let val = WindowSet::new(&lib.clips()[10..11], dt, 7, &norm).expect("windows");

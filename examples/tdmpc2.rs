@@ -121,7 +121,10 @@ fn run(args: Args) -> Result<()> {
             let dt = (cfg.sim.dt * cfg.sim.decimation as f32) as f64;
             let lib = load_mocap_go2(&Robot::load(&cfg.sim.robot)?)?;
             let vae = args.vae.as_deref().map(TrainedVae::load).transpose()?;
-            let (train, eval, _) = tracking_references(&lib, &["trot2".to_string()], true, vae.as_ref(), dt)?;
+            let (mut train, mut eval, _) = tracking_references(&lib, &["trot2".to_string()], true, dt)?;
+            if let Some(v) = &vae {
+                (train, eval) = (v.attach_latents(train)?, v.attach_latents(eval)?);
+            }
             cfg.task.latent_dim = train.latent_dim;
             let (train, eval) = (Arc::new(train), Arc::new(eval));
             let make_env = move |r: &Arc<TrackingReference>, cfg: &MotionTrackingConfig| -> Result<MotionTrackingEnv> {

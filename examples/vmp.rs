@@ -21,8 +21,7 @@ use clap::Parser;
 use common::Defaults;
 use common::legged::TaskExample;
 use legged_rl::algos::vmp::{
-    EpochStats, FeatureNorm, TrainedVae, VaeConfig, WindowSet, feature_dim, mean_window_error, reconstruction_error, tracking_references,
-    train_vae,
+    EpochStats, FeatureNorm, TrainedVae, VaeConfig, WindowSet, mean_window_error, reconstruction_error, tracking_references, train_vae,
 };
 use legged_rl::envs::legged::Task;
 use legged_rl::envs::tasks::motion_tracking::{self, MotionTracking, MotionTrackingEnv, TrackingEval, TrackingReference};
@@ -130,18 +129,20 @@ fn run(args: VmpArgs) -> Result<()> {
             msg: "needs the --vae the policy was trained with (or --frame for a frame-conditioned policy)".into(),
         });
     }
+    let (train_ref, eval_ref, held_out) = tracking_references(&lib, &args.held_out, true, dt)?;
     let vae = match (&args.vae, args.frame) {
         (_, true) => None,
         (Some(p), false) => Some(TrainedVae::load(p)?),
         (None, false) => {
-            // the training clips of stage 2 (held-out ones left out, mirrors in) and the held-out ones
-            let (train_ref, eval_ref, held_out) = tracking_references(&lib, &args.held_out, true, None, dt)?;
-            let clip = |c: &legged_rl::envs::tasks::motion_tracking::ReferenceClip| (c.name.clone(), c.looping, c.frames.clone());
-            let val: Vec<_> = held_out.iter().map(|&i| clip(&eval_ref.clips[i])).collect();
-            Some(stage1(&args, train_ref.clip_frames(), val, dt)?)
+            // stage 1 on the training clips of stage 2, reported on the held-out ones
+            let all = eval_ref.clip_frames();
+            Some(stage1(&args, train_ref.clip_frames(), held_out.iter().map(|&i| all[i].clone()).collect(), dt)?)
         }
     };
-    let (train_ref, eval_ref, held_out) = tracking_references(&lib, &args.held_out, true, vae.as_ref(), dt)?;
+    let (train_ref, eval_ref) = match &vae {
+        Some(v) => (v.attach_latents(train_ref)?, v.attach_latents(eval_ref)?),
+        None => (train_ref, eval_ref),
+    };
     let latent_dim = train_ref.latent_dim;
     println!(
         "stage 2: tracking {} clips ({:.1} s of motion, mirrors included), conditioned on {}",
@@ -194,10 +195,7 @@ type Clips = Vec<(String, bool, Vec<legged_rl::motion::Frame>)>;
 /// folder and returns the model.
 fn stage1(args: &VmpArgs, train: Clips, val: Clips, dt: f64) -> Result<TrainedVae> {
     let cfg = VaeConfig { window: args.window, beta: args.beta, epochs: args.vae_epochs, ..VaeConfig::default() };
-    let mut feats = Vec::new();
-    train.iter().flat_map(|c| &c.2).for_each(|f| f.features_into(&mut feats));
-    let first = &train.first().ok_or_else(|| Error::Invalid { op: "vmp stage 1", msg: "no training clips".into() })?.2[0];
-    let norm = FeatureNorm::fit(&feats, feature_dim(first.joint_pos.len(), first.foot_pos.len() / 3));
+    let norm = FeatureNorm::of_frames(train.iter().flat_map(|c| &c.2))?;
     let n_clips = train.len();
     let tset = WindowSet::from_frames(train, cfg.window, &norm)?;
     let vset = WindowSet::from_frames(val, cfg.window, &norm)?;

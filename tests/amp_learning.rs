@@ -3,7 +3,9 @@
 //! terms as task reward, a short run on a fixed seed must raise the style reward — the policy
 //! moves towards the expert's state transitions while the discriminator keeps learning.
 
-use legged_rl::algos::{AmpConfig, Runner, TrainConfig};
+mod common;
+
+use legged_rl::algos::{AmpConfig, Runner};
 use legged_rl::envs::derive_seed;
 use legged_rl::envs::tasks::walk::{RewardPreset, WalkConfig, WalkEnv};
 use legged_rl::motion::load_mocap_go2;
@@ -15,16 +17,7 @@ use std::time::Instant;
 fn style_reward_rises_in_a_short_amp_run() {
     let mut cfg = WalkConfig::default();
     RewardPreset::Simple.apply(&mut cfg);
-    let mut c = TrainConfig::default();
-    c.runner.task = "walk_amp".into();
-    c.runner.num_envs = 64;
-    c.runner.threads = 2;
-    c.runner.progress = false;
-    c.runner.save_interval = 1000;
-    c.ppo.update_threads = 2;
-    c.ppo.num_steps_per_env = 24;
-    c.ppo.actor_hidden_dims = vec![128, 128, 128];
-    c.ppo.critic_hidden_dims = vec![128, 128, 128];
+    let mut c = common::short_run("walk_amp");
     c.amp = Some(AmpConfig { num_preload_transitions: 50_000, ..AmpConfig::default() });
     let lib = load_mocap_go2(&Robot::load(&cfg.sim.robot).unwrap()).unwrap();
     let r = Runner::new(c, |i| WalkEnv::with_index(cfg.clone(), i).unwrap()).unwrap();

@@ -3,8 +3,10 @@
 //! reference window, and a short PPO run conditioned on that latent must track the clip —
 //! the evaluated joint error falls well below the untrained policy's and under a stated bound.
 
-use legged_rl::algos::vmp::{FeatureNorm, VaeConfig, WindowSet, feature_dim, train_vae};
-use legged_rl::algos::{InferScratch, Runner, TrainConfig};
+mod common;
+
+use legged_rl::algos::vmp::{FeatureNorm, VaeConfig, WindowSet, train_vae};
+use legged_rl::algos::{InferScratch, Runner};
 use legged_rl::envs::legged::Task;
 use legged_rl::envs::tasks::motion_tracking::{self, MotionTracking, MotionTrackingEnv, TrackingReference};
 use legged_rl::motion::{LoopMode, MotionLibrary, manual_library};
@@ -28,29 +30,16 @@ fn latent_conditioned_policy_learns_to_track_a_looping_trot() {
     // stage 1: a small VAE on the clip's windows
     let vcfg = VaeConfig { window: 7, latent_dim: 16, channels: 32, res_blocks: 2, epochs: 40, batch_size: 32, ..VaeConfig::default() };
     let frames = lib.clips()[0].resample(dt).unwrap();
-    let mut feats = Vec::new();
-    frames.iter().for_each(|f| f.features_into(&mut feats));
-    let norm = FeatureNorm::fit(&feats, feature_dim(12, 4));
+    let norm = FeatureNorm::of_frames(&frames).unwrap();
     let set = WindowSet::new(lib.clips(), dt, vcfg.window, &norm).unwrap();
     let (vae, hist) = train_vae(&vcfg, &norm, &set, &set, dt, 0, |_| {}).unwrap();
-    let reference = TrackingReference::new(&lib, dt).unwrap();
-    let latents = vae.reference_latents(reference.clip_frames()).unwrap();
-    let reference = Arc::new(reference.with_latents(16, latents).unwrap());
+    let reference = Arc::new(vae.attach_latents(TrackingReference::new(&lib, dt).unwrap()).unwrap());
     eprintln!("VAE: recon {:.4} after {} epochs ({:.1} s)", hist.last().unwrap().val_recon, hist.len(), start.elapsed().as_secs_f64());
 
     // stage 2: PPO on the tracking task, conditioned on the latent
     cfg.task.latent_dim = 16;
-    let mut c = TrainConfig::default();
-    c.runner.task = "motion_tracking".into();
-    c.runner.num_envs = 64;
-    c.runner.threads = 2;
-    c.runner.progress = false;
-    c.runner.save_interval = 1000;
-    c.ppo.update_threads = 2;
-    c.ppo.num_steps_per_env = 24;
+    let mut c = common::short_run("motion_tracking");
     c.ppo.init_noise_std = 0.5;
-    c.ppo.actor_hidden_dims = vec![128, 128, 128];
-    c.ppo.critic_hidden_dims = vec![128, 128, 128];
     let mut r = Runner::new(c, |i| {
         let mut e = MotionTrackingEnv::with_index(cfg.clone(), i).unwrap();
         e.set_tracking_reference(reference.clone()).unwrap();

@@ -1,22 +1,15 @@
 //! Training smoke test of the walk task (release: `cargo test --release --test walk_learning`):
 //! a short PPO run on a fixed seed must raise the per-step velocity-tracking reward.
 
-use legged_rl::algos::{Runner, TrainConfig};
+mod common;
+
+use legged_rl::algos::Runner;
 use legged_rl::envs::tasks::{WalkConfig, WalkEnv};
 use std::time::Instant;
 
 #[test]
 fn tracking_reward_rises_in_a_short_training_run() {
-    let mut c = TrainConfig::default();
-    c.runner.task = "walk".into();
-    c.runner.num_envs = 64;
-    c.runner.threads = 2;
-    c.runner.progress = false;
-    c.runner.save_interval = 1000;
-    c.ppo.update_threads = 2;
-    c.ppo.num_steps_per_env = 24;
-    c.ppo.actor_hidden_dims = vec![128, 128, 128];
-    c.ppo.critic_hidden_dims = vec![128, 128, 128];
+    let c = common::short_run("walk");
     let mut r = Runner::new(c, |_| WalkEnv::new(WalkConfig::default()).unwrap()).unwrap();
     let start = Instant::now();
     // per-step track_lin_vel_xy_exp reward of the episodes finished so far (last 100)

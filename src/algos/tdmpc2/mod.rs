@@ -159,6 +159,23 @@ impl Default for TdMpc2Config {
 }
 
 impl TdMpc2Config {
+    /// The CPU-sized model of docs/results.md (57 k parameters on Pendulum): latent 32, MLP 64,
+    /// encoder 64; 128 MPPI samples, 16 elites, 8 policy trajectories; batch 64, 1000 seed
+    /// steps; the rest the defaults.
+    pub fn small() -> Self {
+        TdMpc2Config {
+            latent_dim: 32,
+            mlp_dim: 64,
+            enc_dim: 64,
+            num_samples: 128,
+            num_elites: 16,
+            num_pi_trajs: 8,
+            batch_size: 64,
+            seed_steps: Some(1000),
+            ..TdMpc2Config::default()
+        }
+    }
+
     /// Errors name the field at fault.
     pub fn validate(&self) -> Result<()> {
         let bad = |f: &str, msg: String| Err(Error::Config { field: format!("tdmpc2.{f}"), msg });

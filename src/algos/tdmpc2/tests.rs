@@ -255,18 +255,7 @@ fn tdmpc2_resume_is_bit_identical_to_a_straight_run() {
 #[test]
 fn tdmpc2_learns_pendulum_swing_up() {
     // fixed seed; random actions score about −1200 on Pendulum, a swing-up policy above −400
-    let cfg = TdMpc2Config {
-        latent_dim: 32,
-        mlp_dim: 64,
-        enc_dim: 64,
-        num_samples: 128,
-        num_elites: 16,
-        num_pi_trajs: 8,
-        batch_size: 64,
-        seed_steps: Some(1000),
-        ..TdMpc2Config::default()
-    };
-    let mut tr = Trainer::new(cfg, (0..4).map(|_| Pendulum::new()).collect(), 0, 1).unwrap();
+    let mut tr = Trainer::new(TdMpc2Config::small(), (0..4).map(|_| Pendulum::new()).collect(), 0, 1).unwrap();
     let s = tr.train(8000, None, 1000, 1_000_000).unwrap();
     let r = evaluate_tdmpc2(&mut tr.agent, (0..8).map(|_| Pendulum::new()).collect(), 100).unwrap();
     let mean = r.iter().sum::<f64>() / r.len() as f64;
@@ -298,18 +287,7 @@ fn tdmpc2_simnorm_inference_matches_the_tape_and_sums_to_one_per_group() {
 #[test]
 fn tdmpc2_learns_continuous_cartpole_with_terminations() {
     use crate::envs::classic::CartPole;
-    let cfg = TdMpc2Config {
-        latent_dim: 32,
-        mlp_dim: 64,
-        enc_dim: 64,
-        num_samples: 128,
-        num_elites: 16,
-        num_pi_trajs: 8,
-        batch_size: 64,
-        seed_steps: Some(500),
-        episodic: true,
-        ..TdMpc2Config::default()
-    };
+    let cfg = TdMpc2Config { seed_steps: Some(500), episodic: true, ..TdMpc2Config::small() };
     let mut tr = Trainer::new(cfg, (0..4).map(|_| CartPole::continuous()).collect(), 0, 1).unwrap();
     let s = tr.train(CARTPOLE_STEPS, None, 500, 1_000_000).unwrap();
     let r = evaluate_tdmpc2(&mut tr.agent, (0..4).map(|_| CartPole::continuous()).collect(), 100).unwrap();

@@ -105,6 +105,17 @@ pub struct FeatureNorm {
 }
 
 impl FeatureNorm {
+    /// The statistics of [`Frame::features_into`] over `frames`; errors without frames.
+    pub fn of_frames<'a>(frames: impl IntoIterator<Item = &'a Frame>) -> Result<FeatureNorm> {
+        let mut it = frames.into_iter();
+        let first = it.next().ok_or_else(|| Error::invalid("FeatureNorm::of_frames", "no frames"))?;
+        let mut feats = Vec::new();
+        first.features_into(&mut feats);
+        let dim = feats.len();
+        it.for_each(|f| f.features_into(&mut feats));
+        Ok(Self::fit(&feats, dim))
+    }
+
     /// The statistics of the rows of `feats` (`[n × dim]`).
     pub fn fit(feats: &[f32], dim: usize) -> FeatureNorm {
         let n = (feats.len() / dim.max(1)).max(1) as f64;
@@ -382,6 +393,19 @@ impl TrainedVae {
         Ok(TrainedVae { cfg, norm, vae, dt })
     }
 
+    /// `reference` with the latent of every frame attached ([`TrainedVae::reference_latents`]);
+    /// errors when the reference's frames are not spaced at the period the VAE was trained at.
+    pub fn attach_latents(&self, reference: TrackingReference) -> Result<TrackingReference> {
+        if (self.dt - reference.dt).abs() > 1e-9 {
+            return Err(Error::Config {
+                field: "vae".into(),
+                msg: format!("trained on windows every {} s, the reference steps every {} s", self.dt, reference.dt),
+            });
+        }
+        let latents = self.reference_latents(reference.clip_frames())?;
+        reference.with_latents(self.cfg.latent_dim, latents)
+    }
+
     /// The latent mean of the window centred on every frame of each clip of `clips`
     /// (`(name, looping, frames on the policy grid)`): one `[frames × latent]` table per clip.
     /// These are what the tracking policy of stage 2 reads (the encoder frozen).
@@ -398,13 +422,12 @@ impl TrainedVae {
 
 /// The tracking references of a VMP run: the training clips (those not held out, with their
 /// left–right mirrors when `mirror`), every clip of the library for evaluation (no mirrors),
-/// and the held-out clips' indices in the latter; with latents from `vae` when given (else
-/// for frame conditioning). Errors name a held-out clip the library lacks.
+/// and the held-out clips' indices in the latter; no latents yet (frame conditioning, or
+/// [`TrainedVae::attach_latents`]). Errors name a held-out clip the library lacks.
 pub fn tracking_references(
     lib: &MotionLibrary,
     held_out: &[String],
     mirror: bool,
-    vae: Option<&TrainedVae>,
     dt: f64,
 ) -> Result<(TrackingReference, TrackingReference, Vec<usize>)> {
     for h in held_out {
@@ -414,20 +437,7 @@ pub fn tracking_references(
     }
     let kept = lib.clips().iter().filter(|c| !held_out.contains(&c.name));
     let train: Vec<MotionClip> = if mirror { kept.flat_map(|c| [c.clone(), c.mirrored()]).collect() } else { kept.cloned().collect() };
-    let (mut t, mut e) = (TrackingReference::new(&MotionLibrary::new(train)?, dt)?, TrackingReference::new(lib, dt)?);
-    if let Some(v) = vae {
-        if (v.dt - dt).abs() > 1e-9 {
-            return Err(Error::Config {
-                field: "vae".into(),
-                msg: format!("trained on windows every {} s, the policy steps every {dt} s", v.dt),
-            });
-        }
-        let d = v.cfg.latent_dim;
-        let lt = v.reference_latents(t.clip_frames())?;
-        t = t.with_latents(d, lt)?;
-        let le = v.reference_latents(e.clip_frames())?;
-        e = e.with_latents(d, le)?;
-    }
+    let (t, e) = (TrackingReference::new(&MotionLibrary::new(train)?, dt)?, TrackingReference::new(lib, dt)?);
     let idx = held_out.iter().filter_map(|h| e.clip_index(h)).collect();
     Ok((t, e, idx))
 }

@@ -1,4 +1,5 @@
 use super::*;
+use crate::motion::feature_dim;
 use crate::motion::load_mocap_go2;
 use crate::sim::{Robot, RobotConfig};
 use rapier3d::prelude::Rotation;
@@ -23,13 +24,9 @@ fn small(beta: f64, epochs: usize) -> VaeConfig {
 
 fn sets(cfg: &VaeConfig) -> (FeatureNorm, WindowSet, WindowSet) {
     let (train, val) = mocap_split();
-    let mut feats = Vec::new();
-    for c in &train {
-        for f in c.resample(DT).unwrap() {
-            f.features_into(&mut feats);
-        }
-    }
-    let norm = FeatureNorm::fit(&feats, feature_dim(12, 4));
+    let frames: Vec<Frame> = train.iter().flat_map(|c| c.resample(DT).unwrap()).collect();
+    let norm = FeatureNorm::of_frames(&frames).unwrap();
+    assert_eq!(norm.mean.len(), feature_dim(12, 4));
     let t = WindowSet::new(&train, DT, cfg.window, &norm).unwrap();
     let v = WindowSet::new(&val, DT, cfg.window, &norm).unwrap();
     (norm, t, v)
