@@ -21,6 +21,7 @@ mod common;
 use clap::Parser;
 use common::Defaults;
 use common::legged::TaskExample;
+use legged_rl::algos::EstimatorConfig;
 use legged_rl::envs::tasks::beam::{self, Beam, BeamEval, BeamReport};
 use legged_rl::viz::plot::{Chart, Series, draw_grid};
 use legged_rl::viz::{RolloutVideo, draw_start_poses};
@@ -119,7 +120,8 @@ fn main() -> std::process::ExitCode {
         video: RolloutVideo { seconds: 10.0, command: Some([0.5, 0.0, 0.0]), ..RolloutVideo::default() },
         pictures,
         // the elevated course (the last row)
-        tune: |_| {},
+        // the online state estimator over the env's 50 past observations (`obs_history`)
+        tune: |c| c.ppo.estimator = Some(EstimatorConfig::default()),
         attach: |_| Ok(()),
         prepare: |env| {
             let top = env.config().task.soft_levels + 1;

@@ -25,7 +25,7 @@ pub use comm::MpiComm;
 pub use comm::{Comm, Local, Shard};
 pub use importance::{FeatureImportance, ImportanceConfig, ImportanceReport, PhaseInfo, analyze, top_k, top_k_mirrored};
 pub use policy::{ActionKind, ActorCritic, InferScratch};
-pub use ppo::{Ppo, PpoConfig, Schedule, SymmetryConfig, TimeoutBootstrap, UpdateStats};
+pub use ppo::{EstimatorConfig, Ppo, PpoConfig, Schedule, SymmetryConfig, TimeoutBootstrap, UpdateStats};
 pub use rollout::RolloutStorage;
 pub use runner::{Runner, RunnerConfig, Summary, TrainConfig, evaluate, portable_checkpoint};
 pub use tdmpc2::{TdMpc2, TdMpc2Config};

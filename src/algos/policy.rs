@@ -8,10 +8,11 @@
 //!   no tape, no allocation once the scratch buffers have grown;
 //! - `*_tape`: the PPO update, recorded on a [`Tape`].
 //!
-//! Parameter names (checkpoint keys): `actor_rnn.*`, `actor.layers.{i}.*`, `dist.log_std`,
-//! `critic_rnn.*`, `critic.layers.{i}.*`.
+//! Parameter names (checkpoint keys): `actor_rnn.*`, `estimator.embed.*`,
+//! `estimator.body.*`, `actor.layers.{i}.*`, `dist.log_std`, `critic_rnn.*`,
+//! `critic.layers.{i}.*`.
 
-use super::ppo::PpoConfig;
+use super::ppo::{EstimatorConfig, PpoConfig};
 use crate::envs::Space;
 use crate::nets::dist::Gaussian;
 use crate::nets::rnn::{Rnn, RnnScratch};
@@ -62,6 +63,91 @@ pub struct InferScratch {
     mlp: MlpScratch<f32>,
     rnn: RnnScratch<f32>,
     x: Vec<f32>,
+    est: MlpScratch<f32>,
+    est_body: MlpScratch<f32>,
+    /// `[o_t | Z]` rows of an actor with an estimator.
+    joined: Vec<f32>,
+}
+
+/// The online state estimator ([`EstimatorConfig`]): reads the `history` past rows of a
+/// `(history + 1)·row_dim` observation, writes `Z` after the current row.
+#[derive(Clone, Debug)]
+pub struct Estimator {
+    pub history: usize,
+    /// Width `D` of one observation row.
+    pub row_dim: usize,
+    /// Row embedding `D → embed_dim`, the activation after it.
+    pub embed: Mlp<f32>,
+    /// `history · embed_dim → … → latent_dim`, linear output.
+    pub body: Mlp<f32>,
+}
+
+impl Estimator {
+    fn new<R: rand::Rng>(obs_dim: usize, cfg: &EstimatorConfig, activation: crate::nets::Activation, rng: &mut R) -> Result<Self> {
+        let h = cfg.history;
+        if obs_dim % (h + 1) != 0 {
+            return Err(Error::Config {
+                field: "ppo.estimator.history".into(),
+                msg: format!("{h} past rows need an observation of (history + 1)·D values, got {obs_dim}; set env.obs_history = {h}"),
+            });
+        }
+        let row_dim = obs_dim / (h + 1);
+        let embed = Mlp::new(MlpConfig { activation, output_activation: activation, ..MlpConfig::new(&[row_dim, cfg.embed_dim]) }, rng)?;
+        let mut sizes = vec![h * cfg.embed_dim];
+        sizes.extend_from_slice(&cfg.hidden_dims);
+        sizes.push(cfg.latent_dim);
+        let body = Mlp::new(MlpConfig { activation, ..MlpConfig::new(&sizes) }, rng)?;
+        Ok(Estimator { history: h, row_dim, embed, body })
+    }
+    pub fn latent_dim(&self) -> usize {
+        self.body.out_dim()
+    }
+    /// `[o_t | Z]` for normalized observations `x [rows × (H + 1)·D]`, into `out`.
+    fn infer_into(&self, x: &[f32], rows: usize, s: &mut MlpScratch<f32>, sb: &mut MlpScratch<f32>, out: &mut Vec<f32>) -> Result<()> {
+        let (d, h) = (self.row_dim, self.history);
+        let width = d * (h + 1);
+        // the past rows of every observation are contiguous: embed all of them in one batch
+        // of rows·(H + 1) rows and keep the past ones (the current row's embedding is unused)
+        let e = self.embed.infer(x, rows * (h + 1), s)?;
+        let ed = self.embed.out_dim();
+        let mut past = std::mem::take(out);
+        past.clear();
+        for r in 0..rows {
+            past.extend_from_slice(&e[(r * (h + 1) + 1) * ed..(r + 1) * (h + 1) * ed]);
+        }
+        let z = self.body.infer(&past, rows, sb)?;
+        let zd = self.latent_dim();
+        past.clear();
+        for r in 0..rows {
+            past.extend_from_slice(&x[r * width..r * width + d]);
+            past.extend_from_slice(&z[r * zd..(r + 1) * zd]);
+        }
+        *out = past;
+        Ok(())
+    }
+    /// `[o_t | Z]` `[R, D + latent]` on the tape for normalized observations `x [R, (H + 1)·D]`.
+    fn forward(&self, tape: &mut Tape<f32>, x: Var) -> Result<Var> {
+        let (d, h) = (self.row_dim, self.history);
+        let rows = tape.value(x).shape()[0];
+        let current = tape.slice(x, 1, 0, d)?;
+        let past = tape.slice(x, 1, d, d * (h + 1))?;
+        let past = tape.reshape(past, &[rows * h, d])?;
+        let e = self.embed.forward(tape, past)?;
+        let e = tape.reshape(e, &[rows, h * self.embed.out_dim()])?;
+        let z = self.body.forward(tape, e)?;
+        tape.concat(&[current, z], 1)
+    }
+}
+
+impl Module<f32> for Estimator {
+    fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, &Param<f32>)) {
+        self.embed.visit(&join(prefix, "embed"), f);
+        self.body.visit(&join(prefix, "body"), f);
+    }
+    fn visit_mut(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param<f32>)) {
+        self.embed.visit_mut(&join(prefix, "embed"), f);
+        self.body.visit_mut(&join(prefix, "body"), f);
+    }
 }
 
 /// A recurrent sequence for the tape path: rows are `[T, B]` time-major, the RNN starts from
@@ -83,6 +169,8 @@ pub struct ActorCritic {
     pub critic_dim: usize,
     pub asymmetric: bool,
     pub actor_rnn: Option<Rnn<f32>>,
+    /// The online state estimator in front of the actor MLP (`[ppo.estimator]`).
+    pub estimator: Option<Estimator>,
     pub actor: Mlp<f32>,
     /// Gaussian head (`None` for a Categorical policy).
     pub dist: Option<Gaussian<f32>>,
@@ -114,7 +202,12 @@ impl ActorCritic {
             ),
             None => (None, None),
         };
-        let a_in = actor_rnn.as_ref().map_or(obs_dim, |r| r.hidden_size());
+        let estimator = cfg.estimator.as_ref().map(|e| Estimator::new(obs_dim, e, cfg.activation, rng)).transpose()?;
+        let a_in = match (&actor_rnn, &estimator) {
+            (Some(r), _) => r.hidden_size(),
+            (None, Some(e)) => e.row_dim + e.latent_dim(),
+            (None, None) => obs_dim,
+        };
         let c_in = critic_rnn.as_ref().map_or(critic_dim, |r| r.hidden_size());
         let actor = mlp(a_in, &cfg.actor_hidden_dims, action.out_dim(), rng)?;
         let critic = mlp(c_in, &cfg.critic_hidden_dims, 1, rng)?;
@@ -132,6 +225,7 @@ impl ActorCritic {
             critic_dim,
             asymmetric,
             actor_rnn,
+            estimator,
             actor,
             dist,
             critic_rnn,
@@ -161,7 +255,11 @@ impl ActorCritic {
                 if cfg.rnn_type.is_some() { format!("policy.{part}_rnn.weight_ih_l0") } else { format!("policy.{part}.layers.0.weight") };
             Ok(shape(&name)?[1])
         };
-        let (obs_dim, critic_dim) = (input("actor")?, input("critic")?);
+        let obs_dim = match &cfg.estimator {
+            Some(e) => shape("policy.estimator.embed.layers.0.weight")?[1] * (e.history + 1),
+            None => input("actor")?,
+        };
+        let critic_dim = input("critic")?;
         let out = shape(&format!("policy.actor.layers.{}.weight", cfg.actor_hidden_dims.len()))?[0];
         let action = if ck.contains("policy.dist.log_std") { ActionKind::Continuous(out) } else { ActionKind::Discrete(out) };
         let asymmetric = critic_dim != obs_dim || ck.contains("critic_normalizer.mean");
@@ -223,7 +321,18 @@ impl ActorCritic {
     /// `[rows × obs_dim]`. A recurrent actor advances `state [rows × S]` in place (pass an
     /// empty slice when feed-forward).
     pub fn actor_infer<'s>(&self, raw_obs: &[f32], rows: usize, state: &mut [f32], s: &'s mut InferScratch) -> Result<&'s [f32]> {
-        core_infer(self.obs_normalizer.as_ref(), self.actor_rnn.as_ref(), &self.actor, raw_obs, rows, state, s)
+        match &self.estimator {
+            None => core_infer(self.obs_normalizer.as_ref(), self.actor_rnn.as_ref(), &self.actor, raw_obs, rows, state, s),
+            Some(e) => {
+                let InferScratch { mlp, x, est, est_body, joined, .. } = s;
+                normalize(self.obs_normalizer.as_ref(), raw_obs, x)?;
+                if x.len() != rows * self.obs_dim {
+                    return Err(Error::shape("ActorCritic::actor_infer (obs vs [rows, obs_dim])", &[x.len()], &[rows, self.obs_dim]));
+                }
+                e.infer_into(x, rows, est, est_body, joined)?;
+                self.actor.infer(joined, rows, mlp)
+            }
+        }
     }
     /// Critic values `[rows]` for raw critic observations `[rows × critic_dim]`.
     pub fn critic_infer<'s>(&self, raw_obs: &[f32], rows: usize, state: &mut [f32], s: &'s mut InferScratch) -> Result<&'s [f32]> {
@@ -249,7 +358,15 @@ impl ActorCritic {
     /// Actor output on the tape for already-normalized observations `obs [R × obs_dim]`
     /// (`R = T·B` time-major for a recurrent actor, with `seq` describing the sequence).
     pub fn actor_tape(&self, tape: &mut Tape<f32>, obs: Vec<f32>, seq: Option<&Seq>) -> Result<Var> {
-        core_tape(tape, self.actor_rnn.as_ref(), &self.actor, obs, self.obs_dim, seq)
+        match &self.estimator {
+            None => core_tape(tape, self.actor_rnn.as_ref(), &self.actor, obs, self.obs_dim, seq),
+            Some(e) => {
+                let rows = obs.len() / self.obs_dim;
+                let x = tape.constant(Tensor::new(&[rows, self.obs_dim], obs)?);
+                let joined = e.forward(tape, x)?;
+                self.actor.forward(tape, joined)
+            }
+        }
     }
     /// Critic values `[R, 1]` on the tape for normalized critic observations.
     pub fn critic_tape(&self, tape: &mut Tape<f32>, obs: Vec<f32>, seq: Option<&Seq>) -> Result<Var> {
@@ -291,7 +408,7 @@ fn core_infer<'s>(
     state: &mut [f32],
     s: &'s mut InferScratch,
 ) -> Result<&'s [f32]> {
-    let InferScratch { mlp: ms, rnn: rs, x } = s;
+    let InferScratch { mlp: ms, rnn: rs, x, .. } = s;
     x.resize(raw.len(), 0.0);
     match norm {
         Some(n) => n.normalize_into(raw, x)?,
@@ -329,6 +446,9 @@ impl Module<f32> for ActorCritic {
         if let Some(r) = &self.actor_rnn {
             r.visit(&join(prefix, "actor_rnn"), f);
         }
+        if let Some(e) = &self.estimator {
+            e.visit(&join(prefix, "estimator"), f);
+        }
         self.actor.visit(&join(prefix, "actor"), f);
         if let Some(d) = &self.dist {
             d.visit(&join(prefix, "dist"), f);
@@ -341,6 +461,9 @@ impl Module<f32> for ActorCritic {
     fn visit_mut(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param<f32>)) {
         if let Some(r) = &mut self.actor_rnn {
             r.visit_mut(&join(prefix, "actor_rnn"), f);
+        }
+        if let Some(e) = &mut self.estimator {
+            e.visit_mut(&join(prefix, "estimator"), f);
         }
         self.actor.visit_mut(&join(prefix, "actor"), f);
         if let Some(d) = &mut self.dist {

@@ -121,6 +121,36 @@ pub struct PpoConfig {
     /// Left–right symmetry (rsl_rl's `symmetry_cfg`, the `[ppo.symmetry]` table); needs an env
     /// with a mirror ([`crate::envs::Env::mirror`]). Default absent: off.
     pub symmetry: Option<SymmetryConfig>,
+    /// Online state estimator over the observation's past rows (the `[ppo.estimator]`
+    /// table; the env must append `history` past rows, `env.obs_history`). Default absent.
+    pub estimator: Option<EstimatorConfig>,
+}
+
+/// The online state estimator of beam-walking-rl.md's fig. 1: the `history` past rows of
+/// the actor observation (each an observation with its last actions, i.e. the
+/// state–action history, as the env appends them with `obs_history`) → a latent `Z`, and
+/// the actor MLP reads `[o_t | Z]`. Each past row goes through one shared embedding
+/// (Linear `D → embed_dim` + the activation), the `history · embed_dim` embeddings through
+/// an MLP (`hidden_dims`, then `latent_dim` outputs, linear). It is trained jointly with the
+/// actor by the PPO loss (its parameters are in the actor's group), needing no privileged
+/// targets. The critic reads the privileged observation, which has no history.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EstimatorConfig {
+    /// Past rows `H` after the current one. Default 50.
+    pub history: usize,
+    /// Width of a row's embedding. Default 8.
+    pub embed_dim: usize,
+    /// Hidden widths of the MLP over the embeddings. Default [64].
+    pub hidden_dims: Vec<usize>,
+    /// Width of `Z`. Default 16.
+    pub latent_dim: usize,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        EstimatorConfig { history: 50, embed_dim: 8, hidden_dims: vec![64], latent_dim: 16 }
+    }
 }
 
 /// How PPO uses the env's left–right mirror (Mittal et al. 2024, rsl_rl's symmetry
@@ -180,6 +210,7 @@ impl Default for PpoConfig {
             timeout_bootstrap: TimeoutBootstrap::FinalObs,
             update_threads: 1,
             symmetry: None,
+            estimator: None,
         }
     }
 }
@@ -204,6 +235,14 @@ impl PpoConfig {
             }
             if !(sym.mirror_loss_coeff >= 0.0 && sym.mirror_loss_coeff.is_finite()) {
                 return bad("symmetry.mirror_loss_coeff", format!("must be ≥ 0 and finite, got {}", sym.mirror_loss_coeff));
+            }
+        }
+        if let Some(e) = &self.estimator {
+            if self.rnn_type.is_some() {
+                return bad("estimator", "is not supported with a recurrent policy (rnn_type): the RNN already has a memory".into());
+            }
+            if e.history == 0 || e.embed_dim == 0 || e.latent_dim == 0 || e.hidden_dims.contains(&0) {
+                return bad("estimator", format!("history, embed_dim, latent_dim and hidden_dims must be ≥ 1, got {e:?}"));
             }
         }
         for (f, v) in [("gamma", self.gamma), ("lam", self.lam)] {
@@ -311,9 +350,11 @@ impl Ppo {
         let mut init_rng = ChaCha8Rng::seed_from_u64(seed);
         let policy = ActorCritic::new(obs_dim, critic_dim, action, &config, &mut init_rng)?;
         let g = |name: &str, lr| ParamGroup::new(name, lr).max_grad_norm(config.max_grad_norm);
-        let optimizer =
-            Optimizer::new(OptimKind::adam(), g("actor", config.learning_rate).prefix("actor").prefix("actor_rnn").prefix("dist"))?
-                .with_group(g("critic", config.learning_rate).prefix("critic").prefix("critic_rnn"))?;
+        let optimizer = Optimizer::new(
+            OptimKind::adam(),
+            g("actor", config.learning_rate).prefix("actor").prefix("actor_rnn").prefix("estimator").prefix("dist"),
+        )?
+        .with_group(g("critic", config.learning_rate).prefix("critic").prefix("critic_rnn"))?;
         let pool = update_pool(config.update_threads, "ppo-update", "Ppo::new")?;
         let (sa, sc) = policy.state_dims();
         let cd = if critic_dim.is_some() { policy.critic_dim } else { 0 };

@@ -194,6 +194,21 @@ pub struct Runner<E: Env> {
     saves_env_state: bool,
 }
 
+/// Errors unless the observation `terms` (of `obs_dim` values) end with the `obs_history`
+/// block of exactly `history` past rows, which `[ppo.estimator]` reads.
+fn check_history(terms: &[crate::envs::ObsTerm], obs_dim: usize, history: usize) -> Result<()> {
+    let found = terms.last().filter(|t| t.name == "obs_history").map(|t| t.len * (history + 1) == obs_dim * history);
+    match found {
+        Some(true) => Ok(()),
+        _ => Err(Error::Config {
+            field: "ppo.estimator.history".into(),
+            msg: format!(
+                "the estimator reads {history} past observation rows, but the env's observation does not end with that many (set env.obs_history = {history})"
+            ),
+        }),
+    }
+}
+
 impl<E: Env> Runner<E> {
     /// Builds the vector env (`config.runner.num_envs` envs made by `make_env`) and the learner.
     pub fn new(config: TrainConfig, make_env: impl FnMut(usize) -> E) -> Result<Self> {
@@ -213,6 +228,9 @@ impl<E: Env> Runner<E> {
         let env = VecEnv::new_at((first..first + rc.num_envs).map(make_env).collect(), rc.seed, rc.threads, first)?;
         let action = ActionKind::from_space(env.action_space())?;
         let critic_dim = env.privileged_space().map(|s| s.dim());
+        if let Some(e) = &config.ppo.estimator {
+            check_history(&env.observation_terms(), env.obs_dim(), e.history)?;
+        }
         let mut ppo = Ppo::new_sharded(config.ppo.clone(), env.obs_dim(), critic_dim, action, rc.num_envs, rc.seed, shard)?;
         if config.ppo.symmetry.is_some() {
             let mirror =

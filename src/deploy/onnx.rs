@@ -334,11 +334,14 @@ fn value_info(name: &str, width: usize) -> ValueInfoProto {
 }
 
 /// The architecture of `ac`'s actor; errors on what the exporter does not support (LayerNorm
-/// inside the actor MLP).
+/// inside the actor MLP, an online state estimator).
 pub fn actor_arch(ac: &ActorCritic) -> Result<ActorArch> {
     let cfg = &ac.actor.config;
     if cfg.layer_norm {
         return Err(Error::Unsupported("ONNX export of an actor MLP with LayerNorm".into()));
+    }
+    if ac.estimator.is_some() {
+        return Err(Error::Unsupported("ONNX export of an actor with an online state estimator ([ppo.estimator])".into()));
     }
     let (action_kind, action_dim) = match ac.action {
         ActionKind::Continuous(a) => ("continuous", a),

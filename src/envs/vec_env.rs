@@ -376,6 +376,10 @@ impl<E: Env> VecEnv<E> {
     pub fn mirror(&self) -> crate::Result<crate::envs::Mirror> {
         self.slots[0].env.mirror()
     }
+    /// The envs' observation layout (that of env 0).
+    pub fn observation_terms(&self) -> Vec<crate::envs::ObsTerm> {
+        self.slots[0].env.observation_terms()
+    }
     /// Privileged observation space, if the envs have one.
     pub fn privileged_space(&self) -> Option<&Space> {
         self.priv_space.as_ref()

@@ -275,6 +275,14 @@ pub struct LeggedConfig<P> {
     pub clip_actions: f32,
     /// How many past actions the actor observes (most recent first). Default 1.
     pub action_history: usize,
+    /// How many past actor observations `H` follow the current one (most recent first):
+    /// the actor observation becomes `[o_t | o_{t−1} | … | o_{t−H}]`, `D·(H + 1)` values for
+    /// a `D`-value observation, each past row exactly as the actor saw it (noise included);
+    /// after a reset every past row is the first observation. Each row holds the last
+    /// actions, so the block is the (state, action) history an online state estimator reads
+    /// (`[ppo.estimator]`). The critic's privileged observation does not include it.
+    /// Default 0: none.
+    pub obs_history: usize,
     pub height_scan: HeightScan,
     pub curriculum: Curriculum,
     /// The actor sees only these observation values, named as [`crate::envs::feature_names`]
@@ -299,6 +307,7 @@ impl<P: Default> Default for LeggedConfig<P> {
             noise: Noise::default(),
             clip_actions: 100.0,
             action_history: 1,
+            obs_history: 0,
             height_scan: HeightScan::default(),
             curriculum: Curriculum::default(),
             actor_obs: Vec::new(),
@@ -346,6 +355,9 @@ pub(crate) fn validate<P>(cfg: &LeggedConfig<P>) -> Result<()> {
     }
     if cfg.action_history == 0 || cfg.action_history > 50 {
         return bad("action_history", format!("must be in 1..=50, got {}", cfg.action_history));
+    }
+    if cfg.obs_history > 1000 {
+        return bad("obs_history", format!("must be at most 1000 steps, got {}", cfg.obs_history));
     }
     let hs = &cfg.height_scan;
     if (hs.actor || hs.critic) && (hs.is_empty() || !(hs.step > 0.0) || !(hs.clip > 0.0) || !hs.scale.is_finite()) {

@@ -14,7 +14,8 @@
 //! q − q0 (nj), q̇·0.05 (nj), last K actions (K·nj, most recent first), task observations
 //! (Task::obs_dim), height scan (nx·ny, when `height_scan.actor`)]`, noisy when
 //! `observation_noise` is on, clipped to ±100. For the Go2 with K = 1 and no scan that is the
-//! 48-value walk observation. Privileged (critic) observation: the same `A` values without
+//! 48-value walk observation. With `obs_history = H` the actor observation is that row
+//! followed by the `H` previous rows, most recent first. Privileged (critic) observation: the same `A` values without
 //! noise, then foot contact states (nf), foot normal forces / (m·g) (nf), ground friction (1),
 //! trunk mass offset (1), base height above the terrain under it (1), and the height scan when
 //! `height_scan.critic` is on and the actor does not already see it.
@@ -237,6 +238,8 @@ pub struct LeggedCore<P> {
     /// The scaled height scan of the current state (empty when no observation uses it),
     /// computed once per step for both observations.
     scan: Vec<f32>,
+    /// The `obs_history` past actor observations, most recent first (`H·D` values).
+    obs_past: Vec<f32>,
     /// Reference state initialization: the motions and the probability that a reset starts
     /// from one of their frames.
     reference: Option<(Arc<MotionLibrary>, f32)>,
@@ -473,8 +476,10 @@ impl<P> LeggedCore<P> {
 pub struct LeggedEnv<T: Task> {
     core: LeggedCore<T::Params>,
     task: T,
-    /// Size of the actor observation (the selected values of the full one).
+    /// Size of the actor observation: the current row and its `obs_history` past rows.
     obs_dim: usize,
+    /// Size of one row of the actor observation (the selected values of the full one).
+    row_dim: usize,
     /// Size of the full actor observation (the layout of the module docs).
     full_dim: usize,
     priv_dim: usize,
@@ -556,6 +561,7 @@ impl<T: Task> LeggedEnv<T> {
             reference: None,
             episode_ended: false,
             scan: vec![0.0; scan_len],
+            obs_past: Vec::new(),
             cfg,
         };
         let task = T::new(&core)?;
@@ -578,13 +584,27 @@ impl<T: Task> LeggedEnv<T> {
         task.obs_noise_into(&core, &mut noise_scale[task_range.clone()]);
         core.noise_scale = noise_scale;
         let metric_names = core.level.map(|_| "terrain_level").into_iter().chain(task.metric_names().iter().copied()).collect();
-        let mut env = LeggedEnv { core, task, obs_dim, full_dim, priv_dim, select: None, full_obs: Vec::new(), task_range, metric_names };
+        let mut env = LeggedEnv {
+            core,
+            task,
+            obs_dim,
+            row_dim: obs_dim,
+            full_dim,
+            priv_dim,
+            select: None,
+            full_obs: Vec::new(),
+            task_range,
+            metric_names,
+        };
         if !env.core.cfg.actor_obs.is_empty() {
             let select = select_features(&env.full_terms(), &env.core.cfg.actor_obs)?;
-            env.obs_dim = select.len();
+            env.row_dim = select.len();
             env.full_obs = vec![0.0; full_dim];
             env.select = Some(select);
         }
+        let past = env.core.cfg.obs_history;
+        env.obs_dim = env.row_dim * (past + 1);
+        env.core.obs_past = vec![0.0; env.row_dim * past];
         let mut obs = vec![0.0; env.obs_dim];
         env.reset_into(Some(0), &mut obs);
         Ok(env)
@@ -703,20 +723,35 @@ impl<T: Task> LeggedEnv<T> {
         t
     }
 
-    /// The actor observation: the selected values of [`Self::write_full_obs`].
-    fn write_obs(&mut self, obs: &mut [f32]) {
+    /// The actor observation: the selected values of [`Self::write_full_obs`], then the
+    /// past rows (after a reset, `fresh`, every past row is this first one); the current row
+    /// then becomes the most recent past row.
+    fn write_obs(&mut self, obs: &mut [f32], fresh: bool) {
+        let (row, rest) = obs.split_at_mut(self.row_dim);
         match self.select.take() {
-            None => self.write_full_obs(obs),
+            None => self.write_full_obs(row),
             Some(select) => {
                 let mut full = std::mem::take(&mut self.full_obs);
                 self.write_full_obs(&mut full);
-                for (o, &i) in obs.iter_mut().zip(&select) {
+                for (o, &i) in row.iter_mut().zip(&select) {
                     *o = full[i];
                 }
                 self.full_obs = full;
                 self.select = Some(select);
             }
         }
+        let past = &mut self.core.obs_past;
+        if past.is_empty() {
+            return;
+        }
+        let d = row.len();
+        if fresh {
+            past.chunks_exact_mut(d).for_each(|p| p.copy_from_slice(row));
+        }
+        rest.copy_from_slice(past);
+        let n = past.len();
+        past.copy_within(..n - d, d);
+        past[..d].copy_from_slice(row);
     }
 
     /// The full actor observation: clean, plus uniform noise of half-width `noise_scale`
@@ -768,6 +803,7 @@ struct CoreState<'a> {
     origin: Vector,
     episode_ended: bool,
     scan: Cow<'a, [f32]>,
+    obs_past: Cow<'a, [f32]>,
 }
 
 impl<T: Task> Env for LeggedEnv<T> {
@@ -780,10 +816,30 @@ impl<T: Task> Env for LeggedEnv<T> {
     /// term, labelled as in the full layout (so their feature names are the selected ones).
     fn observation_terms(&self) -> Vec<ObsTerm> {
         let full = self.full_terms();
-        match &self.select {
+        let mut terms = match &self.select {
             None => full,
             Some(select) => restrict_terms(&full, select),
+        };
+        let past = self.core.cfg.obs_history;
+        if past > 0 {
+            let names = crate::envs::feature_names(&terms);
+            let labels: Vec<String> = (1..=past).flat_map(|k| names.iter().map(move |n| format!("t-{k}:{n}"))).collect();
+            let scale: Vec<f32> = (0..past).flat_map(|_| terms.iter().flat_map(|t| t.scale.iter().copied())).collect();
+            let offset: Vec<f32> = (0..past).flat_map(|_| terms.iter().flat_map(|t| t.offset.iter().copied())).collect();
+            terms.push(ObsTerm {
+                scale,
+                offset,
+                ..ObsTerm::new(
+                    "obs_history",
+                    self.row_dim,
+                    past * self.row_dim,
+                    1.0,
+                    "the actor observation of the previous steps, most recent first, as the actor saw it (after a reset: the first one)",
+                )
+                .labelled(labels)
+            });
         }
+        terms
     }
     fn action_space(&self) -> Space {
         Space::uniform(self.core.nj, -self.core.cfg.clip_actions, self.core.cfg.clip_actions)
@@ -842,6 +898,14 @@ impl<T: Task> Env for LeggedEnv<T> {
         if let Some(select) = &self.select {
             obs = restrict_mirror(&obs, select, &self.full_terms())?;
         }
+        // past rows mirror as the current one
+        let d = self.row_dim;
+        for k in 1..=self.core.cfg.obs_history {
+            let shifted: Vec<usize> = obs.src[..d].iter().map(|&i| i + k * d).collect();
+            obs.src.extend(shifted);
+            obs.sign.extend_from_within(..d);
+        }
+        obs.check(self.obs_dim, "observation mirror")?;
         privileged.check(self.priv_dim, "privileged observation mirror")?;
         action.check(nj, "action mirror")?;
         Ok(Mirror { obs, privileged: Some(privileged), action })
@@ -895,6 +959,7 @@ impl<T: Task> Env for LeggedEnv<T> {
             origin: c.origin,
             episode_ended: c.episode_ended,
             scan: Cow::Borrowed(&c.scan),
+            obs_past: Cow::Borrowed(&c.obs_past),
         };
         state::encode(&(core, self.task.save_state()?)).map(Some)
     }
@@ -908,12 +973,16 @@ impl<T: Task> Env for LeggedEnv<T> {
             && [s.feet_air_time.len(), s.touchdown_air_time.len(), s.forces.len(), s.feet_pos.len()].iter().all(|&l| l == nf)
             && [s.feet_in_contact.len(), s.first_contact.len(), s.contacts.len()].iter().all(|&l| l == nf)
             && s.scan.len() == c.scan.len()
+            && s.obs_past.len() == c.obs_past.len()
             && s.level.is_some() == c.level.is_some()
             && s.level.is_none_or(|l| l < c.num_terrain_rows());
         if !lens_ok {
             return Err(Error::invalid(
                 "LeggedEnv::load_state",
-                format!("the state is of another {} config (joints, feet, action history, height scan or terrain rows differ)", T::NAME),
+                format!(
+                    "the state is of another {} config (joints, feet, action or observation history, height scan or terrain rows differ)",
+                    T::NAME
+                ),
             ));
         }
         // nothing changes on an error: the task checks its bytes first, and is put back if
@@ -951,6 +1020,7 @@ impl<T: Task> Env for LeggedEnv<T> {
         c.origin = s.origin;
         c.episode_ended = s.episode_ended;
         c.scan = s.scan.into_owned();
+        c.obs_past = s.obs_past.into_owned();
         Ok(())
     }
     fn amp_obs_dim(&self) -> usize {
@@ -1038,7 +1108,7 @@ impl<T: Task> Env for LeggedEnv<T> {
         c.stats = EpisodeStats::default();
         self.task.resample_command(c);
         c.schedule_push();
-        self.write_obs(obs);
+        self.write_obs(obs, true);
     }
 
     fn step_into(&mut self, action: &[f32], obs: &mut [f32], terms: &mut [f32]) -> Step {
@@ -1118,7 +1188,7 @@ impl<T: Task> Env for LeggedEnv<T> {
                 c.schedule_push();
             }
         }
-        self.write_obs(obs);
+        self.write_obs(obs, false);
         Step { reward, terminated, truncated, failed: false }
     }
 

@@ -16,7 +16,10 @@
 //! An episode promotes its env one level ([`Task::level_change`]) when it ran at least 90 % of
 //! its length without a fall, its mean `track_x_vel` kernel reached `promote_tracking`, its
 //! mean distance from the centre line stayed within `promote_cross_track` and (phase 2) at
-//! least `promote_inside` of its stance-foot steps were inside the soft beam.
+//! least `promote_inside` of its stance-foot steps were inside the soft beam — at the last
+//! soft level, whose promotion puts the env on the elevated beam, inside the real beam's
+//! width (`promote_final_width`) instead: phase 3 needs the feet on the beam, and holding 90 %
+//! of them within ±1.5 cm on flat ground took longer than the rest of the curriculum.
 //! Nothing moves an env down and phase 3 is final, so the soft width only shrinks and never
 //! goes below `soft_width.1`. `Env/phase` and `Env/soft_beam_width` are the env means.
 //!
@@ -180,6 +183,10 @@ pub struct BeamParams {
     pub promote_tracking: f32,
     /// Share of stance-foot steps inside the soft beam needed to shrink it. Default 0.9.
     pub promote_inside: f32,
+    /// The width the inside share is measured against at the last soft level, whose
+    /// promotion is the step onto the elevated beam (phase 2 → 3), m: the feet then need only
+    /// stay on the real beam. Default 0.10, the beam's width (never below the soft width).
+    pub promote_final_width: f32,
     /// Largest mean `|y_base − c|` over an episode that still promotes, m: the robot must
     /// hold the centre line before the feet terms start. Default 0.15.
     pub promote_cross_track: f32,
@@ -212,6 +219,7 @@ impl Default for BeamParams {
             soft_levels: 8,
             promote_tracking: 0.6,
             promote_inside: 0.9,
+            promote_final_width: 0.10,
             promote_cross_track: 0.15,
             spawn_xy: 0.1,
             spawn_yaw: 0.1,
@@ -436,6 +444,8 @@ impl Task for Beam {
             },
             // the smoothness terms need a_{t−2}
             action_history: 2,
+            // the 50 past observations (with their actions) the online state estimator reads
+            obs_history: 50,
             ..BeamConfig::default()
         };
         c.sim.terrain = Terrain::Grid(beam_terrain(p.soft_levels + 2, 0.10, 0.5));
@@ -460,6 +470,9 @@ impl Task for Beam {
             if !(0.0..=1.0).contains(&v) {
                 return Err(bad(f, format!("must lie in [0, 1], got {v}")));
             }
+        }
+        if !(p.promote_final_width > 0.0 && p.promote_final_width.is_finite()) {
+            return Err(bad("task.promote_final_width", format!("must be positive, got {}", p.promote_final_width)));
         }
         if !(p.promote_cross_track > 0.0) {
             return Err(bad("task.promote_cross_track", format!("must be positive, got {}", p.promote_cross_track)));
@@ -634,14 +647,16 @@ impl Task for Beam {
 
     fn after_step(&mut self, core: &mut LeggedCore<BeamParams>) {
         let c = self.course;
-        let half_soft = 0.5 * self.stage.soft_width;
+        let p = &core.cfg.task;
+        let gate = if core.level == Some(p.soft_levels) { p.promote_final_width.max(self.stage.soft_width) } else { self.stage.soft_width };
+        let half_gate = 0.5 * gate;
         for (f, (p, &contact)) in core.feet_pos.iter().zip(&core.contacts).enumerate() {
             if !contact {
                 continue;
             }
             let dy = (p.y - c.centre_y).abs();
             self.stance_steps += 1;
-            self.inside_steps += (dy <= half_soft) as u32;
+            self.inside_steps += (dy <= half_gate) as u32;
             if c.on_beam(p.x) {
                 // feet in leg order FR, FL, RR, RL: the front pair first
                 if f < 2 { &mut self.front } else { &mut self.rear }.add(dy as f64);
