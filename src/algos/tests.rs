@@ -347,3 +347,70 @@ fn symmetry_needs_an_env_with_a_mirror_and_a_feed_forward_policy() {
     let e = Runner::new(c, |_| Pendulum::new()).err().unwrap();
     assert!(e.to_string().contains("ppo.symmetry") && e.to_string().contains("recurrent"), "{e}");
 }
+
+/// The online state estimator: the no-tape path computes the tape's function, the PPO update
+/// trains it (it is in the actor's group), a checkpoint rebuilds it, and the config errors
+/// name the field.
+#[test]
+fn the_history_estimator_matches_its_tape_trains_and_reloads() {
+    use crate::envs::tasks::walk::{WalkConfig, WalkEnv};
+    use rand::{Rng, SeedableRng};
+    let est = EstimatorConfig { history: 3, embed_dim: 4, hidden_dims: vec![8], latent_dim: 3 };
+    let mut cfg =
+        PpoConfig { estimator: Some(est.clone()), actor_hidden_dims: vec![16], empirical_normalization: true, ..PpoConfig::default() };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let (d, rows) = (5, 6);
+    let mut ac = ActorCritic::new(d * 4, Some(7), ActionKind::Continuous(2), &cfg, &mut rng).unwrap();
+    let obs: Vec<f32> = (0..rows * d * 4).map(|_| rng.random_range(-2.0f32..2.0)).collect();
+    ac.update_normalizers(&obs, None).unwrap();
+    let e = ac.estimator.as_ref().unwrap();
+    assert_eq!((e.row_dim, e.history, e.latent_dim()), (5, 3, 3));
+    assert_eq!(ac.actor.in_dim(), 5 + 3, "the actor reads [o_t | Z]");
+    let mut s = InferScratch::default();
+    let fast = ac.actor_infer(&obs, rows, &mut [], &mut s).unwrap().to_vec();
+    let mut tape = crate::nets::Tape::new();
+    let mut norm = Vec::new();
+    ac.normalize_obs(&obs, &mut norm).unwrap();
+    let y = ac.actor_tape(&mut tape, norm, None).unwrap();
+    let slow = tape.value(y).data().to_vec();
+    assert!(fast.iter().zip(&slow).all(|(a, b)| (a - b).abs() < 1e-5), "{fast:?} vs {slow:?}");
+    // Z depends on the past rows: changing only the oldest row changes the action
+    let mut older = obs.clone();
+    older[d * 3] += 1.0;
+    let moved = ac.actor_infer(&older, rows, &mut [], &mut s).unwrap().to_vec();
+    assert_ne!(moved[..2], fast[..2]);
+
+    // in a runner on a walk env with the history: the update moves the estimator's weights
+    let mut c = TrainConfig::default();
+    c.runner.num_envs = 2;
+    c.runner.progress = false;
+    c.ppo = PpoConfig { num_steps_per_env: 8, num_mini_batches: 2, actor_hidden_dims: vec![8], critic_hidden_dims: vec![8], ..cfg.clone() };
+    let walk = WalkConfig { obs_history: 3, ..WalkConfig::default() };
+    let mut r = Runner::new(c.clone(), |_| WalkEnv::new(walk.clone()).unwrap()).unwrap();
+    let before = params(&r);
+    r.iterate(std::time::Instant::now()).unwrap();
+    let after = params(&r);
+    let changed = |prefix: &str| before.iter().zip(&after).any(|(a, b)| a.0.starts_with(prefix) && a.1 != b.1);
+    assert!(changed("estimator.embed") && changed("estimator.body"), "the PPO loss trains the estimator");
+    let ck = r.checkpoint().unwrap();
+    let back = ActorCritic::from_checkpoint(&ck).unwrap();
+    assert_eq!(back.obs_dim, r.ppo.policy.obs_dim);
+    let o = r.env.env(0).unwrap().observation_space().sample(&mut rng);
+    let (mut s1, mut s2) = (InferScratch::default(), InferScratch::default());
+    assert_eq!(
+        back.actor_infer(&o, 1, &mut [], &mut s1).unwrap(),
+        r.ppo.policy.actor_infer(&o, 1, &mut [], &mut s2).unwrap(),
+        "the checkpoint rebuilds the estimator"
+    );
+    assert!(crate::deploy::actor_to_onnx(&back, &[]).is_err(), "export says it cannot");
+
+    // errors: an env without the history, a history of another length, a recurrent policy
+    for h in [0, 2] {
+        let w = WalkConfig { obs_history: h, ..WalkConfig::default() };
+        let e = Runner::new(c.clone(), |_| WalkEnv::new(w.clone()).unwrap()).err().expect("no matching history").to_string();
+        assert!(e.contains("ppo.estimator.history"), "{e}");
+    }
+    cfg.rnn_type = Some(RnnKind::Lstm);
+    let e = cfg.validate(4).expect_err("estimator with an RNN").to_string();
+    assert!(e.contains("ppo.estimator"), "{e}");
+}

@@ -555,3 +555,59 @@ fn actor_obs_errors_name_the_value_and_the_mirror_needs_both_sides() {
     let e = e.to_string();
     assert!(e.contains("joint_vel.FL_calf_joint"), "{e}");
 }
+
+/// `obs_history`: the actor observation is the current row and the previous rows, most
+/// recent first, each exactly as the actor saw it (noise included); a reset fills the past
+/// with the first row; the layout names the block, the mirror maps every row as the current
+/// one, the critic does not see it, and the saved state carries it.
+#[test]
+fn obs_history_appends_the_past_rows_most_recent_first() {
+    let h = 3;
+    let plain = WalkEnv::new(WalkConfig::default()).unwrap();
+    let d = plain.observation_space().dim();
+    let mut env = WalkEnv::new(WalkConfig { obs_history: h, ..WalkConfig::default() }).unwrap();
+    assert_eq!(env.observation_space().dim(), d * (h + 1));
+    assert_eq!(env.privileged_space(), plain.privileged_space(), "the critic's observation has no history");
+    let first = env.reset(Some(5));
+    for k in 1..=h {
+        assert_eq!(first[k * d..(k + 1) * d], first[..d], "after a reset every past row is the first one");
+    }
+    let mut rows = vec![first[..d].to_vec()];
+    let act: Vec<f32> = (0..12).map(|k| 0.05 * k as f32 - 0.3).collect();
+    for t in 1..8usize {
+        let o = env.step(&act).obs;
+        for k in 1..=h {
+            assert_eq!(o[k * d..(k + 1) * d], rows[t.saturating_sub(k)][..], "step {t}, row t-{k}");
+        }
+        rows.push(o[..d].to_vec());
+    }
+    // the current row is the plain env's observation, noise and all
+    let mut plain = WalkEnv::new(WalkConfig::default()).unwrap();
+    let mut env2 = WalkEnv::new(WalkConfig { obs_history: h, ..WalkConfig::default() }).unwrap();
+    assert_eq!(plain.reset(Some(9))[..], env2.reset(Some(9))[..d]);
+    for _ in 0..5 {
+        assert_eq!(plain.step(&act).obs[..], env2.step(&act).obs[..d]);
+    }
+    let terms = env.observation_terms();
+    let last = terms.last().unwrap();
+    assert_eq!((last.name.as_str(), last.start, last.len), ("obs_history", d, h * d));
+    let names = crate::envs::feature_names(&terms);
+    assert_eq!(names[d], "obs_history.t-1:base_lin_vel.x");
+    assert_eq!(names.len(), d * (h + 1));
+    let m = env.mirror().unwrap();
+    let m0 = plain.mirror().unwrap();
+    for k in 0..=h {
+        for i in 0..d {
+            assert_eq!((m.obs.src[k * d + i], m.obs.sign[k * d + i]), (m0.obs.src[i] + k * d, m0.obs.sign[i]));
+        }
+    }
+    let mut cfg = WalkConfig { obs_history: h, ..WalkConfig::default() };
+    cfg.episode_length_s = 1.0;
+    assert_state_round_trip(WalkEnv::new(cfg.clone()).unwrap(), WalkEnv::new(cfg).unwrap(), 30, 80);
+    // a state of an env without the history is refused
+    let other = plain.save_state().unwrap().unwrap();
+    let e = env.load_state(&other).expect_err("another config").to_string();
+    assert!(e.contains("history"), "{e}");
+    let e = WalkEnv::new(WalkConfig { obs_history: 5000, ..WalkConfig::default() }).err().expect("too long").to_string();
+    assert!(e.contains("obs_history"), "{e}");
+}

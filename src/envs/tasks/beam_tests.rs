@@ -289,3 +289,35 @@ fn beam_training_is_the_same_on_one_and_two_threads() {
     assert!(a.0 == b.0, "1- and 2-thread beam training took different steps");
     assert_eq!(a.1, b.1);
 }
+
+/// The promotion out of the last soft level (onto the elevated beam) counts the stance feet
+/// inside the real beam's width; the levels before it count them inside the soft beam.
+#[test]
+fn the_step_onto_the_elevated_beam_asks_for_the_feet_inside_the_real_beam() {
+    let mut c = cfg();
+    c.curriculum.enabled = true;
+    let mut e = BeamEnv::new(c).unwrap();
+    let last = e.config().task.soft_levels;
+    for (level, inside) in [(last - 1, false), (last, true)] {
+        e.set_level(level);
+        e.reset(Some(0));
+        let mut b = Beam::new(e.core()).unwrap();
+        b.refresh_course(e.core());
+        let centre = b.course().centre_y;
+        // every stance foot 4 cm off the centre line: outside the 4.3 and 3 cm soft beams,
+        // on the 10 cm beam
+        let core = e.core_mut();
+        for (k, p) in core.feet_pos.iter_mut().enumerate() {
+            p.y = centre + if k % 2 == 0 { 0.04 } else { -0.04 };
+        }
+        core.contacts.fill(true);
+        b.after_step(core);
+        assert_eq!(b.stance_steps, 4);
+        assert_eq!(b.inside_steps == 4, inside, "level {level}");
+        assert_eq!(b.inside_steps, if inside { 4 } else { 0 }, "level {level}");
+    }
+    let mut bad = cfg();
+    bad.task.promote_final_width = 0.0;
+    let e = BeamEnv::new(bad).err().expect("a zero width").to_string();
+    assert!(e.contains("promote_final_width"), "{e}");
+}
