@@ -202,7 +202,7 @@ impl ActorCritic {
             ),
             None => (None, None),
         };
-        let estimator = cfg.estimator.as_ref().map(|e| Estimator::new(obs_dim, e, cfg.activation, rng)).transpose()?;
+        let estimator = cfg.active_estimator().map(|e| Estimator::new(obs_dim, e, cfg.activation, rng)).transpose()?;
         let a_in = match (&actor_rnn, &estimator) {
             (Some(r), _) => r.hidden_size(),
             (None, Some(e)) => e.row_dim + e.latent_dim(),
@@ -255,7 +255,7 @@ impl ActorCritic {
                 if cfg.rnn_type.is_some() { format!("policy.{part}_rnn.weight_ih_l0") } else { format!("policy.{part}.layers.0.weight") };
             Ok(shape(&name)?[1])
         };
-        let obs_dim = match &cfg.estimator {
+        let obs_dim = match cfg.active_estimator() {
             Some(e) => shape("policy.estimator.embed.layers.0.weight")?[1] * (e.history + 1),
             None => input("actor")?,
         };

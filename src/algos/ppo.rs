@@ -137,7 +137,8 @@ pub struct PpoConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EstimatorConfig {
-    /// Past rows `H` after the current one. Default 50.
+    /// Past rows `H` after the current one; 0 turns the estimator off (a `--config` file
+    /// cannot remove a table the example's recipe has). Default 50.
     pub history: usize,
     /// Width of a row's embedding. Default 8.
     pub embed_dim: usize,
@@ -216,6 +217,11 @@ impl Default for PpoConfig {
 }
 
 impl PpoConfig {
+    /// The estimator's config when it is on (a table with `history ≥ 1`).
+    pub fn active_estimator(&self) -> Option<&EstimatorConfig> {
+        self.estimator.as_ref().filter(|e| e.history > 0)
+    }
+
     /// Errors naming the first invalid field.
     pub fn validate(&self, num_envs: usize) -> Result<()> {
         let bad = |f: &str, msg: String| Err(Error::Config { field: format!("ppo.{f}"), msg });
@@ -237,12 +243,12 @@ impl PpoConfig {
                 return bad("symmetry.mirror_loss_coeff", format!("must be ≥ 0 and finite, got {}", sym.mirror_loss_coeff));
             }
         }
-        if let Some(e) = &self.estimator {
+        if let Some(e) = self.active_estimator() {
             if self.rnn_type.is_some() {
                 return bad("estimator", "is not supported with a recurrent policy (rnn_type): the RNN already has a memory".into());
             }
-            if e.history == 0 || e.embed_dim == 0 || e.latent_dim == 0 || e.hidden_dims.contains(&0) {
-                return bad("estimator", format!("history, embed_dim, latent_dim and hidden_dims must be ≥ 1, got {e:?}"));
+            if e.embed_dim == 0 || e.latent_dim == 0 || e.hidden_dims.contains(&0) {
+                return bad("estimator", format!("embed_dim, latent_dim and hidden_dims must be ≥ 1, got {e:?}"));
             }
         }
         for (f, v) in [("gamma", self.gamma), ("lam", self.lam)] {

@@ -228,7 +228,7 @@ impl<E: Env> Runner<E> {
         let env = VecEnv::new_at((first..first + rc.num_envs).map(make_env).collect(), rc.seed, rc.threads, first)?;
         let action = ActionKind::from_space(env.action_space())?;
         let critic_dim = env.privileged_space().map(|s| s.dim());
-        if let Some(e) = &config.ppo.estimator {
+        if let Some(e) = config.ppo.active_estimator() {
             check_history(&env.observation_terms(), env.obs_dim(), e.history)?;
         }
         let mut ppo = Ppo::new_sharded(config.ppo.clone(), env.obs_dim(), critic_dim, action, rc.num_envs, rc.seed, shard)?;

@@ -413,4 +413,9 @@ fn the_history_estimator_matches_its_tape_trains_and_reloads() {
     cfg.rnn_type = Some(RnnKind::Lstm);
     let e = cfg.validate(4).expect_err("estimator with an RNN").to_string();
     assert!(e.contains("ppo.estimator"), "{e}");
+    // history 0 turns it off
+    cfg.rnn_type = None;
+    cfg.estimator = Some(EstimatorConfig { history: 0, ..est });
+    let plain = ActorCritic::new(d, None, ActionKind::Continuous(2), &cfg, &mut rng).unwrap();
+    assert!(plain.estimator.is_none() && plain.actor.in_dim() == d);
 }
