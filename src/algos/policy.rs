@@ -85,7 +85,7 @@ pub struct Estimator {
 impl Estimator {
     fn new<R: rand::Rng>(obs_dim: usize, cfg: &EstimatorConfig, activation: crate::nets::Activation, rng: &mut R) -> Result<Self> {
         let h = cfg.history;
-        if obs_dim % (h + 1) != 0 {
+        if !obs_dim.is_multiple_of(h + 1) {
             return Err(Error::Config {
                 field: "ppo.estimator.history".into(),
                 msg: format!("{h} past rows need an observation of (history + 1)·D values, got {obs_dim}; set env.obs_history = {h}"),
