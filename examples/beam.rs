@@ -5,6 +5,9 @@
 //! cargo run --release --example beam                          # train with the default config
 //! cargo run --release --example beam -- --eval runs/beam/<stamp>/checkpoints/model_<it>.safetensors
 //! ```
+//! The policy reads the 4-D beam state, proprioception and, through the online state estimator
+//! (`[ppo.estimator]`), the last 50 observations (`[env] obs_history`); a `--config` file with
+//! `[ppo.estimator] history = 0` and `[env] obs_history = 0` trains without them.
 //! Writes `runs/beam/<stamp>/` as the walk example does (`Env/phase`, `Env/soft_beam_width`
 //! and `Env/terrain_level` in metrics.csv and on the curves); `eval.json` holds 1000 crossings
 //! from out-of-distribution starts (±0.25 m, ±0.25 rad) on the elevated beam: the success rate,
