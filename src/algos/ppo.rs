@@ -142,7 +142,7 @@ pub struct EstimatorConfig {
     pub history: usize,
     /// Width of a row's embedding. Default 8.
     pub embed_dim: usize,
-    /// Hidden widths of the MLP over the embeddings. Default [64].
+    /// Hidden widths of the MLP over the embeddings. Default `[64]`.
     pub hidden_dims: Vec<usize>,
     /// Width of `Z`. Default 16.
     pub latent_dim: usize,
