@@ -127,7 +127,7 @@ pub(crate) fn chunk_pass(
         }
     };
     gather2(nobs, aug.map(|m| &m.nobs[..]), st.obs_dim, &mut buf);
-    let out = policy.actor_tape(tape, buf.clone(), aseq.as_ref())?;
+    let out = policy.actor_tape(tape, std::mem::take(&mut buf), aseq.as_ref())?;
     let (lp, ent) = match policy.action {
         ActionKind::Continuous(a) => {
             let ls = policy.dist.as_ref().ok_or_else(|| Error::invalid("ppo", "continuous policy without a Gaussian head"))?.log_std(tape);

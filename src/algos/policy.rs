@@ -125,13 +125,19 @@ impl Estimator {
         *out = past;
         Ok(())
     }
-    /// `[o_t | Z]` `[R, D + latent]` on the tape for normalized observations `x [R, (H + 1)·D]`.
-    fn forward(&self, tape: &mut Tape<f32>, x: Var) -> Result<Var> {
+    /// `[o_t | Z]` `[R, D + latent]` on the tape for normalized observations `obs [R × (H + 1)·D]`
+    /// (constants: no gradient flows into the observations).
+    fn forward(&self, tape: &mut Tape<f32>, obs: &[f32]) -> Result<Var> {
         let (d, h) = (self.row_dim, self.history);
-        let rows = tape.value(x).shape()[0];
-        let current = tape.slice(x, 1, 0, d)?;
-        let past = tape.slice(x, 1, d, d * (h + 1))?;
-        let past = tape.reshape(past, &[rows * h, d])?;
+        let rows = obs.len() / (d * (h + 1));
+        // split once into the current rows and the past rows, one past row per tape row
+        let (mut now, mut before) = (Vec::with_capacity(rows * d), Vec::with_capacity(rows * h * d));
+        for o in obs.chunks_exact(d * (h + 1)) {
+            now.extend_from_slice(&o[..d]);
+            before.extend_from_slice(&o[d..]);
+        }
+        let current = tape.constant(Tensor::new(&[rows, d], now)?);
+        let past = tape.constant(Tensor::new(&[rows * h, d], before)?);
         let e = self.embed.forward(tape, past)?;
         let e = tape.reshape(e, &[rows, h * self.embed.out_dim()])?;
         let z = self.body.forward(tape, e)?;
@@ -361,9 +367,7 @@ impl ActorCritic {
         match &self.estimator {
             None => core_tape(tape, self.actor_rnn.as_ref(), &self.actor, obs, self.obs_dim, seq),
             Some(e) => {
-                let rows = obs.len() / self.obs_dim;
-                let x = tape.constant(Tensor::new(&[rows, self.obs_dim], obs)?);
-                let joined = e.forward(tape, x)?;
+                let joined = e.forward(tape, &obs)?;
                 self.actor.forward(tape, joined)
             }
         }
