@@ -15,8 +15,9 @@
 //! (Task::obs_dim), height scan (nx·ny, when `height_scan.actor`)]`, noisy when
 //! `observation_noise` is on, clipped to ±100. For the Go2 with K = 1 and no scan that is the
 //! 48-value walk observation. With `obs_history = H` the actor observation is that row
-//! followed by the `H` previous rows, most recent first. Privileged (critic) observation: the same `A` values without
-//! noise, then foot contact states (nf), foot normal forces / (m·g) (nf), ground friction (1),
+//! followed by the `H` previous rows, most recent first. Privileged (critic) observation: the
+//! same `A` values without noise (no history), then foot contact states (nf), foot normal
+//! forces / (m·g) (nf), ground friction (1),
 //! trunk mass offset (1), base height above the terrain under it (1), and the height scan when
 //! `height_scan.critic` is on and the actor does not already see it.
 //!
