@@ -745,14 +745,13 @@ impl<T: Task> LeggedEnv<T> {
         if past.is_empty() {
             return;
         }
-        let d = row.len();
         if fresh {
-            past.chunks_exact_mut(d).for_each(|p| p.copy_from_slice(row));
+            past.chunks_exact_mut(row.len()).for_each(|p| p.copy_from_slice(row));
         }
         rest.copy_from_slice(past);
+        // the next step's past: this row and all but the oldest past row, i.e. obs[..H·D]
         let n = past.len();
-        past.copy_within(..n - d, d);
-        past[..d].copy_from_slice(row);
+        past.copy_from_slice(&obs[..n]);
     }
 
     /// The full actor observation: clean, plus uniform noise of half-width `noise_scale`
