@@ -54,6 +54,11 @@ pub struct Args {
     /// the step budget counts from the start of the original run, the minute budget from now.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// Start from this checkpoint's policy weights and normalizers (same architecture), with
+    /// a fresh optimizer, iteration count and envs: a warm start, e.g. an expert from a walk
+    /// policy of the same task.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
     /// The robot (legged examples): a robot TOML (fields of `sim::RobotConfig`) or a `.urdf`
     /// file (joints and feet detected from the FR/FL/RR/RL naming). Default: our Go2.
     #[arg(long)]
@@ -287,6 +292,10 @@ pub fn train<E: legged_rl::envs::Env>(args: &Args, cfg: TrainConfig, make: impl 
 
 /// Loads `--resume` into the runner, if given.
 pub fn maybe_resume<E: legged_rl::envs::Env>(args: &Args, runner: &mut legged_rl::algos::Runner<E>) -> Result<()> {
+    if let Some(p) = &args.init {
+        runner.init_weights(&legged_rl::nets::Checkpoint::load(p)?)?;
+        println!("policy weights from {}", p.display());
+    }
     if let Some(p) = &args.resume {
         runner.load(p)?;
         println!("resumed from {} at iteration {}", p.display(), runner.iteration);

@@ -671,6 +671,23 @@ impl<E: Env> Runner<E> {
         self.restore(&ck)
     }
 
+    /// Warm start (rsl_rl's `load(path, load_optimizer=False)`): the policy's weights and
+    /// normalizers from `ck` (same architecture: every tensor's name and shape must match,
+    /// an error lists the mismatches); the optimizer, learning rate, iteration, step count,
+    /// RNG and envs stay as they are, so training starts afresh from those weights. The
+    /// policy's exploration std is the checkpoint's too.
+    pub fn init_weights(&mut self, ck: &Checkpoint) -> Result<()> {
+        let p = &mut self.ppo;
+        ck.load_module("policy", &mut p.policy)?;
+        if let Some(n) = &mut p.policy.obs_normalizer {
+            n.load_state(ck, "obs_normalizer")?;
+        }
+        if let Some(n) = &mut p.policy.critic_normalizer {
+            n.load_state(ck, "critic_normalizer")?;
+        }
+        Ok(())
+    }
+
     /// Like [`Runner::load`] from an in-memory checkpoint.
     pub fn restore(&mut self, ck: &Checkpoint) -> Result<()> {
         let world = ck.metadata.get("world_size").and_then(|v| v.as_u64()).unwrap_or(1) as usize;

@@ -48,6 +48,9 @@ use rapier3d::parry::shape::HeightFieldFlags;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
+mod parkour;
+pub use parkour::{Block, Course, Skill};
+
 /// Target cell size of heightfields and obstacle rasters, m (a tile has `round(extent / HF_CELL)` cells).
 pub const HF_CELL: f32 = 0.1;
 /// Depth of a gap tile's pit below the ground, m.
@@ -234,6 +237,10 @@ pub enum TileKind {
         /// Smallest difficulty with the pit.
         elevated_from: f32,
     },
+    /// A parkour course along +x: start platform, one skill's obstacle, goal platform
+    /// ([`Course`]; the module `parkour` has the layout). TOML:
+    /// `kind = { Parkour = { Jump = { gap = [0.05, 0.5], depth = 1.0 } } }`.
+    Parkour(Course),
 }
 
 /// A built tile and its resolved parameters.
@@ -274,6 +281,10 @@ pub enum TileGeometry {
     /// `[end, stop)`; platforms are `platform_width` wide. `depth` is 0 on a flat (virtual)
     /// course.
     Beam { centre_y: f32, start: f32, tip: f32, end: f32, stop: f32, width: f32, platform_width: f32, depth: f32 },
+    /// A parkour course: its skill, the parameter its difficulty set (height, gap, beam
+    /// width or stone gap, m; the line's effective difficulty), the start and goal points
+    /// (world x, y, m; surface z) and the pit depth below the ground (0 without a pit).
+    Course { skill: Skill, value: f32, start: Vector, goal: Vector, depth: f32 },
 }
 
 impl Terrain {
@@ -405,6 +416,11 @@ enum Surface {
         cy: f32,
         h: Vec<f32>,
     },
+    /// A parkour course: blocks (tile-local) on a base surface.
+    Course {
+        base: f32,
+        blocks: Vec<Block>,
+    },
     /// Cell heights `h[i + j·nx]` on top of the ground; cuboids by greedy merging.
     Raster {
         nx: usize,
@@ -480,6 +496,7 @@ impl BuiltTile {
                 // parry splits a cell along the diagonal from (x0, y1) to (x1, y0)
                 if u + v <= 1.0 { h00 + u * (h10 - h00) + v * (h01 - h00) } else { h11 + (1.0 - u) * (h01 - h11) + (1.0 - v) * (h10 - h11) }
             }
+            Surface::Course { base, ref blocks } => parkour::course_height(base, blocks, x - ox, y - oy),
             Surface::Raster { nx, ny, cx, cy, ref h } => {
                 let fx = (x - (ox - 0.5 * length)) / cx;
                 let fy = (y - (oy - 0.5 * width)) / cy;
@@ -581,6 +598,7 @@ fn validate_kind(p: &str, kind: &TileKind, length: f32, width: f32) -> Result<()
                 return Err(cfg_err(format!("{p}.elevated_from"), "must be finite"));
             }
         }
+        TileKind::Parkour(ref course) => course.validate(p, length, width)?,
         TileKind::Gap { width: w, platform } => {
             check_range(&format!("{p}.width"), w, 0.0)?;
             check_len(&format!("{p}.platform"), platform, true, side)?;
@@ -818,6 +836,16 @@ fn build_tile(g: &TerrainGrid, r: usize, c: usize, d: f32, kind: &TileKind) -> B
             let surface = Surface::Beam { tip, end, half_beam: 0.5 * width, half_platform: 0.5 * platform_width, depth };
             (geometry, surface, -depth)
         }
+        TileKind::Parkour(ref course) => {
+            let (base, blocks, value) = course.build(d, l, w, &mut rng);
+            let at = |dx: f32| {
+                let z = parkour::course_height(base, &blocks, dx, 0.0);
+                Vector::new(centre.x + dx, centre.y, z)
+            };
+            let (start, goal) = (at(-0.5 * l + 1.0), at(0.5 * l - 1.0));
+            let geometry = TileGeometry::Course { skill: course.skill(), value, start, goal, depth: -base.min(0.0) };
+            (geometry, Surface::Course { base, blocks }, base.min(0.0))
+        }
         TileKind::Obstacles { height, count, size, platform } => {
             let height = lerp(height, d);
             let (nx, ny) = (cells(l), cells(w));
@@ -942,6 +970,14 @@ fn tile_colliders(out: &mut Vec<ColliderBuilder>, t: &BuiltTile, l: f32, w: f32)
                 ColliderBuilder::heightfield_with_flags(field, Vector::new(w, 1.0, l), HeightFieldFlags::FIX_INTERNAL_EDGES)
                     .position(Pose::from_parts(Vector::new(cx, cy, 0.0), rot)),
             );
+        }
+        Surface::Course { base, ref blocks } => {
+            block(out, cx, cy, hx, hy, bottom, base);
+            for b in blocks {
+                if b.top > base {
+                    block_minmax(out, [cx + b.x0, cy + b.y0], [cx + b.x1, cy + b.y1], base, b.top);
+                }
+            }
         }
         Surface::Raster { nx, ny, cx: sx, cy: sy, ref h } => {
             block(out, cx, cy, hx, hy, bottom, 0.0);

@@ -1,0 +1,288 @@
+use super::*;
+use crate::envs::Env;
+use crate::envs::check::check_env;
+use crate::sim::BaseState;
+use crate::sim::terrain::Block;
+
+fn cfg_for(skills: &[Skill]) -> ParkourConfig {
+    let mut c = Parkour::default_config();
+    c.sim.terrain = Terrain::Grid(parkour_terrain(10, skills, 8.0));
+    c.randomization.enabled = false;
+    c.observation_noise = false;
+    c.curriculum.enabled = false;
+    c
+}
+
+fn env_at(skill: Skill, level: usize) -> ParkourEnv {
+    let mut e = ParkourEnv::new(cfg_for(&[skill])).unwrap();
+    e.set_level(level);
+    e.reset(Some(0));
+    e
+}
+
+/// The surface height along the course's centre line at tile-local x.
+fn profile(e: &ParkourEnv, dx: f32) -> f32 {
+    let Some(&TileGeometry::Course { start, .. }) = e.core().tile_geometry() else { panic!("no course") };
+    // start is 1 m into the tile: the tile centre is start.x + L/2 − 1
+    e.sim().terrain().height(start.x + 3.0 + dx, start.y)
+}
+
+#[test]
+fn every_skill_tile_has_its_obstacle_at_the_difficulty_it_was_given() {
+    // at the hardest row, each course's parameter is the end of its default range
+    for (skill, want) in [
+        (Skill::Climb, 0.35),
+        (Skill::ClimbDown, 0.45),
+        (Skill::Jump, 0.5),
+        (Skill::Tables, 0.3),
+        (Skill::LowWall, 0.3),
+        (Skill::Beams, 0.15),
+        (Skill::SteppingStones, 0.25),
+        (Skill::RockPile, 0.25),
+        (Skill::Walk, 0.06),
+    ] {
+        let e = env_at(skill, 9);
+        let Some(&TileGeometry::Course { skill: s, value, start, goal, depth }) = e.core().tile_geometry() else { panic!() };
+        assert_eq!(s, skill);
+        assert!((value - want).abs() < 1e-5, "{}: {value} vs {want}", skill.name());
+        assert!((goal.x - start.x - 6.0).abs() < 1e-5 && goal.y == start.y);
+        let pit = matches!(skill, Skill::Jump | Skill::Beams | Skill::SteppingStones);
+        assert_eq!(depth > 0.0, pit, "{}", skill.name());
+        match skill {
+            Skill::Climb => {
+                assert_eq!(profile(&e, -0.05), 0.0);
+                assert!((profile(&e, 0.05) - want).abs() < 1e-6);
+                assert!((goal.z - want).abs() < 1e-6 && start.z == 0.0);
+            }
+            Skill::ClimbDown => {
+                assert!((profile(&e, -0.05) - want).abs() < 1e-6 && profile(&e, 0.05) == 0.0);
+                assert!((start.z - want).abs() < 1e-6);
+            }
+            Skill::Jump => {
+                assert_eq!(profile(&e, 0.0), -1.0);
+                assert_eq!(profile(&e, 0.26), 0.0);
+                assert_eq!(profile(&e, -0.26), 0.0);
+            }
+            Skill::LowWall => {
+                assert!((profile(&e, 0.0) - want).abs() < 1e-6);
+                assert_eq!(profile(&e, 0.15), 0.0);
+            }
+            Skill::Tables => {
+                assert!((profile(&e, 0.5) - want).abs() < 1e-6);
+                assert_eq!(profile(&e, 0.7), 0.0);
+            }
+            Skill::Beams => {
+                let t = e.sim().terrain();
+                let y = start.y;
+                let x = start.x + 3.0;
+                assert_eq!(t.height(x, y + 0.07), 0.0, "on the beam");
+                assert_eq!(t.height(x, y + 0.08), -1.0, "beside the beam");
+                assert_eq!(t.height(start.x, y + 1.5), 0.0, "the start platform is wide");
+            }
+            Skill::SteppingStones => {
+                // along the centre line: stones and pit alternate, and the pit is never longer than a gap (+ jitter)
+                let mut run = 0.0f32;
+                let mut longest = 0.0f32;
+                let mut k = -2.0;
+                while k < 2.0 {
+                    if profile(&e, k) < -0.5 {
+                        run += 0.01;
+                        longest = longest.max(run);
+                    } else {
+                        run = 0.0;
+                    }
+                    k += 0.01;
+                }
+                assert!(longest > 0.1 && longest < 0.25 * 1.5 + 0.02, "longest pit run {longest}");
+            }
+            Skill::RockPile => {
+                let top = (-200..200).map(|i| profile(&e, i as f32 * 0.01)).fold(0.0f32, f32::max);
+                assert!(top > 0.1 && top <= want + 1e-6, "pile top {top}");
+            }
+            Skill::Walk => {
+                let top = (-250..250).map(|i| profile(&e, i as f32 * 0.01)).fold(0.0f32, f32::max);
+                assert!(top > 0.0 && top <= want + 1e-6, "roughness top {top}");
+            }
+            Skill::Line => unreachable!(),
+        }
+        // the easiest row is (nearly) flat along the line the robot walks
+        let easy = env_at(skill, 0);
+        let Some(&TileGeometry::Course { value, .. }) = easy.core().tile_geometry() else { panic!() };
+        let def = skill.default_course();
+        let lo = match def {
+            Course::Walk { roughness } => roughness.0,
+            Course::Climb { height } | Course::ClimbDown { height } => height.0,
+            Course::Jump { gap, .. } => gap.0,
+            Course::Tables { height, .. } | Course::RockPile { height, .. } | Course::LowWall { height, .. } => height.0,
+            Course::Beams { width, .. } => width.0,
+            Course::SteppingStones { gap, .. } => gap.0,
+            Course::Line { .. } => unreachable!(),
+        };
+        assert!((value - lo).abs() < 1e-6, "{}: row 0 value {value} vs {lo}", skill.name());
+    }
+}
+
+#[test]
+fn colliders_realise_the_height_query() {
+    // a ray straight down through every course meets the colliders at the queried height
+    use rapier3d::prelude::*;
+    for skill in Skill::EXPERTS {
+        let map = Terrain::Grid(parkour_terrain(3, &[skill], 8.0)).build().unwrap();
+        let mut bodies = RigidBodySet::new();
+        let mut colliders = ColliderSet::new();
+        for c in map.colliders() {
+            colliders.insert(c);
+        }
+        let _ = &mut bodies;
+        let t = map.tile(2, 0).unwrap();
+        for i in 0..80 {
+            // off the block boundaries (every 0.05 m), where the query and a ray may pick either side
+            let (x, y) = (t.origin.x - 3.97 + i as f32 * 0.1, t.origin.y + 0.013 + 0.1 * (i % 7) as f32);
+            let want = map.height(x, y);
+            let ray = Ray::new(Vector::new(x, y, 5.0), Vector::new(0.0, 0.0, -1.0));
+            let hit =
+                colliders.iter().filter_map(|(_, c)| c.shape().cast_ray(c.position(), &ray, 100.0, true)).fold(f32::INFINITY, f32::min);
+            assert!((5.0 - hit - want).abs() < 1e-4, "{} at ({x}, {y}): ray {} vs height {want}", skill.name(), 5.0 - hit);
+        }
+    }
+}
+
+#[test]
+fn the_parkour_line_chains_wall_gap_table_and_stones() {
+    let mut g = parkour_terrain(2, &[Skill::Line], 14.0);
+    g.tiles[0].kind = TileKind::Parkour(Course::Line { scale: 1.0 });
+    let map = Terrain::Grid(g).build().unwrap();
+    let t = map.tile(1, 0).unwrap();
+    let Some(TileGeometry::Course { start, goal, .. }) = Some(t.geometry.clone()) else { panic!() };
+    assert!((goal.x - start.x - 12.0).abs() < 1e-5);
+    let h = |dx: f32| map.height(t.origin.x + dx, t.origin.y);
+    // x0 = −7 + 2.5 = −4.5: wall at [−4.0, −3.8), gap from −2.5, table at [−1, 0.2), stones from 0.5
+    assert!((h(-3.9) - 0.3).abs() < 1e-6, "wall {}", h(-3.9));
+    assert_eq!(h(-2.4), -1.0, "gap");
+    assert!((h(-0.5) - 0.3).abs() < 1e-6, "table {}", h(-0.5));
+    assert!((0..300).any(|i| h(0.5 + i as f32 * 0.01) < -0.5), "stones over a pit");
+    // a line in a short tile is refused, naming the field
+    let mut short = parkour_terrain(2, &[Skill::Line], 8.0);
+    short.tiles[0].kind = TileKind::Parkour(Course::Line { scale: 1.0 });
+    let err = Terrain::Grid(short).build().err().unwrap().to_string();
+    assert!(err.contains("terrain.tile_length"), "{err}");
+}
+
+#[test]
+fn bad_course_parameters_name_the_field() {
+    let mut g = parkour_terrain(2, &[Skill::Jump], 8.0);
+    g.tiles[0].kind = TileKind::Parkour(Course::Jump { gap: (0.1, f32::NAN), depth: 1.0 });
+    let err = Terrain::Grid(g).build().err().unwrap().to_string();
+    assert!(err.contains("terrain.tiles[0].kind.gap"), "{err}");
+    let mut c = cfg_for(&[Skill::Walk]);
+    c.task.reach_radius = 0.0;
+    let err = ParkourEnv::new(c).err().unwrap().to_string();
+    assert!(err.contains("task.reach_radius"), "{err}");
+    let mut c = cfg_for(&[Skill::Walk]);
+    c.sim.terrain = Terrain::Flat { z: 0.0 };
+    assert!(ParkourEnv::new(c).err().unwrap().to_string().contains("sim.terrain"));
+    // TOML names the variant and its fields
+    let kind: TileKind = toml::from_str::<toml::Table>("k = { Parkour = { Jump = { gap = [0.1, 0.4], depth = 1.0 } } }").unwrap()["k"]
+        .clone()
+        .try_into()
+        .unwrap();
+    assert_eq!(kind, TileKind::Parkour(Course::Jump { gap: (0.1, 0.4), depth: 1.0 }));
+    let _ = Block { x0: 0.0, x1: 1.0, y0: 0.0, y1: 1.0, top: 0.0 };
+}
+
+#[test]
+fn goal_observation_and_time_to_go() {
+    let mut e = env_at(Skill::Walk, 0);
+    let terms = e.observation_terms();
+    let goal = terms.iter().find(|t| t.name == "goal").expect("goal term");
+    let o = e.reset(Some(1));
+    let g = &o[goal.start..goal.start + goal.len];
+    // 6 m ahead (up to the spawn noise), heading error within the spawn noise, all the time left
+    let dist = g[0].hypot(g[1]);
+    assert!((dist - 6.0).abs() < 0.25, "goal {g:?}");
+    assert!(g[2].abs() < 0.31 && g[3] > 0.95, "{g:?}");
+    assert!((g[4] - 1.0).abs() < 1e-6, "{g:?}");
+    // the command points at the goal at the approach speed
+    let c = e.command();
+    assert!((c[0].hypot(c[1]) - 1.0).abs() < 1e-3 && c[0] > 0.9, "{c:?}");
+    let steps = 50;
+    let mut last = o;
+    for _ in 0..steps {
+        last = e.step(&[0.0; 12]).obs;
+    }
+    let t = last[goal.start + 4];
+    let want = 1.0 - steps as f32 * 0.02 / 10.0;
+    assert!((t - want).abs() < 1e-5, "time left {t} vs {want}");
+}
+
+#[test]
+fn a_robot_placed_at_the_goal_succeeds_and_one_at_the_start_does_not() {
+    let mut e = env_at(Skill::Climb, 4);
+    let [gx, gy, _] = e.task().goal();
+    let z = e.core().spawn_height(gx, gy, 0.0);
+    e.core_mut().place(BaseState::at(Vector::new(gx, gy, z)));
+    let q = vec![0.0; 12];
+    let mut terms_at = vec![0.0f32; 24];
+    for _ in 0..60 {
+        let st = e.step(&q);
+        assert!(!st.terminated, "fell at the goal");
+        terms_at.copy_from_slice(&st.info.terms);
+    }
+    assert!(e.task().succeeded() && e.task().held() >= 1.0);
+    assert_eq!(e.command()[0], 0.0);
+    let dont_wait = PARKOUR_TERMS.iter().position(|t| *t == "dont_wait").unwrap();
+    assert_eq!(terms_at[dont_wait], 0.0, "no waiting penalty at the target");
+    let mut s = env_at(Skill::Climb, 4);
+    for _ in 0..60 {
+        let st = s.step(&q);
+        terms_at.copy_from_slice(&st.info.terms);
+    }
+    assert!(!s.task().succeeded());
+    assert!(terms_at[dont_wait] < 0.0, "standing at the start is waiting");
+}
+
+#[test]
+fn falling_into_a_pit_ends_the_episode() {
+    let mut e = env_at(Skill::Jump, 9);
+    let [gx, _, _] = e.task().goal();
+    let Some(&TileGeometry::Course { start, .. }) = e.core().tile_geometry() else { panic!() };
+    // above the middle of the gap
+    let x = 0.5 * (start.x + gx);
+    e.core_mut().place(BaseState::at(Vector::new(x, start.y, 0.35)));
+    let q = vec![0.0; 12];
+    let mut ended = false;
+    for _ in 0..50 {
+        if e.step(&q).terminated {
+            ended = true;
+            break;
+        }
+    }
+    assert!(ended, "the fall into the gap did not end the episode");
+}
+
+#[test]
+fn parkour_env_passes_check_env_and_resumes_exactly() {
+    // the curriculum level is persistent state that a reset does not restore (check_env
+    // replays a session from the same seed): check with it held fixed
+    let mut c = Parkour::default_config();
+    c.curriculum.enabled = false;
+    c.episode_length_s = 2.0;
+    let mut e = ParkourEnv::new(c.clone()).unwrap();
+    check_env(&mut e).unwrap();
+    let c = Parkour::default_config();
+    // save in the middle of an episode, continue in a second env: same observations
+    let mut a = ParkourEnv::with_index(c.clone(), 3).unwrap();
+    a.reset(Some(5));
+    let acts: Vec<Vec<f32>> = (0..40).map(|k| (0..12).map(|j| ((k * 7 + j) as f32 * 0.37).sin() * 0.5).collect()).collect();
+    for a_ in &acts[..20] {
+        a.step(a_);
+    }
+    let state = a.save_state().unwrap().unwrap();
+    let mut b = ParkourEnv::with_index(c, 3).unwrap();
+    b.load_state(&state).unwrap();
+    for a_ in &acts[20..] {
+        let (x, y) = (a.step(a_), b.step(a_));
+        assert_eq!(x.obs, y.obs);
+        assert_eq!(x.reward.to_bits(), y.reward.to_bits());
+    }
+}
