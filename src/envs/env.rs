@@ -336,6 +336,26 @@ pub trait Env: Send {
     /// is right for envs without one.
     fn privileged_obs_into(&self, _out: &mut [f32]) {}
 
+    /// Space of the observation the expert (teacher) policies of a distillation read, when it
+    /// differs from the policy observation (for example proprioception and an elevation map,
+    /// while the student's observation holds depth images). `None`, the default: the teachers
+    /// read the policy observation. See [`crate::algos::distill`].
+    fn teacher_space(&self) -> Option<Space> {
+        None
+    }
+
+    /// Writes the teacher observation of the current state into `out` (`[teacher_dim]`), with
+    /// the timing of [`Env::privileged_obs_into`] (after a step, and after a reset). Called only
+    /// when [`Env::teacher_space`] is `Some`.
+    fn teacher_obs_into(&self, _out: &mut [f32]) {}
+
+    /// Which expert labels the current state (for example the skill of the terrain tile the
+    /// robot stands on), read with the timing of [`Env::teacher_obs_into`]. `None`, the
+    /// default: the env names no expert (a single-expert distillation then uses expert 0).
+    fn expert_index(&self) -> Option<usize> {
+        None
+    }
+
     /// Names of env-level scalars worth logging (e.g. a terrain curriculum level), fixed for
     /// the env's lifetime. [`crate::envs::VecEnv::mean_metrics`] averages them over envs.
     fn metric_names(&self) -> &[&'static str] {
@@ -452,6 +472,15 @@ impl<E: Env + ?Sized> Env for Box<E> {
     }
     fn privileged_obs_into(&self, out: &mut [f32]) {
         (**self).privileged_obs_into(out)
+    }
+    fn teacher_space(&self) -> Option<Space> {
+        (**self).teacher_space()
+    }
+    fn teacher_obs_into(&self, out: &mut [f32]) {
+        (**self).teacher_obs_into(out)
+    }
+    fn expert_index(&self) -> Option<usize> {
+        (**self).expert_index()
     }
     fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
         (**self).reset(seed)

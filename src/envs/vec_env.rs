@@ -6,7 +6,7 @@
 //! 2. the observation, reward, flags and reward terms are written into row `i` of the flat
 //!    buffers;
 //! 3. a *failed* step — `Step::failed`, or a non-finite observation, privileged observation,
-//!    reward, term or AMP observation ([`Failure`] says which) — is turned into `terminated` with reward 0,
+//!    teacher observation, reward, term or AMP observation ([`Failure`] says which) — is turned into `terminated` with reward 0,
 //!    terms 0 and a final observation of zeros, and counted in [`VecEnv::num_failed`];
 //!    otherwise `truncated` is also set once the episode reaches the shared time limit,
 //!    whether or not the env reported it;
@@ -15,7 +15,11 @@
 //!    per-term sums go to the [`EpisodeLog`], and the env is reset with `reset(None)`, so
 //!    [`VecEnv::obs`] holds the first observation of the next episode (non-finite entries of
 //!    a reset observation are replaced by 0; `check_env` reports such envs).
-//! 5. once [`VecEnv::enable_amp`] was called (envs with an AMP observation), the state before
+//! 5. the teacher observation ([`Env::teacher_space`], when the envs have one) and the expert
+//!    index ([`Env::expert_index`]) are read with the privileged observation: after the step,
+//!    and again after an auto-reset, so [`VecEnv::teacher_obs`] and
+//!    [`VecEnv::expert_indices`] always describe the rows of [`VecEnv::obs`];
+//! 6. once [`VecEnv::enable_amp`] was called (envs with an AMP observation), the state before
 //!    the step
 //!    and the state it reached (read before any reset; non-finite entries make the step
 //!    failed) are kept as [`VecEnv::amp_transitions`], so terminal transitions reach the
@@ -30,7 +34,7 @@ use rayon::ThreadPool;
 
 use super::env::{Env, Space};
 pub use super::episode_log::EpisodeLog;
-use super::vec_step::{Ctx, Part, Slot, reset_part, run_split, step_part};
+use super::vec_step::{Ctx, NO_EXPERT, Part, Slot, reset_part, run_split, step_part};
 use crate::error::{Error, Result};
 
 /// Why a [`VecEnv`] ended an env's episode as failed (the first cause found, checked in
@@ -45,6 +49,8 @@ pub enum Failure {
     Observation { index: usize, value: f32 },
     /// Privileged observation entry `index` was not finite.
     Privileged { index: usize, value: f32 },
+    /// Teacher observation entry `index` was not finite.
+    Teacher { index: usize, value: f32 },
     /// Reward term `index` was not finite.
     Term { index: usize, value: f32 },
     /// AMP observation entry `index` was not finite.
@@ -58,6 +64,7 @@ impl std::fmt::Display for Failure {
             Failure::Reward(r) => write!(f, "reward = {r}"),
             Failure::Observation { index, value } => write!(f, "observation[{index}] = {value}"),
             Failure::Privileged { index, value } => write!(f, "privileged[{index}] = {value}"),
+            Failure::Teacher { index, value } => write!(f, "teacher observation[{index}] = {value}"),
             Failure::Term { index, value } => write!(f, "reward term {index} = {value}"),
             Failure::Amp { index, value } => write!(f, "AMP observation element {index} = {value}"),
         }
@@ -98,12 +105,17 @@ pub struct VecEnv<E: Env> {
     obs_space: Space,
     act_space: Space,
     priv_space: Option<Space>,
+    teacher_space: Option<Space>,
     term_names: Vec<&'static str>,
     limit: Option<usize>,
     obs: Vec<f32>,
     privileged: Vec<f32>,
     final_obs: Vec<f32>,
     final_privileged: Vec<f32>,
+    /// `[N × teacher_dim]` when the envs have a teacher observation, else empty.
+    teacher: Vec<f32>,
+    /// `[N]` expert index per env, `NO_EXPERT` where the env gives none.
+    experts: Vec<usize>,
     amp_dim: usize,
     /// Whether the AMP transitions are kept ([`VecEnv::enable_amp`]); off, the envs' AMP
     /// observations are never computed.
@@ -143,11 +155,13 @@ impl<E: Env> VecEnv<E> {
         let obs_space = first.observation_space();
         let act_space = first.action_space();
         let priv_space = first.privileged_space();
+        let teacher_space = first.teacher_space();
         let term_names = first.reward_terms().to_vec();
         let limit = first.max_episode_steps();
         let (amp_dim, control_dt) = (first.amp_obs_dim(), first.control_dt());
-        for (name, sp) in
-            [("observation", Some(&obs_space)), ("action", Some(&act_space))].into_iter().chain([("privileged", priv_space.as_ref())])
+        for (name, sp) in [("observation", Some(&obs_space)), ("action", Some(&act_space))]
+            .into_iter()
+            .chain([("privileged", priv_space.as_ref()), ("teacher", teacher_space.as_ref())])
         {
             if let Some(p) = sp.map(Space::problems).and_then(|p| p.into_iter().next()) {
                 return Err(Error::invalid(op, format!("{name} space: {p}")));
@@ -157,6 +171,7 @@ impl<E: Env> VecEnv<E> {
             if e.observation_space() != obs_space
                 || e.action_space() != act_space
                 || e.privileged_space() != priv_space
+                || e.teacher_space() != teacher_space
                 || e.reward_terms() != term_names.as_slice()
                 || e.max_episode_steps() != limit
                 || e.amp_obs_dim() != amp_dim
@@ -186,6 +201,7 @@ impl<E: Env> VecEnv<E> {
         let n = envs.len();
         let (od, ad, nt) = (obs_space.dim(), act_space.dim(), term_names.len());
         let pd = priv_space.as_ref().map_or(0, Space::dim);
+        let td = teacher_space.as_ref().map_or(0, Space::dim);
         let slots = envs
             .into_iter()
             .map(|env| Slot {
@@ -210,12 +226,15 @@ impl<E: Env> VecEnv<E> {
             obs_space,
             act_space,
             priv_space,
+            teacher_space,
             term_names,
             limit,
             obs: vec![0.0; n * od],
             privileged: vec![0.0; n * pd],
             final_obs: vec![0.0; n * od],
             final_privileged: vec![0.0; n * pd],
+            teacher: vec![0.0; n * td],
+            experts: vec![NO_EXPERT; n],
             amp_dim,
             amp_on: false,
             control_dt,
@@ -264,6 +283,7 @@ impl<E: Env> VecEnv<E> {
             obs: self.obs_space.dim(),
             act: self.act_space.dim(),
             privileged: self.priv_space.as_ref().map(Space::dim),
+            teacher: self.teacher_space.as_ref().map(Space::dim),
             terms: self.term_names.len(),
             amp: if self.amp_on { self.amp_dim } else { 0 },
             limit: self.limit,
@@ -278,6 +298,8 @@ impl<E: Env> VecEnv<E> {
             privileged: &mut self.privileged,
             final_obs: &mut self.final_obs,
             final_privileged: &mut self.final_privileged,
+            teacher: &mut self.teacher,
+            experts: &mut self.experts,
             amp_obs: &mut self.amp_obs,
             amp_prev: &mut self.amp_prev,
             amp_next: &mut self.amp_next,
@@ -422,6 +444,30 @@ impl<E: Env> VecEnv<E> {
     /// Last privileged observations, like [`VecEnv::final_obs`].
     pub fn final_privileged(&self) -> Option<&[f32]> {
         self.priv_space.as_ref().map(|_| self.final_privileged.as_slice())
+    }
+    /// The envs' own teacher observation space ([`Env::teacher_space`]); `None`: the teachers
+    /// read the policy observation.
+    pub fn teacher_space(&self) -> Option<&Space> {
+        self.teacher_space.as_ref()
+    }
+    /// Width of one row of [`VecEnv::teacher_obs`]: the teacher space's, else `obs_dim`.
+    pub fn teacher_dim(&self) -> usize {
+        self.teacher_space.as_ref().map_or(self.obs_space.dim(), Space::dim)
+    }
+    /// The teachers' observations of the current states `[N × teacher_dim]`, rows matching
+    /// [`VecEnv::obs`] (after an auto-reset, of the new episode's first state; non-finite
+    /// entries of a reset state replaced by 0, a non-finite entry after a step fails the env).
+    /// Without a teacher space these are the policy observations themselves.
+    pub fn teacher_obs(&self) -> &[f32] {
+        if self.teacher_space.is_some() { &self.teacher } else { &self.obs }
+    }
+    /// `[N]`: [`Env::expert_index`] of every env's current state (read with
+    /// [`VecEnv::teacher_obs`]). Errors, naming the env, when an env gives none.
+    pub fn expert_indices(&self) -> Result<&[usize]> {
+        match self.experts.iter().position(|&e| e == NO_EXPERT) {
+            None => Ok(&self.experts),
+            Some(i) => Err(Error::invalid("VecEnv::expert_indices", format!("env {i} names no expert (Env::expert_index is None)"))),
+        }
     }
     /// Width of the envs' AMP observation (0: they have none).
     pub fn amp_obs_dim(&self) -> usize {
@@ -583,6 +629,17 @@ impl<E: Env> VecEnv<E> {
         }
         self.obs = st.obs.into_owned();
         self.privileged = st.privileged.into_owned();
+        // the teacher rows and expert indices are functions of the restored env states (read
+        // after every step and reset), so they are recomputed rather than stored
+        let td = self.teacher_space.as_ref().map_or(0, Space::dim);
+        for (i, s) in self.slots.iter().enumerate() {
+            self.experts[i] = s.env.expert_index().unwrap_or(NO_EXPERT);
+            if td > 0 {
+                let row = &mut self.teacher[i * td..(i + 1) * td];
+                s.env.teacher_obs_into(row);
+                row.iter_mut().filter(|v| !v.is_finite()).for_each(|v| *v = 0.0);
+            }
+        }
         if self.amp_on {
             if st.amp_obs.is_empty() {
                 let a = self.amp_dim;

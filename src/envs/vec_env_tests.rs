@@ -368,3 +368,128 @@ fn throughput() {
         measure("pendulum", pendulums(n), t, steps);
     }
 }
+
+/// A test env with a teacher observation and an expert index: env `id` counts its steps;
+/// the policy sees `[t]`, the teacher `[id, t, episode]`, the expert is `(id + episode) % 3`;
+/// episodes last `len` steps (a termination); with `nan_at = Some(k)` the teacher row after
+/// the k-th step of the first episode is NaN (a failure the vector env must isolate).
+struct Skilled {
+    id: usize,
+    t: usize,
+    episode: usize,
+    len: usize,
+    nan_at: Option<usize>,
+    rng: ChaCha8Rng,
+    jitter: f32,
+}
+
+impl Skilled {
+    fn new(id: usize, len: usize) -> Self {
+        Skilled { id, t: 0, episode: 0, len, nan_at: None, rng: ChaCha8Rng::seed_from_u64(0), jitter: 0.0 }
+    }
+}
+
+impl Env for Skilled {
+    fn observation_space(&self) -> Space {
+        Space::uniform(1, f32::NEG_INFINITY, f32::INFINITY)
+    }
+    fn action_space(&self) -> Space {
+        Space::uniform(1, -1.0, 1.0)
+    }
+    fn teacher_space(&self) -> Option<Space> {
+        Some(Space::uniform(4, f32::NEG_INFINITY, f32::INFINITY))
+    }
+    fn max_episode_steps(&self) -> Option<usize> {
+        None
+    }
+    fn reset_into(&mut self, seed: Option<u64>, obs: &mut [f32]) {
+        if let Some(s) = seed {
+            self.rng = ChaCha8Rng::seed_from_u64(s);
+            self.episode = 0;
+        } else {
+            self.episode += 1;
+        }
+        self.t = 0;
+        self.jitter = self.rng.random();
+        obs[0] = 0.0;
+    }
+    fn step_into(&mut self, _action: &[f32], obs: &mut [f32], _terms: &mut [f32]) -> Step {
+        self.t += 1;
+        obs[0] = self.t as f32;
+        Step { reward: 1.0, terminated: self.t >= self.len, truncated: false, failed: false }
+    }
+    fn teacher_obs_into(&self, out: &mut [f32]) {
+        let nan = self.episode == 0 && self.nan_at == Some(self.t);
+        out.copy_from_slice(&[self.id as f32, if nan { f32::NAN } else { self.t as f32 }, self.episode as f32, self.jitter]);
+    }
+    fn expert_index(&self) -> Option<usize> {
+        Some((self.id + self.episode) % 3)
+    }
+}
+
+#[test]
+fn teacher_rows_and_expert_indices_follow_the_actor_rows() {
+    let n = 5;
+    let envs: Vec<Skilled> = (0..n).map(|i| Skilled::new(i, 2 + i % 3)).collect();
+    let mut v = VecEnv::new(envs, 11, 1).unwrap();
+    assert_eq!((v.teacher_dim(), v.teacher_space().map(Space::dim)), (4, Some(4)));
+    let mut episode = vec![0usize; n];
+    let mut t = vec![0usize; n];
+    for _ in 0..12 {
+        for i in 0..n {
+            let row = &v.teacher_obs()[i * 4..(i + 1) * 4];
+            // the teacher row describes the state whose actor row is obs()[i]
+            assert_eq!(row[..3], [i as f32, t[i] as f32, episode[i] as f32], "env {i}");
+            assert_eq!(v.obs()[i], t[i] as f32);
+            assert_eq!(v.expert_indices().unwrap()[i], (i + episode[i]) % 3, "env {i}");
+        }
+        v.step(&[0.0; 5]).unwrap();
+        for i in 0..n {
+            t[i] += 1;
+            if t[i] >= 2 + i % 3 {
+                assert!(v.has_final()[i]);
+                (t[i], episode[i]) = (0, episode[i] + 1);
+            }
+        }
+    }
+}
+
+#[test]
+fn teacher_obs_defaults_to_the_actor_obs_and_missing_experts_are_errors() {
+    let v = VecEnv::new(pendulums(3), 1, 1).unwrap();
+    assert!(v.teacher_space().is_none());
+    assert_eq!(v.teacher_dim(), v.obs_dim());
+    assert_eq!(bits(v.teacher_obs()), bits(v.obs()));
+    let e = v.expert_indices().unwrap_err().to_string();
+    assert!(e.contains("env 0") && e.contains("expert"), "{e}");
+}
+
+#[test]
+fn teacher_rows_are_thread_independent_and_failures_isolated() {
+    let make = || -> Vec<Skilled> {
+        (0..7)
+            .map(|i| {
+                let mut e = Skilled::new(i, 3 + i % 4);
+                e.nan_at = (i == 2).then_some(1);
+                e
+            })
+            .collect()
+    };
+    let run = |threads: usize| {
+        let mut v = VecEnv::new(make(), 5, threads).unwrap();
+        let mut trace = Vec::new();
+        for k in 0..10 {
+            v.step(&[0.0; 7]).unwrap();
+            if k == 0 {
+                // env 2's teacher row went NaN: it alone failed and restarted
+                assert_eq!(v.failed(), &[false, false, true, false, false, false, false]);
+                assert!(matches!(v.failure(2), Some(Failure::Teacher { index: 1, .. })));
+                assert_eq!(v.teacher_obs()[2 * 4..2 * 4 + 3], [2.0, 0.0, 1.0]);
+                assert_eq!(v.teacher_obs()[3 * 4..3 * 4 + 3], [3.0, 1.0, 0.0]);
+            }
+            trace.push((bits(v.teacher_obs()), v.expert_indices().unwrap().to_vec()));
+        }
+        trace
+    };
+    assert_eq!(run(1), run(3));
+}

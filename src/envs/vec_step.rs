@@ -25,6 +25,8 @@ pub(crate) struct Ctx<'a> {
     pub(crate) obs: usize,
     pub(crate) act: usize,
     pub(crate) privileged: Option<usize>,
+    /// Width of the teacher observation when the envs have their own (`Env::teacher_space`).
+    pub(crate) teacher: Option<usize>,
     pub(crate) terms: usize,
     /// Width of the AMP observation (0: none).
     pub(crate) amp: usize,
@@ -42,6 +44,9 @@ pub(crate) struct Part<'a, E> {
     pub(crate) privileged: &'a mut [f32],
     pub(crate) final_obs: &'a mut [f32],
     pub(crate) final_privileged: &'a mut [f32],
+    pub(crate) teacher: &'a mut [f32],
+    /// `Env::expert_index` of each env, `NO_EXPERT` for `None`.
+    pub(crate) experts: &'a mut [usize],
     pub(crate) amp_obs: &'a mut [f32],
     pub(crate) amp_prev: &'a mut [f32],
     pub(crate) amp_next: &'a mut [f32],
@@ -63,6 +68,8 @@ impl<'a, E> Part<'a, E> {
         let (p0, p1) = self.privileged.split_at_mut(k * p);
         let (fo0, fo1) = self.final_obs.split_at_mut(k * c.obs);
         let (fp0, fp1) = self.final_privileged.split_at_mut(k * p);
+        let (tc0, tc1) = self.teacher.split_at_mut(k * c.teacher.unwrap_or(0));
+        let (x0, x1) = self.experts.split_at_mut(k);
         let (ao0, ao1) = self.amp_obs.split_at_mut(k * c.amp);
         let (ap0, ap1) = self.amp_prev.split_at_mut(k * c.amp);
         let (an0, an1) = self.amp_next.split_at_mut(k * c.amp);
@@ -80,6 +87,8 @@ impl<'a, E> Part<'a, E> {
             privileged: p0,
             final_obs: fo0,
             final_privileged: fp0,
+            teacher: tc0,
+            experts: x0,
             amp_obs: ao0,
             amp_prev: ap0,
             amp_next: an0,
@@ -98,6 +107,8 @@ impl<'a, E> Part<'a, E> {
             privileged: p1,
             final_obs: fo1,
             final_privileged: fp1,
+            teacher: tc1,
+            experts: x1,
             amp_obs: ao1,
             amp_prev: ap1,
             amp_next: an1,
@@ -127,6 +138,18 @@ where
     }
 }
 
+/// What `Part::experts` holds for an env whose `expert_index` is `None`.
+pub(crate) const NO_EXPERT: usize = usize::MAX;
+
+/// Reads env `i`'s teacher row (when the envs have their own teacher observation) and its
+/// expert index; returns the first non-finite teacher entry.
+fn read_teacher<E: Env>(env: &E, c: &Ctx<'_>, teacher: &mut [f32], expert: &mut usize) -> Option<usize> {
+    *expert = env.expert_index().unwrap_or(NO_EXPERT);
+    c.teacher?;
+    env.teacher_obs_into(teacher);
+    teacher.iter().position(|v| !v.is_finite())
+}
+
 /// Replaces non-finite entries by 0; returns whether any were found.
 fn sanitize(x: &mut [f32]) -> bool {
     let mut bad = false;
@@ -148,6 +171,10 @@ pub(crate) fn reset_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
             slot.env.privileged_obs_into(row);
             sanitize(row);
         }
+        let td = c.teacher.unwrap_or(0);
+        let teacher = &mut p.teacher[i * td..(i + 1) * td];
+        read_teacher(&slot.env, c, teacher, &mut p.experts[i]);
+        sanitize(teacher);
         if c.amp > 0 {
             let row = &mut p.amp_obs[i * c.amp..(i + 1) * c.amp];
             slot.env.amp_obs_into(row);
@@ -170,6 +197,7 @@ pub(crate) fn reset_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
 pub(crate) fn step_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
     let (od, ad, nt) = (c.obs, c.act, c.terms);
     let pd = c.privileged.unwrap_or(0);
+    let td = c.teacher.unwrap_or(0);
     for (i, slot) in p.slots.iter_mut().enumerate() {
         let Slot { env, action, .. } = slot;
         let a_row = &p.actions[i * ad..(i + 1) * ad];
@@ -189,6 +217,8 @@ pub(crate) fn step_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
         if c.privileged.is_some() {
             env.privileged_obs_into(privileged);
         }
+        let teacher = &mut p.teacher[i * td..(i + 1) * td];
+        let bad_teacher = read_teacher(env, c, teacher, &mut p.experts[i]);
         let amp = c.amp;
         let (amp_obs, amp_prev, amp_next) =
             (&mut p.amp_obs[i * amp..(i + 1) * amp], &mut p.amp_prev[i * amp..(i + 1) * amp], &mut p.amp_next[i * amp..(i + 1) * amp]);
@@ -207,6 +237,8 @@ pub(crate) fn step_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
             Some(Failure::Observation { index: k, value: obs[k] })
         } else if let Some(k) = bad(privileged) {
             Some(Failure::Privileged { index: k, value: privileged[k] })
+        } else if let Some(k) = bad_teacher {
+            Some(Failure::Teacher { index: k, value: teacher[k] })
         } else if let Some(k) = bad(terms) {
             Some(Failure::Term { index: k, value: terms[k] })
         } else {
@@ -256,6 +288,8 @@ pub(crate) fn step_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
                 slot.env.privileged_obs_into(privileged);
                 sanitize(privileged);
             }
+            read_teacher(&slot.env, c, teacher, &mut p.experts[i]);
+            sanitize(teacher);
             if amp > 0 {
                 slot.env.amp_obs_into(amp_obs);
                 sanitize(amp_obs);
