@@ -10,6 +10,7 @@
 
 pub mod amp;
 pub mod comm;
+pub mod distill;
 pub mod importance;
 mod loss;
 pub mod policy;
@@ -23,6 +24,7 @@ pub use amp::{Amp, AmpConfig, AmpStats, Discriminator};
 #[cfg(feature = "mpi")]
 pub use comm::MpiComm;
 pub use comm::{Comm, Local, Shard};
+pub use distill::{DistillConfig, Distillation, ExpertSet, Student, StudentConfig, Teacher};
 pub use importance::{FeatureImportance, ImportanceConfig, ImportanceReport, PhaseInfo, analyze, top_k, top_k_mirrored};
 pub use policy::{ActionKind, ActorCritic, InferScratch};
 pub use ppo::{EstimatorConfig, Ppo, PpoConfig, Schedule, SymmetryConfig, TimeoutBootstrap, UpdateStats};

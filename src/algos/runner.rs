@@ -351,21 +351,7 @@ impl<E: Env> Runner<E> {
         if self.run_dir.is_some() || !self.is_root() {
             return Ok(());
         }
-        let stamp = timestamp();
-        let parent = root.join(&self.config.runner.task);
-        std::fs::create_dir_all(&parent).map_err(|e| Error::io(&parent, e))?;
-        // `create_dir` fails on an existing folder, so runs started in the same second (the
-        // ranks of a sweep) each get their own
-        let mut k = 0;
-        let dir = loop {
-            let d = if k == 0 { parent.join(&stamp) } else { parent.join(format!("{stamp}-{k}")) };
-            match std::fs::create_dir(&d) {
-                Ok(()) => break d,
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => k += 1,
-                Err(e) => return Err(Error::io(&d, e)),
-            }
-        };
-        std::fs::create_dir_all(dir.join("checkpoints")).map_err(|e| Error::io(&dir, e))?;
+        let dir = create_run_dir(&root, &self.config.runner.task)?;
         let toml = toml::to_string_pretty(&self.config).map_err(|e| Error::invalid("Runner", format!("config to TOML: {e}")))?;
         let cpath = dir.join("config.toml");
         std::fs::write(&cpath, toml).map_err(|e| Error::io(&cpath, e))?;
@@ -775,7 +761,28 @@ pub const METRIC_COLUMNS: [&str; 19] = [
     "symmetry_loss",
 ];
 
-fn progress_bar(show: bool, target: usize, at: usize) -> indicatif::ProgressBar {
+/// Creates a new run directory `root/<task>/<timestamp>/` (with a `-k` suffix when that
+/// exists: runs started in the same second, the ranks of a sweep, each get their own) and its
+/// `checkpoints/` folder.
+pub(crate) fn create_run_dir(root: &Path, task: &str) -> Result<PathBuf> {
+    let stamp = timestamp();
+    let parent = root.join(task);
+    std::fs::create_dir_all(&parent).map_err(|e| Error::io(&parent, e))?;
+    // `create_dir` fails on an existing folder
+    let mut k = 0;
+    let dir = loop {
+        let d = if k == 0 { parent.join(&stamp) } else { parent.join(format!("{stamp}-{k}")) };
+        match std::fs::create_dir(&d) {
+            Ok(()) => break d,
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => k += 1,
+            Err(e) => return Err(Error::io(&d, e)),
+        }
+    };
+    std::fs::create_dir_all(dir.join("checkpoints")).map_err(|e| Error::io(&dir, e))?;
+    Ok(dir)
+}
+
+pub(crate) fn progress_bar(show: bool, target: usize, at: usize) -> indicatif::ProgressBar {
     if !show {
         return indicatif::ProgressBar::hidden();
     }
