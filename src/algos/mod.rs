@@ -4,7 +4,8 @@
 //! metrics, checkpoints, exact resume and the non-finite guard; and the sensitivity-based
 //! feature importance of a trained policy ([`importance`]); and [`TdMpc2`], a latent world model
 //! with MPPI planning, trained off-policy by its own [`tdmpc2::Trainer`]; and [`vmp`], the
-//! motion VAE whose latents condition a tracking policy.
+//! motion VAE whose latents condition a tracking policy; and [`distill`], DAgger distillation of
+//! several expert policies into one student.
 //!
 //! [`VecEnv`]: crate::envs::VecEnv
 
