@@ -4,12 +4,14 @@
 //! metrics, checkpoints, exact resume and the non-finite guard; and the sensitivity-based
 //! feature importance of a trained policy ([`importance`]); and [`TdMpc2`], a latent world model
 //! with MPPI planning, trained off-policy by its own [`tdmpc2::Trainer`]; and [`vmp`], the
-//! motion VAE whose latents condition a tracking policy.
+//! motion VAE whose latents condition a tracking policy; and [`distill`], DAgger distillation of
+//! several expert policies into one student.
 //!
 //! [`VecEnv`]: crate::envs::VecEnv
 
 pub mod amp;
 pub mod comm;
+pub mod distill;
 pub mod importance;
 mod loss;
 pub mod policy;
@@ -23,6 +25,7 @@ pub use amp::{Amp, AmpConfig, AmpStats, Discriminator};
 #[cfg(feature = "mpi")]
 pub use comm::MpiComm;
 pub use comm::{Comm, Local, Shard};
+pub use distill::{DistillConfig, Distillation, ExpertSet, Student, StudentConfig, Teacher};
 pub use importance::{FeatureImportance, ImportanceConfig, ImportanceReport, PhaseInfo, analyze, top_k, top_k_mirrored};
 pub use policy::{ActionKind, ActorCritic, InferScratch};
 pub use ppo::{EstimatorConfig, Ppo, PpoConfig, Schedule, SymmetryConfig, TimeoutBootstrap, UpdateStats};
