@@ -246,6 +246,36 @@ fn main() {
         state_cost::<Walk>("walk");
         state_cost::<Stairs>("stairs");
     }
+    if wanted(&args, "depth_camera") {
+        // the parkour student's four degraded depth cameras: what bounds distillation speed
+        use legged_rl::envs::legged::Task;
+        use legged_rl::envs::tasks::parkour::{Parkour, ParkourEnv, StudentCameras};
+        let cams = StudentCameras::default();
+        let mut c = Parkour::default_config();
+        c.task.student = Some(cams.clone());
+        c.height_scan.actor = false;
+        c.height_scan.critic = true;
+        for (skill, col) in [("rock_pile", 5usize), ("stepping_stones", 8)] {
+            let mut e = ParkourEnv::with_index(c.clone(), col).unwrap();
+            e.set_level(9);
+            legged_rl::envs::Env::reset(&mut e, Some(0));
+            let mut out = vec![0.0f32; cams.len()];
+            let n = 400;
+            let t = Instant::now();
+            for k in 0..n {
+                cams.render_into(e.sim(), k as u64, &mut out);
+            }
+            let per = t.elapsed().as_secs_f64() / n as f64;
+            println!(
+                "{{\"bench\": \"depth_camera_frames_per_s\", \"value\": {:.0}, \"unit\": \"frames/s\", \"cameras\": {}, \"width\": {}, \"height\": {}, \"terrain\": \"{skill}\", \"threads\": {}, \"note\": \"one frame = all cameras rendered and degraded\"}}",
+                1.0 / per,
+                cams.mounts.len(),
+                cams.width,
+                cams.height,
+                rayon::current_num_threads()
+            );
+        }
+    }
     if wanted(&args, "minutes_to_threshold") {
         match std::env::var_os("LEGGED_RL_RUN") {
             Some(dir) => minutes_to_threshold(std::path::Path::new(&dir)),

@@ -8,6 +8,12 @@
 //! # evaluate a saved expert on its own course (every difficulty row)
 //! cargo run --release --example parkour -- expert climb --eval runs/parkour_climb/<stamp>/checkpoints/model_<it>.safetensors
 //! ```
+//! ```text
+//! # DAgger distillation of the experts into the depth-camera student (runs/parkour_distill/<stamp>/)
+//! cargo run --release --example parkour -- distill --expert walk=CK --expert climb=CK --minutes 30
+//! # success of a student per skill (rows 5–9) into eval.json beside its checkpoints
+//! cargo run --release --example parkour -- distill --eval runs/parkour_distill/<stamp>/checkpoints/model_<it>.safetensors
+//! ```
 //! Skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones.
 //! Every flag after the skill is the usual training flag set (`--minutes`, `--seed`, `--config`,
 //! …). An expert trains on a terrain of its course only (10 difficulty rows, curriculum on
@@ -43,7 +49,7 @@ fn print(r: &SkillEval) {
 fn expert(args: Vec<String>) -> Result<()> {
     let example = TaskExample::<Parkour, SkillEval> {
         defaults: Defaults { steps: 200_000_000, minutes: Some(30.0), envs: 256, threads: 2 },
-        evaluate: |cfg, seed, policy| parkour::evaluate_skill(cfg, skill(), 5..10, 10, seed, policy),
+        evaluate: |cfg, seed, policy| parkour::evaluate_skill(cfg, skill(), 5..10, 10, seed, policy, || {}),
         print,
         video: RolloutVideo { seconds: 10.0, command: None, ..RolloutVideo::default() },
         pictures: |_, _| Ok(()),
@@ -59,11 +65,179 @@ fn expert(args: Vec<String>) -> Result<()> {
     example.run(common::Args::parse_from(args))
 }
 
+/// Flags of the distillation stage.
+#[derive(clap::Parser, Debug)]
+struct DistillArgs {
+    /// An expert checkpoint per skill, `skill=path` (repeat the flag); a skill without one is
+    /// labelled by the walk expert, which is required.
+    #[arg(long = "expert", value_parser = parse_expert)]
+    experts: Vec<(Skill, std::path::PathBuf)>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Parallel envs (each renders four depth cameras every 5 steps).
+    #[arg(long, default_value_t = 64)]
+    envs: usize,
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Wall-clock budget, minutes.
+    #[arg(long, default_value_t = 30.0)]
+    minutes: f64,
+    /// Iteration budget (each `num_steps_per_env` steps of every env).
+    #[arg(long)]
+    iterations: Option<usize>,
+    #[arg(long, default_value = "runs")]
+    out: std::path::PathBuf,
+    /// A TOML file with a `[distill]` table (fields of `algos::DistillConfig`).
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
+    /// Evaluate this student checkpoint instead of training.
+    #[arg(long)]
+    eval: Option<std::path::PathBuf>,
+    /// Evaluation episodes per row (rows 5–9 of every skill).
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+}
+
+fn parse_expert(s: &str) -> std::result::Result<(Skill, std::path::PathBuf), String> {
+    let (name, path) = s.split_once('=').ok_or_else(|| format!("`{s}`: expected skill=path"))?;
+    let skill = Skill::from_name(name).filter(|s| *s != Skill::Line).ok_or_else(|| format!("unknown skill `{name}`"))?;
+    Ok((skill, path.into()))
+}
+
+/// The student's env: every skill's column, four depth cameras, the scan for the critic and
+/// the teacher only.
+fn student_config() -> legged_rl::envs::tasks::ParkourConfig {
+    let mut c = Parkour::default_config();
+    c.task.student = Some(parkour::StudentCameras::default());
+    c.height_scan.actor = false;
+    c.height_scan.critic = true;
+    c
+}
+
+/// The student of the paper's shape at our size: one CNN over each of the four 16 × 24 depth
+/// images (conv 8@5×5 s2 → conv 16@3×3 s1 → FC 64 → 32), with the proprioception into an
+/// LSTM of 128, then an MLP [256, 128].
+fn default_distill() -> legged_rl::algos::DistillConfig {
+    use legged_rl::algos::distill::ImageInput;
+    use legged_rl::algos::{DistillConfig, StudentConfig};
+    use legged_rl::nets::{ConvEncoderConfig, RnnKind};
+    let cams = parkour::StudentCameras::default();
+    let encoder = ConvEncoderConfig {
+        in_channels: 1,
+        height: cams.height,
+        width: cams.width,
+        channels: vec![8, 16],
+        kernels: vec![5, 3],
+        strides: vec![2, 1],
+        hidden: vec![64],
+        latent: 32,
+        ..ConvEncoderConfig::default()
+    };
+    DistillConfig {
+        student: StudentConfig {
+            student_hidden_dims: vec![256, 128],
+            rnn_type: Some(RnnKind::Lstm),
+            rnn_hidden_dim: 128,
+            images: Some(ImageInput { count: cams.mounts.len(), encoder }),
+            ..StudentConfig::default()
+        },
+        max_grad_norm: Some(1.0),
+        ..DistillConfig::default()
+    }
+}
+
+fn distill(argv: Vec<String>) -> Result<()> {
+    use legged_rl::algos::distill::{self, StudentScratch};
+    use legged_rl::algos::{Distillation, ExpertSet, RunnerConfig, Student};
+    use legged_rl::envs::tasks::ParkourEnv;
+    use legged_rl::envs::{Env, VecEnv};
+    let a = DistillArgs::parse_from(argv);
+    let cfg = student_config();
+    let probe = ParkourEnv::new(cfg.clone())?;
+    let (obs_dim, act_dim) = (probe.observation_space().dim(), probe.action_space().dim());
+    if let Some(path) = &a.eval {
+        let student = Student::load(path)?;
+        let mut state = vec![0.0f32; 0];
+        let mut scratch = StudentScratch::default();
+        let mut rows = Vec::new();
+        for skill in Skill::EXPERTS {
+            let st = std::cell::RefCell::new(&mut state);
+            let r = parkour::evaluate_skill(
+                &cfg,
+                skill,
+                5..10,
+                a.episodes,
+                a.seed + 1_000,
+                |obs, out| {
+                    let n = obs.len() / obs_dim;
+                    let mut s = st.borrow_mut();
+                    if s.len() != n * student.state_size() {
+                        s.resize(n * student.state_size(), 0.0);
+                    }
+                    out.copy_from_slice(student.infer(obs, n, &mut s, &mut scratch)?);
+                    Ok(())
+                },
+                || st.borrow_mut().fill(0.0),
+            )?;
+            print(&r);
+            rows.push(r);
+        }
+        let dir = path.parent().and_then(std::path::Path::parent).unwrap_or(std::path::Path::new("."));
+        let p = dir.join("eval.json");
+        let text = serde_json::to_string_pretty(&rows).map_err(|e| Error::Invalid { op: "eval.json", msg: e.to_string() })?;
+        std::fs::write(&p, text).map_err(|e| Error::Io { path: p.clone(), source: e })?;
+        println!("wrote {}", p.display());
+        return Ok(());
+    }
+    let mut dc = default_distill();
+    if let Some(p) = &a.config {
+        let text = std::fs::read_to_string(p).map_err(|e| Error::Io { path: p.clone(), source: e })?;
+        let t: toml::Table = toml::from_str(&text).map_err(|e| Error::Config { field: p.display().to_string(), msg: e.to_string() })?;
+        if let Some(d) = t.get("distill") {
+            dc = d.clone().try_into().map_err(|e: toml::de::Error| Error::Config { field: "distill".into(), msg: e.to_string() })?;
+        }
+    }
+    dc.seed = a.seed;
+    dc.validate()?;
+    let walk = a.experts.iter().find(|(s, _)| *s == Skill::Walk).map(|(_, p)| p.clone());
+    let walk = walk.ok_or_else(|| Error::Config { field: "--expert".into(), msg: "the walk expert is required (walk=PATH)".into() })?;
+    let paths: Vec<std::path::PathBuf> =
+        Skill::EXPERTS.iter().map(|k| a.experts.iter().find(|(s, _)| s == k).map_or(walk.clone(), |(_, p)| p.clone())).collect();
+    for (k, p) in Skill::EXPERTS.iter().zip(&paths) {
+        println!("expert {}: {}", k.name(), p.display());
+    }
+    let mut teacher = ExpertSet::from_checkpoints(&paths, a.envs)?;
+    let envs: Vec<ParkourEnv> = (0..a.envs).map(|i| ParkourEnv::with_index(cfg.clone(), i)).collect::<Result<_>>()?;
+    let mut venv = VecEnv::new(envs, a.seed, a.threads)?;
+    let mut d = Distillation::new(dc, obs_dim, act_dim, a.envs, Skill::EXPERTS.len())?;
+    let rc = RunnerConfig {
+        task: "parkour_distill".into(),
+        seed: a.seed,
+        num_envs: a.envs,
+        threads: a.threads,
+        max_iterations: a.iterations,
+        minutes: Some(a.minutes),
+        save_interval: 50,
+        out_dir: Some(a.out.clone()),
+        ..RunnerConfig::default()
+    };
+    let s = distill::learn(&mut d, &mut venv, &mut teacher, &rc)?;
+    println!(
+        "distill: {} iterations, {} steps in {:.1} s; run {}",
+        s.iterations,
+        s.steps,
+        s.wall_seconds,
+        s.run_dir.as_ref().map_or(String::new(), |d| d.display().to_string())
+    );
+    Ok(())
+}
+
 fn run() -> Result<()> {
     let argv: Vec<String> = std::env::args().collect();
-    let usage = "usage: parkour expert <skill> [training flags]  (skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones)";
+    let usage = "usage: parkour expert <skill> [training flags] | parkour distill --expert walk=CK [--expert climb=CK …] [--minutes M] | parkour distill --eval STUDENT  (skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones)";
     let bad = |msg: String| Error::Config { field: "parkour".into(), msg: format!("{msg}; {usage}") };
     match argv.get(1).map(String::as_str) {
+        Some("distill") => distill(std::iter::once("parkour distill".to_string()).chain(argv[2..].iter().cloned()).collect()),
         Some("expert") => {
             let name = argv.get(2).ok_or_else(|| bad("no skill given".into()))?;
             let s = Skill::from_name(name).filter(|s| *s != Skill::Line).ok_or_else(|| bad(format!("unknown skill `{name}`")))?;

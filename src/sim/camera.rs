@@ -313,6 +313,173 @@ pub fn depth_image(sim: &QuadrupedSim, camera: &Camera, far: f32) -> Vec<f32> {
     out
 }
 
+/// The depth-image degradation of parkour-multi-expert-distillation.md (its fig. 4), applied
+/// to a simulated range image so that a policy trained on it meets real sensor artefacts:
+/// 1. **edges**: pixels next to a depth discontinuity (a neighbour differs by more than
+///    `edge_threshold` m) are dropped (set to 0, "no return") with probability `edge_drop`,
+///    else with probability `edge_shuffle` replaced by a random 4-neighbour's value;
+/// 2. **holes**: pixels where a slowly evolving gradient noise `n(u·s, v·s, t·speed)` (in
+///    [−1, 1], `s` = `hole_scale` per pixel, `t` s) exceeds `hole_threshold` read 0;
+/// 3. **blur**: a Gaussian filter of std `blur_sigma` pixels (3σ kernel, clamped edges) over
+///    the valid pixels only (0 stays 0 and is not averaged in), then multiplicative noise
+///    `1 + noise_std·N(0, 1)`.
+///
+/// One `seed` and `t` fix every draw: the same image, seed and time give the same result.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DepthDegradation {
+    pub edge_threshold: f32,
+    pub edge_drop: f32,
+    pub edge_shuffle: f32,
+    pub hole_threshold: f32,
+    pub hole_scale: f32,
+    pub hole_speed: f32,
+    pub blur_sigma: f32,
+    pub noise_std: f32,
+}
+
+impl Default for DepthDegradation {
+    fn default() -> Self {
+        DepthDegradation {
+            edge_threshold: 0.1,
+            edge_drop: 0.3,
+            edge_shuffle: 0.3,
+            hole_threshold: 0.55,
+            hole_scale: 0.15,
+            hole_speed: 0.5,
+            blur_sigma: 0.6,
+            noise_std: 0.01,
+        }
+    }
+}
+
+impl DepthDegradation {
+    /// No degradation at all (every probability and width 0).
+    pub fn none() -> Self {
+        DepthDegradation {
+            edge_threshold: 0.1,
+            edge_drop: 0.0,
+            edge_shuffle: 0.0,
+            hole_threshold: 1.0,
+            hole_scale: 0.15,
+            hole_speed: 0.0,
+            blur_sigma: 0.0,
+            noise_std: 0.0,
+        }
+    }
+
+    /// Degrades `img` (`[h × w]` row-major, m; 0 = no return) in place.
+    pub fn apply(&self, img: &mut [f32], w: usize, h: usize, t: f32, seed: u64) {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let src = img.to_vec();
+        let at = |u: isize, v: isize| src[(v.clamp(0, h as isize - 1) as usize) * w + u.clamp(0, w as isize - 1) as usize];
+        for v in 0..h as isize {
+            for u in 0..w as isize {
+                let d = at(u, v);
+                let nb = [at(u - 1, v), at(u + 1, v), at(u, v - 1), at(u, v + 1)];
+                let r: f32 = rng.random();
+                let k = rng.random_range(0..4usize);
+                if nb.iter().any(|n| (n - d).abs() > self.edge_threshold) {
+                    let i = v as usize * w + u as usize;
+                    if r < self.edge_drop {
+                        img[i] = 0.0;
+                    } else if r < self.edge_drop + self.edge_shuffle {
+                        img[i] = nb[k];
+                    }
+                }
+            }
+        }
+        if self.hole_threshold < 1.0 {
+            let tz = t * self.hole_speed + (seed % 1024) as f32 * 7.31;
+            for v in 0..h {
+                for u in 0..w {
+                    if gradient_noise(u as f32 * self.hole_scale, v as f32 * self.hole_scale, tz) > self.hole_threshold {
+                        img[v * w + u] = 0.0;
+                    }
+                }
+            }
+        }
+        if self.blur_sigma > 0.0 {
+            let r = (3.0 * self.blur_sigma).ceil() as isize;
+            let k: Vec<f32> = (-r..=r).map(|x| (-(x * x) as f32 / (2.0 * self.blur_sigma * self.blur_sigma)).exp()).collect();
+            let pass = |img: &[f32], du: isize, dv: isize| -> Vec<f32> {
+                let mut out = vec![0.0; img.len()];
+                for v in 0..h as isize {
+                    for u in 0..w as isize {
+                        let c = img[v as usize * w + u as usize];
+                        if c <= 0.0 {
+                            continue;
+                        }
+                        let (mut s, mut n) = (0.0f32, 0.0f32);
+                        for (j, kw) in k.iter().enumerate() {
+                            let o = j as isize - r;
+                            let (uu, vv) = ((u + o * du).clamp(0, w as isize - 1), (v + o * dv).clamp(0, h as isize - 1));
+                            let x = img[vv as usize * w + uu as usize];
+                            if x > 0.0 {
+                                s += kw * x;
+                                n += kw;
+                            }
+                        }
+                        out[v as usize * w + u as usize] = s / n;
+                    }
+                }
+                out
+            };
+            let horizontal = pass(img, 1, 0);
+            let both = pass(&horizontal, 0, 1);
+            img.copy_from_slice(&both);
+        }
+        if self.noise_std > 0.0 {
+            for x in img.iter_mut().filter(|x| **x > 0.0) {
+                // Box–Muller from two uniforms
+                let (a, b): (f32, f32) = (rng.random::<f32>().max(1e-12), rng.random());
+                let z = (-2.0 * a.ln()).sqrt() * (std::f32::consts::TAU * b).cos();
+                *x *= 1.0 + self.noise_std * z;
+            }
+        }
+    }
+}
+
+/// Smooth gradient noise in 3-D (Perlin's improved noise with a fixed permutation), roughly
+/// in [−1, 1], 0 at integer lattice points.
+pub fn gradient_noise(x: f32, y: f32, z: f32) -> f32 {
+    fn hash(i: i32, j: i32, k: i32) -> u32 {
+        let mut h = (i as u32).wrapping_mul(0x8da6_b343) ^ (j as u32).wrapping_mul(0xd816_3841) ^ (k as u32).wrapping_mul(0xcb1a_b31f);
+        h ^= h >> 15;
+        h = h.wrapping_mul(0x2c1b_3c6d);
+        h ^ (h >> 12)
+    }
+    fn grad(h: u32, x: f32, y: f32, z: f32) -> f32 {
+        // the 12 edge directions of a cube (and 4 repeats)
+        match h & 15 {
+            0 | 12 => x + y,
+            1 | 13 => -x + y,
+            2 => x - y,
+            3 => -x - y,
+            4 => x + z,
+            5 => -x + z,
+            6 => x - z,
+            7 => -x - z,
+            8 => y + z,
+            9 | 14 => -y + z,
+            10 => y - z,
+            _ => -y - z,
+        }
+    }
+    let fade = |t: f32| t * t * t * (t * (t * 6.0 - 15.0) + 10.0);
+    let (xi, yi, zi) = (x.floor() as i32, y.floor() as i32, z.floor() as i32);
+    let (xf, yf, zf) = (x - x.floor(), y - y.floor(), z - z.floor());
+    let (u, v, w) = (fade(xf), fade(yf), fade(zf));
+    let lerp = |a: f32, b: f32, t: f32| a + t * (b - a);
+    let g = |di: i32, dj: i32, dk: i32| grad(hash(xi + di, yi + dj, zi + dk), xf - di as f32, yf - dj as f32, zf - dk as f32);
+    let x00 = lerp(g(0, 0, 0), g(1, 0, 0), u);
+    let x10 = lerp(g(0, 1, 0), g(1, 1, 0), u);
+    let x01 = lerp(g(0, 0, 1), g(1, 0, 1), u);
+    let x11 = lerp(g(0, 1, 1), g(1, 1, 1), u);
+    lerp(lerp(x00, x10, v), lerp(x01, x11, v), w)
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;

@@ -30,7 +30,7 @@ mod urdf_tests;
 use serde::{Deserialize, Serialize};
 
 pub use actuator::{MotorModel, Pd};
-pub use camera::{Camera, Hit, HitKind, Scene, depth_image};
+pub use camera::{Camera, DepthDegradation, Hit, HitKind, Scene, depth_image};
 pub use robot::{JointInfo, Robot, RobotConfig, RobotMirror};
 pub use sensors::{SensorNoise, SensorReadings};
 pub use terrain::{Terrain, TerrainGrid, TerrainMap, Tile, TileGeometry, TileKind, TileSpec};

@@ -135,6 +135,17 @@ pub trait Task: Send + Sized {
     fn action_centre(&self) -> Option<&[f32]> {
         None
     }
+    /// The teacher (expert) observation for distillation: `Some(k)` makes the env's
+    /// [`Env::teacher_obs_into`] the clean shared part, the first `k` task observations and
+    /// then the height scan (the layout an expert trained on this task with the scan in its
+    /// actor observation reads); `None` (the default): no teacher observation.
+    fn teacher_task_obs(&self) -> Option<usize> {
+        None
+    }
+    /// Which expert labels the env's current state (distillation; [`Env::expert_index`]).
+    fn expert_index(&self, _core: &LeggedCore<Self::Params>) -> Option<usize> {
+        None
+    }
     /// Draws a new command (at reset and whenever the resampling timer runs out).
     fn resample_command(&mut self, core: &mut LeggedCore<Self::Params>) {
         core.sample_velocity_command();
@@ -846,6 +857,28 @@ impl<T: Task> Env for LeggedEnv<T> {
     }
     fn privileged_space(&self) -> Option<Space> {
         Some(Space::uniform(self.priv_dim, -f32::INFINITY, f32::INFINITY))
+    }
+    fn teacher_space(&self) -> Option<Space> {
+        let k = self.task.teacher_task_obs()?;
+        let shared = 12 + 2 * self.core.nj + self.core.history.len();
+        Some(Space::uniform(shared + k + self.core.scan.len(), -100.0, 100.0))
+    }
+    /// The clean shared part, the task's first `k` values and the height scan (see
+    /// [`Task::teacher_task_obs`]), clipped to ±100 like the actor's.
+    fn teacher_obs_into(&self, out: &mut [f32]) {
+        let Some(k) = self.task.teacher_task_obs() else { return };
+        let c = &self.core;
+        let shared = 12 + 2 * c.nj + c.history.len();
+        let mut full = vec![0.0; self.full_dim];
+        c.clean_obs(&mut full);
+        self.task.write_obs(c, &mut full[self.task_range.clone()]);
+        out[..shared].copy_from_slice(&full[..shared]);
+        out[shared..shared + k].copy_from_slice(&full[self.task_range.start..self.task_range.start + k]);
+        out[shared + k..].copy_from_slice(&c.scan);
+        out.iter_mut().for_each(|o| *o = o.clamp(-100.0, 100.0));
+    }
+    fn expert_index(&self) -> Option<usize> {
+        self.task.expert_index(&self.core)
     }
     /// Reflection in the base's x–z plane: `v_y`, `ω_x`, `ω_z`, `g_y`, the commanded `v_y`
     /// and yaw rate change sign; joints (positions, velocities, past actions, the action)

@@ -55,6 +55,23 @@ pub struct CameraMount {
     pub pitch: f32,
 }
 
+impl CameraMount {
+    /// The camera on `sim`'s base at its current pose (vertical field of view in degrees,
+    /// image `width × height` pixels).
+    pub fn camera(&self, sim: &QuadrupedSim, fov_y_deg: f32, width: usize, height: usize) -> Camera {
+        let b = sim.base_state();
+        let (cp, sp) = (self.pitch.cos(), self.pitch.sin());
+        let dir = Vector::new(self.yaw.cos() * cp, self.yaw.sin() * cp, -sp);
+        Camera {
+            position: b.position + b.orientation * Vector::from(self.offset),
+            forward: b.orientation * dir,
+            fov_y: fov_y_deg.to_radians(),
+            width,
+            height,
+        }
+    }
+}
+
 /// Cameras, CNN shape, training data and optimisation of the perception module.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -208,22 +225,7 @@ impl PerceptionConfig {
 
     /// The cameras at the current base pose of `sim`.
     pub fn cameras(&self, sim: &QuadrupedSim) -> Vec<Camera> {
-        let b = sim.base_state();
-        self.mounts
-            .iter()
-            .map(|m| {
-                let (cp, sp) = (m.pitch.cos(), m.pitch.sin());
-                let dir = Vector::new(m.yaw.cos() * cp, m.yaw.sin() * cp, -sp);
-                let position = b.position + b.orientation * Vector::from(m.offset);
-                Camera {
-                    position,
-                    forward: b.orientation * dir,
-                    fov_y: self.fov_y_deg.to_radians(),
-                    width: self.width,
-                    height: self.height,
-                }
-            })
-            .collect()
+        self.mounts.iter().map(|m| m.camera(sim, self.fov_y_deg, self.width, self.height)).collect()
     }
 
     /// Renders the images of `sim`'s current state into `out` (`image_len` floats, layout in

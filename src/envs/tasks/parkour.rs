@@ -23,16 +23,17 @@
 //! `hold_s`): base within 0.25 m of the target and heading within 0.5 rad. Curriculum: up a
 //! row after a success, down after covering less than half the course, else stay.
 
+use super::beam::perception::CameraMount;
 use crate::envs::legged::{
-    Commands, Curriculum, LeggedConfig, LeggedCore, LeggedEnv, LevelChange, LevelResult, RewardWeights, Spawn, Task, evaluate_levels,
-    standard_terms_and,
+    Commands, Curriculum, LeggedConfig, LeggedCore, LeggedEnv, LevelChange, LevelResult, RewardWeights, Spawn, Task, standard_terms_and,
 };
-use crate::sim::Terrain;
 use crate::sim::terrain::{Course, Skill, TerrainGrid, TileGeometry, TileKind, TileSpec};
+use crate::sim::{DepthDegradation, Terrain};
 use crate::{Error, Result};
 use rand::Rng;
 use rapier3d::prelude::Vector;
 use serde::{Deserialize, Serialize};
+use std::cell::RefCell;
 
 /// Weights of the paper's table 2 terms (each multiplied by dt like every term). Values are
 /// per step before the weight:
@@ -156,6 +157,77 @@ pub struct ParkourParams {
     pub pit_fall_depth: f32,
     /// The table-2 weights.
     pub rewards: ParkourRewards,
+    /// The student's depth cameras (distillation): when set, the task observation is the
+    /// goal followed by the cameras' images, the actor gets no height scan (the critic keeps
+    /// it) and the env gives the expert's observation as its teacher observation. Default
+    /// none (the expert observation).
+    pub student: Option<StudentCameras>,
+}
+
+/// The student's depth cameras: `mounts` on the base, each rendering `width × height`
+/// range images (m along the ray, up to `far`; no return reads 0 after degradation) through
+/// `sim::camera`, degraded by `degradation`, refreshed every `update_every` policy steps (the
+/// images in between are the last rendered ones; extreme-parkour refreshes at 10 Hz).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StudentCameras {
+    pub mounts: Vec<CameraMount>,
+    pub width: usize,
+    pub height: usize,
+    /// Vertical field of view, degrees (the RealSense D435's depth stream: ≈ 58).
+    pub fov_y_deg: f32,
+    pub far: f32,
+    pub update_every: usize,
+    pub degradation: DepthDegradation,
+}
+
+impl Default for StudentCameras {
+    /// Four cameras like the paper's four D435s: front and back looking 30° down, left and
+    /// right looking 45° down; 24 × 16 pixels each, 2 m range, refreshed every 5 steps (10 Hz).
+    fn default() -> Self {
+        let m =
+            |name: &str, offset: [f32; 3], yaw: f32, pitch: f32| CameraMount { name: name.into(), offset, yaw, pitch: pitch.to_radians() };
+        let half_pi = std::f32::consts::FRAC_PI_2;
+        StudentCameras {
+            mounts: vec![
+                m("front", [0.345, 0.0, 0.02], 0.0, 30.0),
+                m("back", [-0.25, 0.0, 0.02], std::f32::consts::PI, 30.0),
+                m("left", [0.05, 0.12, 0.03], half_pi, 45.0),
+                m("right", [0.05, -0.12, 0.03], -half_pi, 45.0),
+            ],
+            width: 24,
+            height: 16,
+            fov_y_deg: 58.0,
+            far: 2.0,
+            update_every: 5,
+            degradation: DepthDegradation::default(),
+        }
+    }
+}
+
+impl StudentCameras {
+    /// Values of all images: `mounts · height · width`.
+    pub fn len(&self) -> usize {
+        self.mounts.len() * self.width * self.height
+    }
+    /// Whether there are no pixels.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Renders and degrades every camera of `sim`'s current state into `out` (`len()` values,
+    /// camera-major, each row-major); `seed` fixes the degradation.
+    pub fn render_into(&self, sim: &crate::sim::QuadrupedSim, seed: u64, out: &mut [f32]) {
+        let px = self.width * self.height;
+        let scene = crate::sim::Scene::new(sim);
+        let t = sim.time() as f32;
+        for (k, m) in self.mounts.iter().enumerate() {
+            let cam = m.camera(sim, self.fov_y_deg, self.width, self.height);
+            let img = &mut out[k * px..(k + 1) * px];
+            scene.shade_rows(&cam, self.far, img, |_, _, _, h| h.distance.min(self.far));
+            self.degradation.apply(img, self.width, self.height, t, crate::envs::derive_seed(seed, k as u64));
+            img.iter_mut().for_each(|d| *d = d.clamp(0.0, self.far));
+        }
+    }
 }
 
 impl Default for ParkourParams {
@@ -169,6 +241,7 @@ impl Default for ParkourParams {
             hold_s: 1.0,
             pit_fall_depth: 0.2,
             rewards: ParkourRewards::default(),
+            student: None,
         }
     }
 }
@@ -197,12 +270,25 @@ struct State {
     prev_feet: Vec<[f32; 3]>,
     /// Previous joint targets, rad.
     prev_targets: Vec<f32>,
+    /// Seed of this episode's depth degradation.
+    image_seed: u64,
+}
+
+/// The last rendered student images and the policy step they show (`usize::MAX`: none).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct Images {
+    step: usize,
+    seed: u64,
+    pixels: Vec<f32>,
 }
 
 /// The parkour task.
 pub struct Parkour {
     s: State,
     feet_vel: Vec<Vector>,
+    /// Rendered in `write_obs` (which has `&self`) when due, so held in a cell; saved with
+    /// the task state so that a resumed env shows the same images.
+    images: RefCell<Images>,
 }
 
 /// A parkour terrain of `rows` levels with one column per skill (each skill's default course),
@@ -405,8 +491,21 @@ impl Task for Parkour {
             Terrain::Grid(g) if g.tiles.iter().all(|t| matches!(t.kind, TileKind::Parkour(_))) => {}
             _ => return bad("sim.terrain", "the parkour task needs a Grid terrain of Parkour tiles".into()),
         }
+        if let Some(cams) = &p.student {
+            if cams.is_empty() || cams.update_every == 0 || !(cams.far > 0.0 && cams.fov_y_deg > 0.0 && cams.fov_y_deg < 180.0) {
+                return bad("task.student", "needs cameras, width, height and update_every ≥ 1, far > 0, fov_y_deg in (0, 180)".into());
+            }
+            if core.cfg.height_scan.actor || !core.cfg.height_scan.critic {
+                return bad("height_scan", "a student config gives the scan to the critic only (actor = false, critic = true)".into());
+            }
+        }
         let nf = core.nf;
-        Ok(Parkour { s: State { prev_feet: vec![[0.0; 3]; nf], ..State::default() }, feet_vel: vec![Vector::ZERO; nf] })
+        let pixels = p.student.as_ref().map_or(0, StudentCameras::len);
+        Ok(Parkour {
+            s: State { prev_feet: vec![[0.0; 3]; nf], ..State::default() },
+            feet_vel: vec![Vector::ZERO; nf],
+            images: RefCell::new(Images { step: usize::MAX, seed: 0, pixels: vec![0.0; pixels] }),
+        })
     }
 
     fn reward_terms(&self) -> &'static [&'static str] {
@@ -414,28 +513,63 @@ impl Task for Parkour {
     }
 
     fn obs_dim(&self) -> usize {
-        5
+        5 + self.images.borrow().pixels.len()
+    }
+
+    fn teacher_task_obs(&self) -> Option<usize> {
+        (!self.images.borrow().pixels.is_empty()).then_some(5)
+    }
+
+    /// The position of the tile's skill in [`Skill::EXPERTS`] (the parkour line: none).
+    fn expert_index(&self, core: &LeggedCore<ParkourParams>) -> Option<usize> {
+        let skill = Self::skill(core)?;
+        Skill::EXPERTS.iter().position(|s| *s == skill)
     }
 
     fn write_obs(&self, core: &LeggedCore<ParkourParams>, out: &mut [f32]) {
+        if let Some(cams) = &core.cfg.task.student {
+            let mut im = self.images.borrow_mut();
+            let due = core.step_count - core.step_count % cams.update_every;
+            if im.step != due || im.seed != self.s.image_seed {
+                cams.render_into(&core.sim, crate::envs::derive_seed(self.s.image_seed, due as u64), &mut im.pixels);
+                (im.step, im.seed) = (due, self.s.image_seed);
+            }
+            out[5..].copy_from_slice(&im.pixels);
+        }
         let (dx, dy, dpsi, _) = self.relative(core);
         let (s, c) = dpsi.sin_cos();
         out[..5].copy_from_slice(&[dx.clamp(-10.0, 10.0), dy.clamp(-10.0, 10.0), s, c, Self::time_left(core) / core.cfg.episode_length_s]);
     }
 
     fn obs_note(&self) -> (&'static str, &'static str) {
-        ("goal", "target in the base frame x, y (m, ±10), sin and cos of the heading error, time left / episode length")
+        if self.images.borrow().pixels.is_empty() {
+            ("goal", "target in the base frame x, y (m, ±10), sin and cos of the heading error, time left / episode length")
+        } else {
+            (
+                "goal_and_depth",
+                "the goal (5: target x, y in the base frame (m, ±10), sin and cos of the heading error, time left / episode length), then the depth images (m; camera-major, row-major)",
+            )
+        }
     }
 
     fn mirror_obs(&self) -> Option<Vec<(usize, f32)>> {
-        Some(vec![(0, 1.0), (1, -1.0), (2, -1.0), (3, 1.0), (4, 1.0)])
+        // the images have no mirror here (left and right cameras would swap and flip)
+        self.images.borrow().pixels.is_empty().then(|| vec![(0, 1.0), (1, -1.0), (2, -1.0), (3, 1.0), (4, 1.0)])
     }
 
     fn save_state(&self) -> Result<Vec<u8>> {
-        crate::envs::state::encode(&self.s)
+        crate::envs::state::encode(&(&self.s, &*self.images.borrow()))
     }
     fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
-        self.s = crate::envs::state::decode(bytes, "parkour task")?;
+        let (s, im): (State, Images) = crate::envs::state::decode(bytes, "parkour task")?;
+        if im.pixels.len() != self.images.borrow().pixels.len() {
+            return Err(Error::invalid(
+                "parkour task state",
+                format!("{} image values, the config has {}", im.pixels.len(), self.images.borrow().pixels.len()),
+            ));
+        }
+        self.s = s;
+        *self.images.borrow_mut() = im;
         Ok(())
     }
 
@@ -455,6 +589,8 @@ impl Task for Parkour {
             course: goal.x - start.x,
             prev_feet: vec![[0.0; 3]; nf],
             prev_targets: core.default_pose.clone(),
+            // drawn only for a student, so that the expert's random stream is the same with or without the feature
+            image_seed: if p.student.is_some() { core.rng.random() } else { 0 },
             ..State::default()
         };
         Spawn { x: start.x, y, yaw }
@@ -521,26 +657,90 @@ pub struct SkillEval {
     pub per_level: Vec<LevelResult>,
 }
 
-/// Runs `episodes` episodes on each of `levels` of the column of `skill` in `cfg`'s terrain
-/// (randomization, noise and curriculum off); success = [`Parkour::succeeded`].
+/// Runs `episodes` episodes on each row in `levels` of the column of `skill` in `cfg`'s
+/// terrain (randomization, noise and curriculum off; env `i` of row `r` resets with
+/// `derive_seed(seed, r·episodes + i)`). Every step `policy(obs [episodes × obs_dim],
+/// actions)` sees all the row's envs in a fixed order, also those whose episode has ended
+/// (their actions are ignored), so a recurrent policy may keep one state per row;
+/// `begin_level()` runs before each row's first step (reset such a state there). An episode
+/// is a success when [`Parkour::succeeded`] turns true, a fall when it terminates first.
 pub fn evaluate_skill(
     cfg: &ParkourConfig,
     skill: Skill,
     levels: std::ops::Range<usize>,
     episodes: usize,
     seed: u64,
-    policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
+    mut policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
+    mut begin_level: impl FnMut(),
 ) -> Result<SkillEval> {
-    let Terrain::Grid(g) = &cfg.sim.terrain else {
+    use crate::envs::{Env, derive_seed};
+    use rayon::prelude::*;
+    let mut cfg = cfg.clone();
+    cfg.randomization.enabled = false;
+    cfg.observation_noise = false;
+    cfg.curriculum.enabled = false;
+    let map = cfg.sim.terrain.build()?;
+    let Terrain::Grid(g) = &mut cfg.sim.terrain else {
         return Err(Error::Config { field: "sim.terrain".into(), msg: "parkour is evaluated on a Grid terrain".into() });
     };
-    let map = cfg.sim.terrain.build()?;
     let Some(column) = (0..g.cols).find(|&c| matches!(map.column_kind(c), Some(TileKind::Parkour(k)) if k.skill() == skill)) else {
         return Err(Error::Config { field: "sim.terrain".into(), msg: format!("no column holds the {} course", skill.name()) });
     };
-    let value = |t: &TileGeometry| if let TileGeometry::Course { value, .. } = t { *value } else { f32::NAN };
-    let all = evaluate_levels::<Parkour>(cfg, column, episodes, seed, policy, |_| {}, |e| e.task().succeeded(), value)?;
-    let per_level: Vec<LevelResult> = all.into_iter().filter(|l| levels.contains(&l.level)).collect();
+    g.column = Some(column);
+    let mut per_level = Vec::new();
+    for row in levels.filter(|&r| r < map.rows()) {
+        let mut envs = Vec::with_capacity(episodes);
+        let mut obs = Vec::new();
+        for i in 0..episodes {
+            let mut e = ParkourEnv::with_index(cfg.clone(), i)?;
+            e.set_level(row);
+            obs.extend(e.reset(Some(derive_seed(seed, (row * episodes + i) as u64))));
+            envs.push(e);
+        }
+        let (od, ad) = (obs.len() / episodes.max(1), envs.first().map_or(0, |e| e.action_space().dim()));
+        let mut actions = vec![0.0f32; episodes * ad];
+        let mut outcome: Vec<Option<bool>> = vec![None; episodes]; // Some(success)
+        let mut fell = vec![false; episodes];
+        begin_level();
+        while outcome.iter().any(Option::is_none) {
+            policy(&obs, &mut actions)?;
+            let nt = PARKOUR_TERMS.len();
+            let steps: Vec<_> = envs
+                .par_iter_mut()
+                .zip(obs.par_chunks_mut(od))
+                .zip(actions.par_chunks(ad))
+                .zip(outcome.par_iter())
+                .map(|(((e, o), a), done)| {
+                    if done.is_some() {
+                        return None;
+                    }
+                    let mut terms = vec![0.0f32; nt];
+                    Some(e.step_into(a, o, &mut terms))
+                })
+                .collect();
+            for (i, st) in steps.into_iter().enumerate() {
+                let Some(st) = st else { continue };
+                if envs[i].task().succeeded() {
+                    outcome[i] = Some(true);
+                } else if st.terminated {
+                    (outcome[i], fell[i]) = (Some(false), true);
+                } else if st.truncated {
+                    outcome[i] = Some(false);
+                }
+            }
+        }
+        let n = episodes.max(1) as f64;
+        per_level.push(LevelResult {
+            level: row,
+            height: map
+                .tile(row, column)
+                .map_or(f32::NAN, |t| if let TileGeometry::Course { value, .. } = t.geometry { value } else { f32::NAN }),
+            episodes,
+            success_rate: outcome.iter().filter(|o| **o == Some(true)).count() as f64 / n,
+            fall_rate: fell.iter().filter(|f| **f).count() as f64 / n,
+            cot: f64::NAN,
+        });
+    }
     let n: usize = per_level.iter().map(|l| l.episodes).sum();
     let mean = |f: fn(&LevelResult) -> f64| per_level.iter().map(|l| f(l) * l.episodes as f64).sum::<f64>() / n.max(1) as f64;
     Ok(SkillEval { skill: skill.name().into(), success_rate: mean(|l| l.success_rate), fall_rate: mean(|l| l.fall_rate), per_level })

@@ -1,6 +1,7 @@
 use super::*;
 use crate::envs::Env;
 use crate::envs::check::check_env;
+use crate::envs::tasks::parkour::StudentCameras;
 use crate::sim::BaseState;
 use crate::sim::terrain::Block;
 
@@ -285,4 +286,112 @@ fn parkour_env_passes_check_env_and_resumes_exactly() {
         assert_eq!(x.obs, y.obs);
         assert_eq!(x.reward.to_bits(), y.reward.to_bits());
     }
+}
+
+fn student_cfg(skills: &[Skill]) -> ParkourConfig {
+    let mut c = cfg_for(skills);
+    c.task.student = Some(StudentCameras::default());
+    c.height_scan.actor = false;
+    c.height_scan.critic = true;
+    c
+}
+
+#[test]
+fn the_student_sees_depth_and_the_teacher_sees_the_expert_observation() {
+    let cams = StudentCameras::default();
+    let mut s = ParkourEnv::new(student_cfg(&[Skill::Climb, Skill::Jump])).unwrap();
+    let mut x = ParkourEnv::new(cfg_for(&[Skill::Climb, Skill::Jump])).unwrap();
+    let (so, xo) = (s.reset(Some(4)), x.reset(Some(4)));
+    let shared = 12 + 2 * 12 + 12;
+    assert_eq!(so.len(), shared + 5 + cams.len());
+    assert_eq!(xo.len(), shared + 5 + 21 * 11);
+    // the teacher observation is the expert's actor observation (noise off in both)
+    let ts = s.teacher_space().expect("a student env has a teacher observation");
+    assert_eq!(ts.dim(), xo.len());
+    assert!(x.teacher_space().is_none());
+    let mut t = vec![0.0; ts.dim()];
+    let q = vec![0.1f32; 12];
+    for k in 0..7 {
+        s.teacher_obs_into(&mut t);
+        let o = if k == 0 { xo.clone() } else { x.step(&q).obs };
+        if k > 0 {
+            s.step(&q);
+            s.teacher_obs_into(&mut t);
+        }
+        assert_eq!(t, o, "step {k}");
+    }
+    // env 0 holds the climb column, env 1 the jump column
+    assert_eq!(s.expert_index(), Some(1));
+    let j = ParkourEnv::with_index(student_cfg(&[Skill::Climb, Skill::Jump]), 1).unwrap();
+    assert_eq!(j.expert_index(), Some(3));
+    // depth in [0, far], mostly returns of the ground ahead
+    let img = &so[shared + 5..];
+    assert!(img.iter().all(|d| (0.0..=cams.far + 1e-3).contains(d)));
+    let front = &img[..cams.width * cams.height];
+    let returns = front.iter().filter(|d| **d > 0.0 && **d < cams.far).count();
+    assert!(returns > front.len() / 2, "{returns} of {} front pixels hit something", front.len());
+}
+
+#[test]
+fn student_images_refresh_every_update_every_steps_and_resume_exactly() {
+    let c = student_cfg(&[Skill::Walk]);
+    let mut e = ParkourEnv::new(c.clone()).unwrap();
+    e.reset(Some(2));
+    let shared = 12 + 2 * 12 + 12 + 5;
+    let acts: Vec<Vec<f32>> = (0..16).map(|k| (0..12).map(|j| ((k * 5 + j) as f32 * 0.7).sin() * 0.4).collect()).collect();
+    let imgs: Vec<Vec<f32>> = acts[..11].iter().map(|a| e.step(a).obs[shared..].to_vec()).collect();
+    // steps 1..4 show the image rendered at step 0; step 5 a new one
+    for k in 1..4 {
+        assert_eq!(imgs[k], imgs[0], "step {}", k + 1);
+    }
+    assert_ne!(imgs[4], imgs[3], "the image of step 5 is a new rendering");
+    let state = e.save_state().unwrap().unwrap();
+    let mut r = ParkourEnv::new(c).unwrap();
+    r.load_state(&state).unwrap();
+    for a in &acts[11..] {
+        assert_eq!(e.step(a).obs, r.step(a).obs);
+    }
+}
+
+#[test]
+fn depth_degradation_is_seeded_drops_edges_and_holes_and_keeps_flat_regions() {
+    use crate::sim::DepthDegradation;
+    let (w, h) = (32, 24);
+    // a step edge: the left half at 1 m, the right half at 2 m
+    let img: Vec<f32> = (0..w * h).map(|i| if i % w < w / 2 { 1.0 } else { 2.0 }).collect();
+    let mut none = img.clone();
+    DepthDegradation::none().apply(&mut none, w, h, 0.3, 7);
+    assert_eq!(none, img);
+    let d = DepthDegradation { blur_sigma: 0.0, noise_std: 0.0, hole_threshold: 1.0, edge_drop: 1.0, ..DepthDegradation::default() };
+    let mut a = img.clone();
+    d.apply(&mut a, w, h, 0.0, 1);
+    for v in 0..h {
+        for u in 0..w {
+            let edge = u == w / 2 - 1 || u == w / 2;
+            assert_eq!(a[v * w + u] == 0.0, edge, "({u}, {v})");
+        }
+    }
+    let full = DepthDegradation::default();
+    let (mut b, mut c) = (img.clone(), img.clone());
+    full.apply(&mut b, w, h, 1.5, 9);
+    full.apply(&mut c, w, h, 1.5, 9);
+    assert_eq!(b, c, "same seed and time, same image");
+    let holes = DepthDegradation {
+        hole_threshold: 0.2,
+        edge_drop: 0.0,
+        edge_shuffle: 0.0,
+        blur_sigma: 0.0,
+        noise_std: 0.0,
+        ..DepthDegradation::default()
+    };
+    let mut flat = vec![1.5f32; 64 * 48];
+    holes.apply(&mut flat, 64, 48, 0.0, 3);
+    let zeros = flat.iter().filter(|x| **x == 0.0).count();
+    assert!(zeros > 20 && zeros < 64 * 48 / 2, "{zeros} hole pixels");
+    assert!(flat.iter().all(|x| *x == 0.0 || *x == 1.5), "holes only zero pixels");
+    // blur keeps a constant region constant (holes are not averaged in)
+    let blur = DepthDegradation { blur_sigma: 1.0, ..holes.clone() };
+    let mut f2 = vec![1.5f32; 64 * 48];
+    blur.apply(&mut f2, 64, 48, 0.0, 3);
+    assert!(f2.iter().all(|x| *x == 0.0 || (x - 1.5).abs() < 1e-5));
 }
