@@ -198,6 +198,7 @@ fn run_one(a: &CompareArgs, variant: &str, seed: u64, dir: &Path, reference: &Mo
         config: None,
         eval: None,
         resume: None,
+        init: None,
         motions: motions.clone(),
         robot: None,
         mpi: false,

@@ -223,7 +223,7 @@ fn a_robot_placed_at_the_goal_succeeds_and_one_at_the_start_does_not() {
     let z = e.core().spawn_height(gx, gy, 0.0);
     e.core_mut().place(BaseState::at(Vector::new(gx, gy, z)));
     let q = vec![0.0; 12];
-    let mut terms_at = vec![0.0f32; 24];
+    let mut terms_at = [0.0f32; 24];
     for _ in 0..60 {
         let st = e.step(&q);
         assert!(!st.terminated, "fell at the goal");
