@@ -14,6 +14,10 @@
 //! # success of a student per skill (rows 5–9) into eval.json beside its checkpoints
 //! cargo run --release --example parkour -- distill --eval runs/parkour_distill/<stamp>/checkpoints/model_<it>.safetensors
 //! ```
+//! ```text
+//! # an expert on every skill's course (one row of table 4) into eval_all.json
+//! cargo run --release --example parkour -- eval-expert runs/parkour_walk/<stamp>/checkpoints/model_<it>.safetensors
+//! ```
 //! Skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones.
 //! Every flag after the skill is the usual training flag set (`--minutes`, `--seed`, `--config`,
 //! …). An expert trains on a terrain of its course only (10 difficulty rows, curriculum on
@@ -87,7 +91,8 @@ struct DistillArgs {
     iterations: Option<usize>,
     #[arg(long, default_value = "runs")]
     out: std::path::PathBuf,
-    /// A TOML file with a `[distill]` table (fields of `algos::DistillConfig`).
+    /// A TOML file with a `[distill]` table (fields of `algos::DistillConfig`; the ones it
+    /// gives replace the example's defaults).
     #[arg(long)]
     config: Option<std::path::PathBuf>,
     /// Evaluate this student checkpoint instead of training.
@@ -142,6 +147,9 @@ fn default_distill() -> legged_rl::algos::DistillConfig {
             ..StudentConfig::default()
         },
         max_grad_norm: Some(1.0),
+        // 8 iterations of 64 envs × 24 steps: every update passes over the whole aggregate,
+        // so its size sets the update time (≈ 0.13 ms per stored transition here)
+        buffer_capacity: 12_288,
         ..DistillConfig::default()
     }
 }
@@ -159,42 +167,35 @@ fn distill(argv: Vec<String>) -> Result<()> {
         let student = Student::load(path)?;
         let mut state = vec![0.0f32; 0];
         let mut scratch = StudentScratch::default();
-        let mut rows = Vec::new();
-        for skill in Skill::EXPERTS {
-            let st = std::cell::RefCell::new(&mut state);
-            let r = parkour::evaluate_skill(
-                &cfg,
-                skill,
-                5..10,
-                a.episodes,
-                a.seed + 1_000,
-                |obs, out| {
-                    let n = obs.len() / obs_dim;
-                    let mut s = st.borrow_mut();
-                    if s.len() != n * student.state_size() {
-                        s.resize(n * student.state_size(), 0.0);
-                    }
-                    out.copy_from_slice(student.infer(obs, n, &mut s, &mut scratch)?);
-                    Ok(())
-                },
-                || st.borrow_mut().fill(0.0),
-            )?;
-            print(&r);
-            rows.push(r);
-        }
+        let st = std::cell::RefCell::new(&mut state);
         let dir = path.parent().and_then(std::path::Path::parent).unwrap_or(std::path::Path::new("."));
-        let p = dir.join("eval.json");
-        let text = serde_json::to_string_pretty(&rows).map_err(|e| Error::Invalid { op: "eval.json", msg: e.to_string() })?;
-        std::fs::write(&p, text).map_err(|e| Error::Io { path: p.clone(), source: e })?;
-        println!("wrote {}", p.display());
+        evaluate_all(
+            &cfg,
+            a.episodes,
+            a.seed + 1_000,
+            |obs, out| {
+                let n = obs.len() / obs_dim;
+                let mut s = st.borrow_mut();
+                if s.len() != n * student.state_size() {
+                    s.resize(n * student.state_size(), 0.0);
+                }
+                out.copy_from_slice(student.infer(obs, n, &mut s, &mut scratch)?);
+                Ok(())
+            },
+            || st.borrow_mut().fill(0.0),
+            &dir.join("eval.json"),
+        )?;
         return Ok(());
     }
     let mut dc = default_distill();
     if let Some(p) = &a.config {
         let text = std::fs::read_to_string(p).map_err(|e| Error::Io { path: p.clone(), source: e })?;
         let t: toml::Table = toml::from_str(&text).map_err(|e| Error::Config { field: p.display().to_string(), msg: e.to_string() })?;
-        if let Some(d) = t.get("distill") {
-            dc = d.clone().try_into().map_err(|e: toml::de::Error| Error::Config { field: "distill".into(), msg: e.to_string() })?;
+        if let Some(toml::Value::Table(d)) = t.get("distill") {
+            // the file's entries over the example's defaults (the student shape included)
+            let mut base = toml::Table::try_from(&dc).map_err(|e| Error::Config { field: "distill".into(), msg: e.to_string() })?;
+            common::merge_table(&mut base, d.clone());
+            dc = base.try_into().map_err(|e: toml::de::Error| Error::Config { field: "distill".into(), msg: e.to_string() })?;
         }
     }
     dc.seed = a.seed;
@@ -232,11 +233,58 @@ fn distill(argv: Vec<String>) -> Result<()> {
     Ok(())
 }
 
+/// Success of a PPO policy (an expert) on every skill's course, rows 5–9, 10 episodes each:
+/// one row of the paper's table 4, printed and written to `eval_all.json` beside the run.
+fn eval_expert(argv: Vec<String>) -> Result<()> {
+    use legged_rl::algos::{ActorCritic, InferScratch};
+    use legged_rl::envs::Env;
+    use legged_rl::envs::tasks::ParkourEnv;
+    use legged_rl::nets::Checkpoint;
+    let path = std::path::PathBuf::from(
+        argv.get(2).ok_or_else(|| Error::Config { field: "parkour".into(), msg: "usage: parkour eval-expert CHECKPOINT".into() })?,
+    );
+    let ac = ActorCritic::from_checkpoint(&Checkpoint::load(&path)?)?;
+    let cfg = Parkour::default_config();
+    let obs_dim = ParkourEnv::new(cfg.clone())?.observation_space().dim();
+    let mut scratch = InferScratch::default();
+    let dir = path.parent().and_then(std::path::Path::parent).unwrap_or(std::path::Path::new("."));
+    evaluate_all(
+        &cfg,
+        10,
+        1_000,
+        |obs, out| ac.act_deterministic(obs, obs.len() / obs_dim, &mut [], &mut scratch, out),
+        || {},
+        &dir.join("eval_all.json"),
+    )
+}
+
+/// `parkour::evaluate_skill` on every expert skill (rows 5–9), printed and written to `out`.
+fn evaluate_all(
+    cfg: &legged_rl::envs::tasks::ParkourConfig,
+    episodes: usize,
+    seed: u64,
+    mut policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
+    mut begin_level: impl FnMut(),
+    out: &std::path::Path,
+) -> Result<()> {
+    let mut rows = Vec::new();
+    for skill in Skill::EXPERTS {
+        let r = parkour::evaluate_skill(cfg, skill, 5..10, episodes, seed, &mut policy, &mut begin_level)?;
+        print(&r);
+        rows.push(r);
+    }
+    let text = serde_json::to_string_pretty(&rows).map_err(|e| Error::Invalid { op: "parkour eval", msg: e.to_string() })?;
+    std::fs::write(out, text).map_err(|e| Error::Io { path: out.to_path_buf(), source: e })?;
+    println!("wrote {}", out.display());
+    Ok(())
+}
+
 fn run() -> Result<()> {
     let argv: Vec<String> = std::env::args().collect();
-    let usage = "usage: parkour expert <skill> [training flags] | parkour distill --expert walk=CK [--expert climb=CK …] [--minutes M] | parkour distill --eval STUDENT  (skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones)";
+    let usage = "usage: parkour expert <skill> [training flags] | parkour distill --expert walk=CK [--expert climb=CK …] [--minutes M] | parkour distill --eval STUDENT | parkour eval-expert CK  (skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones)";
     let bad = |msg: String| Error::Config { field: "parkour".into(), msg: format!("{msg}; {usage}") };
     match argv.get(1).map(String::as_str) {
+        Some("eval-expert") => eval_expert(argv.clone()),
         Some("distill") => distill(std::iter::once("parkour distill".to_string()).chain(argv[2..].iter().cloned()).collect()),
         Some("expert") => {
             let name = argv.get(2).ok_or_else(|| bad("no skill given".into()))?;
