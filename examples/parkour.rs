@@ -148,7 +148,7 @@ fn default_distill() -> legged_rl::algos::DistillConfig {
         },
         max_grad_norm: Some(1.0),
         // 8 iterations of 64 envs × 24 steps: every update passes over the whole aggregate,
-        // so its size sets the update time (≈ 0.13 ms per stored transition here)
+        // so its size sets the update time (≈ 0.16 ms per stored transition on 2 cores)
         buffer_capacity: 12_288,
         ..DistillConfig::default()
     }

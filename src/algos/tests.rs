@@ -110,6 +110,32 @@ fn resume_case<E: Env>(threads: usize, at: usize, make: impl Fn(usize) -> E + Co
 }
 
 #[test]
+fn init_weights_copies_the_policy_and_starts_training_afresh() {
+    let mut c = small(8, 8);
+    c.runner.max_iterations = Some(3);
+    let mut a = Runner::new(c.clone(), |_| Pendulum::new()).unwrap();
+    a.learn().unwrap();
+    let ck = a.checkpoint().unwrap();
+    let mut b = Runner::new(c.clone(), |_| Pendulum::new()).unwrap();
+    assert!(params(&b) != params(&a));
+    b.init_weights(&ck).unwrap();
+    assert!(params(&b) == params(&a), "the weights are the checkpoint's");
+    let (na, nb) = (a.ppo.policy.obs_normalizer.as_ref().unwrap(), b.ppo.policy.obs_normalizer.as_ref().unwrap());
+    assert_eq!((na.count(), na.mean()), (nb.count(), nb.mean()));
+    // the run itself starts at iteration 0 with its own learning rate and trains on
+    assert_eq!((b.iteration, b.total_steps), (0, 0));
+    assert_eq!(b.ppo.learning_rate, c.ppo.learning_rate);
+    b.learn().unwrap();
+    assert_eq!(b.iteration, 3);
+    // another architecture is refused, naming a tensor
+    let mut wide = c.clone();
+    wide.ppo.actor_hidden_dims = vec![32];
+    let mut w = Runner::new(wide, |_| Pendulum::new()).unwrap();
+    let err = w.init_weights(&ck).expect_err("shape mismatch").to_string();
+    assert!(err.contains("actor"), "{err}");
+}
+
+#[test]
 fn resume_is_bit_identical_to_a_straight_run() {
     // 3 is no checkpoint boundary (save_interval 2): the saved env states make it exact
     resume_case(1, 3, |_| Pendulum::new());

@@ -604,7 +604,6 @@ impl Task for Parkour {
     fn rewards(&mut self, core: &LeggedCore<ParkourParams>, values: &mut [f32]) {
         let r = &core.cfg.rewards;
         core.standard_terms(r, values);
-        values[7] = r.feet_air_time * core.feet_air_time(r.feet_air_time_threshold, r.feet_air_time_turn_threshold);
         self.table2(core, &mut values[10..]);
     }
 
