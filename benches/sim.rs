@@ -249,12 +249,9 @@ fn main() {
     if wanted(&args, "depth_camera") {
         // the parkour student's four degraded depth cameras: what bounds distillation speed
         use legged_rl::envs::legged::Task;
-        use legged_rl::envs::tasks::parkour::{Parkour, ParkourEnv, StudentCameras};
+        use legged_rl::envs::tasks::parkour::{Parkour, ParkourEnv, StudentCameras, with_student};
         let cams = StudentCameras::default();
-        let mut c = Parkour::default_config();
-        c.task.student = Some(cams.clone());
-        c.height_scan.actor = false;
-        c.height_scan.critic = true;
+        let c = with_student(Parkour::default_config(), cams.clone());
         for (skill, col) in [("rock_pile", 5usize), ("stepping_stones", 8)] {
             let mut e = ParkourEnv::with_index(c.clone(), col).unwrap();
             e.set_level(9);

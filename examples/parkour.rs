@@ -112,11 +112,7 @@ fn parse_expert(s: &str) -> std::result::Result<(Skill, std::path::PathBuf), Str
 /// The student's env: every skill's column, four depth cameras, the scan for the critic and
 /// the teacher only.
 fn student_config() -> legged_rl::envs::tasks::ParkourConfig {
-    let mut c = Parkour::default_config();
-    c.task.student = Some(parkour::StudentCameras::default());
-    c.height_scan.actor = false;
-    c.height_scan.critic = true;
-    c
+    parkour::with_student(Parkour::default_config(), parkour::StudentCameras::default())
 }
 
 /// The student of the paper's shape at our size: one CNN over each of the four 16 × 24 depth

@@ -141,13 +141,13 @@ where
 /// What `Part::experts` holds for an env whose `expert_index` is `None`.
 pub(crate) const NO_EXPERT: usize = usize::MAX;
 
-/// Reads env `i`'s teacher row (when the envs have their own teacher observation) and its
-/// expert index; returns the first non-finite teacher entry.
-fn read_teacher<E: Env>(env: &E, c: &Ctx<'_>, teacher: &mut [f32], expert: &mut usize) -> Option<usize> {
+/// Reads env `i`'s teacher row (when the envs have their own teacher observation; the row
+/// is empty otherwise) and its expert index.
+fn read_teacher<E: Env>(env: &E, c: &Ctx<'_>, teacher: &mut [f32], expert: &mut usize) {
     *expert = env.expert_index().unwrap_or(NO_EXPERT);
-    c.teacher?;
-    env.teacher_obs_into(teacher);
-    teacher.iter().position(|v| !v.is_finite())
+    if c.teacher.is_some() {
+        env.teacher_obs_into(teacher);
+    }
 }
 
 /// Replaces non-finite entries by 0; returns whether any were found.
@@ -218,7 +218,7 @@ pub(crate) fn step_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
             env.privileged_obs_into(privileged);
         }
         let teacher = &mut p.teacher[i * td..(i + 1) * td];
-        let bad_teacher = read_teacher(env, c, teacher, &mut p.experts[i]);
+        read_teacher(env, c, teacher, &mut p.experts[i]);
         let amp = c.amp;
         let (amp_obs, amp_prev, amp_next) =
             (&mut p.amp_obs[i * amp..(i + 1) * amp], &mut p.amp_prev[i * amp..(i + 1) * amp], &mut p.amp_next[i * amp..(i + 1) * amp]);
@@ -237,7 +237,7 @@ pub(crate) fn step_part<E: Env>(p: Part<'_, E>, c: &Ctx<'_>) {
             Some(Failure::Observation { index: k, value: obs[k] })
         } else if let Some(k) = bad(privileged) {
             Some(Failure::Privileged { index: k, value: privileged[k] })
-        } else if let Some(k) = bad_teacher {
+        } else if let Some(k) = bad(teacher) {
             Some(Failure::Teacher { index: k, value: teacher[k] })
         } else if let Some(k) = bad(terms) {
             Some(Failure::Term { index: k, value: terms[k] })

@@ -4,7 +4,7 @@
 
 use super::{EpisodeStats, LeggedConfig, LeggedEnv, Task};
 use crate::envs::{Env, Step, derive_seed};
-use crate::sim::{Terrain, TileGeometry};
+use crate::sim::{Terrain, TerrainMap, TileGeometry};
 use crate::{Error, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -104,6 +104,43 @@ pub fn max_height_with_success(levels: &[LevelResult], rate: f64) -> f32 {
     levels.iter().filter(|l| l.success_rate >= rate).map(|l| l.height).fold(0.0, f32::max)
 }
 
+/// The evaluation copy of `cfg` — randomization, observation noise and the curriculum off,
+/// only grid column `column` built — and its terrain. Errors on a terrain that is not a grid.
+pub fn level_eval_config<T: Task>(cfg: &LeggedConfig<T::Params>, column: usize) -> Result<(LeggedConfig<T::Params>, TerrainMap)> {
+    let mut cfg = cfg.clone();
+    cfg.randomization.enabled = false;
+    cfg.observation_noise = false;
+    cfg.curriculum.enabled = false;
+    let Terrain::Grid(grid) = &mut cfg.sim.terrain else {
+        return Err(Error::Config { field: "sim.terrain".into(), msg: format!("{} is evaluated per level of a Grid terrain", T::NAME) });
+    };
+    grid.column = Some(column);
+    let map = cfg.sim.terrain.build()?;
+    Ok((cfg, map))
+}
+
+/// The `episodes` envs of terrain row `row`: env `i` is built with index `i`, put on the
+/// row, prepared by `setup` and reset with `derive_seed(seed, row·episodes + i)`; with their
+/// first observations `[episodes × obs_dim]`.
+pub fn level_envs<T: Task>(
+    cfg: &LeggedConfig<T::Params>,
+    row: usize,
+    episodes: usize,
+    seed: u64,
+    setup: impl Fn(&mut LeggedEnv<T>),
+) -> Result<(Vec<LeggedEnv<T>>, Vec<f32>)> {
+    let mut envs = Vec::with_capacity(episodes);
+    let mut obs = Vec::new();
+    for i in 0..episodes {
+        let mut e = LeggedEnv::<T>::with_index(cfg.clone(), i)?;
+        e.set_level(row);
+        setup(&mut e);
+        obs.extend(e.reset(Some(derive_seed(seed, (row * episodes + i) as u64))));
+        envs.push(e);
+    }
+    Ok((envs, obs))
+}
+
 /// Evaluates on every row of `cfg`'s grid terrain (column `column`), `episodes` episodes
 /// each, with randomization, observation noise and the curriculum off: `setup` prepares each
 /// env before its reset (a fixed command, say), `success(env)` ends an episode as a success,
@@ -119,26 +156,10 @@ pub fn evaluate_levels<T: Task>(
     success: impl Fn(&LeggedEnv<T>) -> bool,
     height: impl Fn(&TileGeometry) -> f32,
 ) -> Result<Vec<LevelResult>> {
-    let mut cfg = cfg.clone();
-    cfg.randomization.enabled = false;
-    cfg.observation_noise = false;
-    cfg.curriculum.enabled = false;
-    let Terrain::Grid(grid) = &mut cfg.sim.terrain else {
-        return Err(Error::Config { field: "sim.terrain".into(), msg: format!("{} is evaluated per level of a Grid terrain", T::NAME) });
-    };
-    grid.column = Some(column);
-    let map = cfg.sim.terrain.build()?;
+    let (cfg, map) = level_eval_config::<T>(cfg, column)?;
     let mut out = Vec::with_capacity(map.rows());
     for row in 0..map.rows() {
-        let mut envs = Vec::with_capacity(episodes);
-        let mut obs = Vec::new();
-        for i in 0..episodes {
-            let mut e = LeggedEnv::<T>::with_index(cfg.clone(), i)?;
-            e.set_level(row);
-            setup(&mut e);
-            obs.extend(e.reset(Some(derive_seed(seed, (row * episodes + i) as u64))));
-            envs.push(e);
-        }
+        let (mut envs, obs) = level_envs(&cfg, row, episodes, seed, &setup)?;
         let res = run_episodes(&mut envs, obs, &mut policy, |_, e| success(e))?;
         let n = episodes.max(1) as f64;
         let cots: Vec<f64> = res.iter().filter(|o| o.stats.distance > 0.5).map(|o| o.stats.cost_of_transport(o.mass as f64)).collect();

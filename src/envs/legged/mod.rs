@@ -40,7 +40,7 @@ mod tests;
 
 pub(crate) use config::check_ranges;
 pub use config::{Commands, Curriculum, HeightScan, LeggedConfig, NoParams, Noise, Randomization, RewardWeights};
-pub use eval::{EpisodeOutcome, LevelResult, evaluate_levels, max_height_with_success, run_episodes};
+pub use eval::{EpisodeOutcome, LevelResult, evaluate_levels, level_envs, level_eval_config, max_height_with_success, run_episodes};
 pub use hacking::{GaitTrace, HackingReport, HackingThresholds, TraceStep};
 pub use record::{Samples, foot_names, gait_phase, record_states};
 pub use rewards::{EXTRA_REGULARIZERS, STANDARD_TERMS, near_step_edge, standard_terms_and};
@@ -860,20 +860,18 @@ impl<T: Task> Env for LeggedEnv<T> {
     }
     fn teacher_space(&self) -> Option<Space> {
         let k = self.task.teacher_task_obs()?;
-        let shared = 12 + 2 * self.core.nj + self.core.history.len();
-        Some(Space::uniform(shared + k + self.core.scan.len(), -100.0, 100.0))
+        Some(Space::uniform(self.task_range.start + k + self.core.scan.len(), -100.0, 100.0))
     }
     /// The clean shared part, the task's first `k` values and the height scan (see
     /// [`Task::teacher_task_obs`]), clipped to ±100 like the actor's.
     fn teacher_obs_into(&self, out: &mut [f32]) {
         let Some(k) = self.task.teacher_task_obs() else { return };
         let c = &self.core;
-        let shared = 12 + 2 * c.nj + c.history.len();
+        let shared = self.task_range.start; // the proprioception before the task's values
         let mut full = vec![0.0; self.full_dim];
         c.clean_obs(&mut full);
         self.task.write_obs(c, &mut full[self.task_range.clone()]);
-        out[..shared].copy_from_slice(&full[..shared]);
-        out[shared..shared + k].copy_from_slice(&full[self.task_range.start..self.task_range.start + k]);
+        out[..shared + k].copy_from_slice(&full[..shared + k]);
         out[shared + k..].copy_from_slice(&c.scan);
         out.iter_mut().for_each(|o| *o = o.clamp(-100.0, 100.0));
     }

@@ -25,7 +25,8 @@
 
 use super::beam::perception::CameraMount;
 use crate::envs::legged::{
-    Commands, Curriculum, LeggedConfig, LeggedCore, LeggedEnv, LevelChange, LevelResult, RewardWeights, Spawn, Task, standard_terms_and,
+    Commands, Curriculum, LeggedConfig, LeggedCore, LeggedEnv, LevelChange, LevelResult, RewardWeights, Spawn, Task, level_envs,
+    level_eval_config, standard_terms_and,
 };
 use crate::sim::terrain::{Course, Skill, TerrainGrid, TileGeometry, TileKind, TileSpec};
 use crate::sim::{DepthDegradation, Terrain};
@@ -303,6 +304,15 @@ pub fn parkour_terrain(rows: usize, skills: &[Skill], length: f32) -> TerrainGri
         border: 3.0,
         ..TerrainGrid::default()
     }
+}
+
+/// `c` as the student's config: `cams` on the base, the height scan in the critic only (the
+/// teacher observation reads it too), nothing else changed.
+pub fn with_student(mut c: ParkourConfig, cams: StudentCameras) -> ParkourConfig {
+    c.task.student = Some(cams);
+    c.height_scan.actor = false;
+    c.height_scan.critic = true;
+    c
 }
 
 /// The course geometry of the env's tile.
@@ -672,30 +682,19 @@ pub fn evaluate_skill(
     mut policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
     mut begin_level: impl FnMut(),
 ) -> Result<SkillEval> {
-    use crate::envs::{Env, derive_seed};
+    use crate::envs::Env;
     use rayon::prelude::*;
-    let mut cfg = cfg.clone();
-    cfg.randomization.enabled = false;
-    cfg.observation_noise = false;
-    cfg.curriculum.enabled = false;
-    let map = cfg.sim.terrain.build()?;
-    let Terrain::Grid(g) = &mut cfg.sim.terrain else {
+    let Terrain::Grid(g) = &cfg.sim.terrain else {
         return Err(Error::Config { field: "sim.terrain".into(), msg: "parkour is evaluated on a Grid terrain".into() });
     };
-    let Some(column) = (0..g.cols).find(|&c| matches!(map.column_kind(c), Some(TileKind::Parkour(k)) if k.skill() == skill)) else {
+    let all = cfg.sim.terrain.build()?;
+    let Some(column) = (0..g.cols).find(|&c| matches!(all.column_kind(c), Some(TileKind::Parkour(k)) if k.skill() == skill)) else {
         return Err(Error::Config { field: "sim.terrain".into(), msg: format!("no column holds the {} course", skill.name()) });
     };
-    g.column = Some(column);
+    let (cfg, map) = level_eval_config::<Parkour>(cfg, column)?;
     let mut per_level = Vec::new();
     for row in levels.filter(|&r| r < map.rows()) {
-        let mut envs = Vec::with_capacity(episodes);
-        let mut obs = Vec::new();
-        for i in 0..episodes {
-            let mut e = ParkourEnv::with_index(cfg.clone(), i)?;
-            e.set_level(row);
-            obs.extend(e.reset(Some(derive_seed(seed, (row * episodes + i) as u64))));
-            envs.push(e);
-        }
+        let (mut envs, mut obs) = level_envs::<Parkour>(&cfg, row, episodes, seed, |_| {})?;
         let (od, ad) = (obs.len() / episodes.max(1), envs.first().map_or(0, |e| e.action_space().dim()));
         let mut actions = vec![0.0f32; episodes * ad];
         let mut outcome: Vec<Option<bool>> = vec![None; episodes]; // Some(success)

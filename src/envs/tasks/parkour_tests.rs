@@ -289,11 +289,7 @@ fn parkour_env_passes_check_env_and_resumes_exactly() {
 }
 
 fn student_cfg(skills: &[Skill]) -> ParkourConfig {
-    let mut c = cfg_for(skills);
-    c.task.student = Some(StudentCameras::default());
-    c.height_scan.actor = false;
-    c.height_scan.critic = true;
-    c
+    with_student(cfg_for(skills), StudentCameras::default())
 }
 
 #[test]
