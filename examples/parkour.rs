@@ -59,6 +59,8 @@ fn expert(args: Vec<String>) -> Result<()> {
         pictures: |_, _| Ok(()),
         tune: |c| {
             c.runner.task = format!("parkour_{}", skill().name());
+            // half the recipe's entropy bonus: at 0.01 the walk expert's std sat at 0.7 after 20 M steps
+            c.ppo.entropy_coef = 0.005;
             let mut env = Parkour::default_config();
             env.sim.terrain = Terrain::Grid(parkour_terrain(10, &[skill()], 8.0));
             c.env = toml::Table::try_from(env).expect("task configs serialize to TOML");

@@ -22,6 +22,7 @@
 //! Success (`$L` of table 1 held at the episode's end, or reached and held for
 //! `hold_s`): base within 0.25 m of the target and heading within 0.5 rad. Curriculum: up a
 //! row after a success, down after covering less than half the course, else stay.
+//! `standing_episodes` of the episodes (training only) have the start as their target.
 
 use super::beam::perception::CameraMount;
 use crate::envs::legged::{
@@ -117,10 +118,10 @@ impl ParkourRewards {
 
 impl Default for ParkourRewards {
     /// The expert recipe's table-2 part: the goal terms at table 2's weights, `dont_wait` and
-    /// `stand_at_target` and `collision` as printed; the regularizers and the termination
-    /// penalty off (the standard terms regularize; a −2e3 termination, 40 per fall at 50 Hz
-    /// against ≈ 15 for a whole episode of tracking, makes a policy that learns from scratch
-    /// refuse every obstacle).
+    /// `stand_at_target` and `collision` as printed; the regularizers off (the standard terms
+    /// regularize) and the termination penalty at −100, 2 per fall at 50 Hz against ≈ 20 for
+    /// a whole episode (table 2's −2e3, 40 per fall, makes a policy that learns from scratch
+    /// refuse every obstacle; without any, the walk expert fell at most goals).
     fn default() -> Self {
         ParkourRewards {
             joint_vel: 0.0,
@@ -131,7 +132,7 @@ impl Default for ParkourRewards {
             feet_acc: 0.0,
             action_rate: 0.0,
             feet_force: 0.0,
-            termination: 0.0,
+            termination: -100.0,
             ..ParkourRewards::fine_tune()
         }
     }
@@ -156,6 +157,10 @@ pub struct ParkourParams {
     /// A base this far below the ground level (0) on a course with a pit has fallen in and
     /// ends the episode, m. Default 0.2.
     pub pit_fall_depth: f32,
+    /// Share of the episodes whose target is the start itself (heading +x): the robot learns
+    /// to stand and turn in place, which it must do at every goal. These episodes leave the
+    /// curriculum level as it is. Default 0.1; the evaluation uses none.
+    pub standing_episodes: f32,
     /// The table-2 weights.
     pub rewards: ParkourRewards,
     /// The student's depth cameras (distillation): when set, the task observation is the
@@ -241,6 +246,7 @@ impl Default for ParkourParams {
             heading_tolerance: 0.5,
             hold_s: 1.0,
             pit_fall_depth: 0.2,
+            standing_episodes: 0.1,
             rewards: ParkourRewards::default(),
             student: None,
         }
@@ -273,6 +279,8 @@ struct State {
     prev_targets: Vec<f32>,
     /// Seed of this episode's depth degradation.
     image_seed: u64,
+    /// A standing episode: the target is the start.
+    standing: bool,
 }
 
 /// The last rendered student images and the policy step they show (`usize::MAX`: none).
@@ -482,6 +490,7 @@ impl Task for Parkour {
             ("task.spawn_y_noise", p.spawn_y_noise),
             ("task.spawn_yaw_noise", p.spawn_yaw_noise),
             ("task.pit_fall_depth", p.pit_fall_depth),
+            ("task.standing_episodes", p.standing_episodes),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(field, format!("must be finite and ≥ 0, got {v}"));
@@ -493,6 +502,9 @@ impl Task for Parkour {
             if !(v.is_finite() && v > 0.0) {
                 return bad(field, format!("must be finite and > 0, got {v}"));
             }
+        }
+        if p.standing_episodes > 1.0 {
+            return bad("task.standing_episodes", format!("is a share, at most 1, got {}", p.standing_episodes));
         }
         if !(p.rewards.soft_limit > 0.0 && p.rewards.soft_limit <= 1.0) {
             return bad("task.rewards.soft_limit", format!("must lie in (0, 1], got {}", p.rewards.soft_limit));
@@ -592,11 +604,15 @@ impl Task for Parkour {
         let u = |rng: &mut rand_chacha::ChaCha8Rng, a: f32| if a > 0.0 { rng.random_range(-a..=a) } else { 0.0 };
         let y = start.y + u(&mut core.rng, p.spawn_y_noise);
         let yaw = u(&mut core.rng, p.spawn_yaw_noise);
+        // drawn only when standing episodes are on, so that the random stream without them stays the same
+        let standing = p.standing_episodes > 0.0 && core.rng.random::<f32>() < p.standing_episodes;
+        let goal = if standing { Vector::new(start.x, y, 0.0) } else { goal };
         let nf = core.nf;
         self.s = State {
             goal: [goal.x, goal.y, 0.0],
             start_x: start.x,
             course: goal.x - start.x,
+            standing,
             prev_feet: vec![[0.0; 3]; nf],
             prev_targets: core.default_pose.clone(),
             // drawn only for a student, so that the expert's random stream is the same with or without the feature
@@ -633,7 +649,9 @@ impl Task for Parkour {
     }
 
     fn level_change(&self, _core: &LeggedCore<ParkourParams>) -> LevelChange {
-        if self.s.succeeded {
+        if self.s.standing {
+            LevelChange::Stay
+        } else if self.s.succeeded {
             LevelChange::Up
         } else if self.s.progress < 0.5 * self.s.course {
             LevelChange::Down
@@ -691,7 +709,8 @@ pub fn evaluate_skill(
     let Some(column) = (0..g.cols).find(|&c| matches!(all.column_kind(c), Some(TileKind::Parkour(k)) if k.skill() == skill)) else {
         return Err(Error::Config { field: "sim.terrain".into(), msg: format!("no column holds the {} course", skill.name()) });
     };
-    let (cfg, map) = level_eval_config::<Parkour>(cfg, column)?;
+    let (mut cfg, map) = level_eval_config::<Parkour>(cfg, column)?;
+    cfg.task.standing_episodes = 0.0;
     let mut per_level = Vec::new();
     for row in levels.filter(|&r| r < map.rows()) {
         let (mut envs, mut obs) = level_envs::<Parkour>(&cfg, row, episodes, seed, |_| {})?;

@@ -11,6 +11,7 @@ fn cfg_for(skills: &[Skill]) -> ParkourConfig {
     c.randomization.enabled = false;
     c.observation_noise = false;
     c.curriculum.enabled = false;
+    c.task.standing_episodes = 0.0;
     c
 }
 
@@ -214,6 +215,28 @@ fn goal_observation_and_time_to_go() {
     let t = last[goal.start + 4];
     let want = 1.0 - steps as f32 * 0.02 / 10.0;
     assert!((t - want).abs() < 1e-5, "time left {t} vs {want}");
+}
+
+#[test]
+fn a_standing_episode_targets_the_start_and_keeps_the_level() {
+    let mut c = cfg_for(&[Skill::Climb]);
+    c.task.standing_episodes = 1.0;
+    c.curriculum.enabled = true;
+    let mut e = ParkourEnv::new(c).unwrap();
+    e.set_level(4);
+    e.reset(Some(3));
+    let [gx, gy, heading] = e.task().goal();
+    let b = e.sim().base_state();
+    assert!((b.position.x - gx).abs() < 1e-4 && (b.position.y - gy).abs() < 1e-4 && heading == 0.0);
+    // a stop command (up to the turn toward heading 0) and, standing still, no waiting penalty
+    let cmd = e.command();
+    assert!(cmd[0].abs() < 1e-6 && cmd[1].abs() < 1e-6, "{cmd:?}");
+    let q = vec![0.0; 12];
+    for _ in 0..80 {
+        assert!(!e.step(&q).terminated);
+    }
+    assert!(e.task().succeeded(), "standing at the start is this episode's goal");
+    assert!(matches!(e.task().level_change(e.core()), LevelChange::Stay), "a standing success is no promotion");
 }
 
 #[test]
