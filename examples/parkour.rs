@@ -121,8 +121,8 @@ fn student_config() -> legged_rl::envs::tasks::ParkourConfig {
 /// images (conv 8@5×5 s2 → conv 16@3×3 s1 → FC 64 → 32), with the proprioception into an
 /// LSTM of 128, then an MLP [256, 128].
 fn default_distill() -> legged_rl::algos::DistillConfig {
-    use legged_rl::algos::distill::ImageInput;
     use legged_rl::algos::{DistillConfig, StudentConfig};
+    use legged_rl::nets::ImageInput;
     use legged_rl::nets::{ConvEncoderConfig, RnnKind};
     let cams = parkour::StudentCameras::default();
     let encoder = ConvEncoderConfig {

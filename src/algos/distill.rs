@@ -46,8 +46,8 @@ use super::runner::{RunnerConfig, Summary};
 use crate::envs::{Env, VecEnv, derive_seed};
 use crate::nets::rnn::{Rnn, RnnKind, RnnScratch};
 use crate::nets::{
-    Activation, Checkpoint, ConvEncoder, ConvEncoderConfig, Mlp, MlpConfig, MlpScratch, Module, Normalizer, NormalizerConfig, OptimKind,
-    Optimizer, Param, ParamGroup, Tape, Tensor, Var, init, join,
+    Activation, Checkpoint, ImageFront, ImageInput, Mlp, MlpConfig, MlpScratch, Module, Normalizer, NormalizerConfig, OptimKind, Optimizer,
+    Param, ParamGroup, Tape, Tensor, Var, init, join,
 };
 use crate::{Error, Result};
 use rand::{Rng, SeedableRng};
@@ -112,25 +112,6 @@ impl TeacherActProb {
             TeacherActProb::Constant { value } if !(0.0..=1.0).contains(&value) => bad(format!("value must be in [0, 1], got {value}")),
             _ => Ok(()),
         }
-    }
-}
-
-/// The image part of a student observation: `count` images of `encoder.in_channels ×
-/// encoder.height × encoder.width` values each (row-major, channel first), after the
-/// proprioceptive values.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ImageInput {
-    /// Images K per observation. Default 1.
-    pub count: usize,
-    /// The encoder shared over the K images (its latent width D per image). Default: the
-    /// parkour depth encoder of [`ConvEncoderConfig::default`].
-    pub encoder: ConvEncoderConfig,
-}
-
-impl Default for ImageInput {
-    fn default() -> Self {
-        ImageInput { count: 1, encoder: ConvEncoderConfig::default() }
     }
 }
 
@@ -264,11 +245,7 @@ impl DistillConfig {
             return bad("student.rnn_hidden_dim", "rnn_hidden_dim and rnn_num_layers must be ≥ 1".into());
         }
         if let Some(im) = &s.images {
-            if im.count == 0 {
-                return bad("student.images.count", "must be ≥ 1".into());
-            }
-            ConvEncoder::<f32>::feature_shape(&im.encoder)
-                .map_err(|e| Error::Config { field: "distill.student.images.encoder".into(), msg: e.to_string() })?;
+            im.validate("distill.student.images")?;
         }
         Ok(())
     }
@@ -289,10 +266,10 @@ pub struct StudentScratch {
 /// Parameter names (checkpoint keys under `policy.`), and what they map to in
 /// [`ActorCritic`]: `actor.layers.{i}.weight/bias` (the MLP head) = `actor.layers.{i}.*`;
 /// `actor_rnn.{weight,bias}_{ih,hh}_l{k}` = `actor_rnn.*`; `encoder.convs.{i}.*`,
-/// `encoder.head.layers.{j}.*` (no counterpart: an actor–critic has no image encoder). The
+/// `encoder.head.layers.{j}.*` = `encoder.*` (an actor–critic with `ppo.actor_images`). The
 /// proprio normalizer is saved as `obs_normalizer` (the actor's normalizer when there are no
-/// images). So a student without images loads as the actor of a PPO fine-tune with the same
-/// hidden sizes ([`Student::copy_into_actor`]).
+/// images). So a student loads as the actor of a PPO fine-tune with the same sizes
+/// ([`Student::copy_into_actor`]).
 #[derive(Clone, Debug)]
 pub struct Student {
     pub config: StudentConfig,
@@ -301,7 +278,8 @@ pub struct Student {
     /// Proprioceptive values P at the start of the row (`obs_dim` without images).
     pub proprio_dim: usize,
     pub action_dim: usize,
-    pub encoder: Option<ConvEncoder<f32>>,
+    /// The image encoder and the row split (when the observation has images).
+    pub front: Option<ImageFront>,
     pub actor_rnn: Option<Rnn<f32>>,
     pub actor: Mlp<f32>,
     /// Normalizer of the proprio part (`student_obs_normalization`).
@@ -313,22 +291,8 @@ impl Student {
     /// default initialisation from `rng`. Errors (naming the field) when the images do not fit
     /// in the observation.
     pub fn new(config: StudentConfig, obs_dim: usize, action_dim: usize, rng: &mut impl Rng) -> Result<Self> {
-        let (encoder, proprio_dim, feat) = match &config.images {
-            Some(im) => {
-                let enc = ConvEncoder::new(im.encoder.clone(), rng)?;
-                let img = im.count * enc.in_dim();
-                if img > obs_dim {
-                    return Err(Error::Config {
-                        field: "distill.student.images".into(),
-                        msg: format!("{} images of {} values do not fit in an observation of {obs_dim}", im.count, enc.in_dim()),
-                    });
-                }
-                let p = obs_dim - img;
-                let latent = enc.head.out_dim();
-                (Some(enc), p, p + im.count * latent)
-            }
-            None => (None, obs_dim, obs_dim),
-        };
+        let front = config.images.as_ref().map(|im| ImageFront::new(im, obs_dim, "distill.student.images", rng)).transpose()?;
+        let (proprio_dim, feat) = front.as_ref().map_or((obs_dim, obs_dim), |f| (f.proprio_dim, f.feature_dim()));
         if feat == 0 || action_dim == 0 {
             return Err(Error::Config {
                 field: "distill.student".into(),
@@ -347,7 +311,7 @@ impl Student {
         let obs_normalizer = (config.student_obs_normalization && proprio_dim > 0)
             .then(|| Normalizer::new(proprio_dim, NormalizerConfig { clip: None, ..NormalizerConfig::default() }))
             .transpose()?;
-        Ok(Student { config, obs_dim, proprio_dim, action_dim, encoder, actor_rnn, actor, obs_normalizer })
+        Ok(Student { config, obs_dim, proprio_dim, action_dim, front, actor_rnn, actor, obs_normalizer })
     }
 
     /// Width of one row of the recurrent state (0 when feed-forward).
@@ -355,75 +319,33 @@ impl Student {
         self.actor_rnn.as_ref().map_or(0, |r| r.state_size())
     }
 
-    /// `(images, their count, C·H·W)`, when the student has an encoder.
-    fn image_split(&self) -> Option<(&ConvEncoder<f32>, usize, usize)> {
-        let enc = self.encoder.as_ref()?;
-        Some((enc, self.config.images.as_ref().map_or(1, |i| i.count), enc.in_dim()))
-    }
-
-    /// Normalized proprio rows `[rows × P]` and image rows `[rows·K × C·H·W]` of raw rows.
-    fn split_rows(&self, raw: &[f32], rows: usize) -> Result<(Vec<f32>, Vec<f32>)> {
-        if raw.len() != rows * self.obs_dim {
-            return Err(Error::shape("Student (observation vs [rows, obs_dim])", &[raw.len()], &[rows, self.obs_dim]));
-        }
-        let p = self.proprio_dim;
-        let mut proprio = Vec::with_capacity(rows * p);
-        let mut images = Vec::with_capacity(rows * (self.obs_dim - p));
-        for r in raw.chunks_exact(self.obs_dim) {
-            proprio.extend_from_slice(&r[..p]);
-            images.extend_from_slice(&r[p..]);
-        }
-        if let Some(n) = &self.obs_normalizer {
-            n.normalize_inplace(&mut proprio)?;
-        }
-        Ok((proprio, images))
-    }
-
-    /// The features the RNN or the MLP head reads, `[rows × (P + K·D)]`, without a tape.
-    /// The image encoder runs on a throwaway tape (`nets` has no tape-free convolution); the
-    /// arithmetic is that of [`Student::forward_tape`].
+    /// The features the RNN or the MLP head reads, `[rows × (P + K·D)]`, without a tape
+    /// (the arithmetic of [`Student::features_tape`]).
     fn features_infer(&self, raw: &[f32], rows: usize, out: &mut Vec<f32>) -> Result<()> {
-        let Some((enc, k, _)) = self.image_split() else {
-            out.clear();
-            out.extend_from_slice(raw);
-            if raw.len() != rows * self.obs_dim {
-                return Err(Error::shape("Student::infer (observation vs [rows, obs_dim])", &[raw.len()], &[rows, self.obs_dim]));
-            }
-            if let Some(n) = &self.obs_normalizer {
-                n.normalize_inplace(out)?;
-            }
-            return Ok(());
-        };
-        let (proprio, images) = self.split_rows(raw, rows)?;
-        let lat = enc.infer(&Tensor::new(&[rows * k, enc.in_dim()], images)?)?;
-        let d = enc.head.out_dim();
-        let p = self.proprio_dim;
+        if let Some(f) = &self.front {
+            return f.infer_into(raw, rows, self.obs_normalizer.as_ref(), out);
+        }
+        if raw.len() != rows * self.obs_dim {
+            return Err(Error::shape("Student::infer (observation vs [rows, obs_dim])", &[raw.len()], &[rows, self.obs_dim]));
+        }
         out.clear();
-        for r in 0..rows {
-            out.extend_from_slice(&proprio[r * p..(r + 1) * p]);
-            out.extend_from_slice(&lat.data()[r * k * d..(r + 1) * k * d]);
+        out.extend_from_slice(raw);
+        if let Some(n) = &self.obs_normalizer {
+            n.normalize_inplace(out)?;
         }
         Ok(())
     }
 
     /// The same features on the tape `[rows, P + K·D]` (observations are constants).
     fn features_tape(&self, tape: &mut Tape<f32>, raw: &[f32], rows: usize) -> Result<Var> {
-        let Some((enc, k, img)) = self.image_split() else {
-            let mut x = raw.to_vec();
-            if let Some(n) = &self.obs_normalizer {
-                n.normalize_inplace(&mut x)?;
-            }
-            return Ok(tape.constant(Tensor::new(&[rows, self.obs_dim], x)?));
-        };
-        let (proprio, images) = self.split_rows(raw, rows)?;
-        let x = tape.constant(Tensor::new(&[rows * k, img], images)?);
-        let lat = enc.forward(tape, x)?;
-        let lat = tape.reshape(lat, &[rows, k * enc.head.out_dim()])?;
-        if self.proprio_dim == 0 {
-            return Ok(lat);
+        if let Some(f) = &self.front {
+            return f.forward(tape, raw, rows, self.obs_normalizer.as_ref());
         }
-        let p = tape.constant(Tensor::new(&[rows, self.proprio_dim], proprio)?);
-        tape.concat(&[p, lat], 1)
+        let mut x = raw.to_vec();
+        if let Some(n) = &self.obs_normalizer {
+            n.normalize_inplace(&mut x)?;
+        }
+        Ok(tape.constant(Tensor::new(&[rows, self.obs_dim], x)?))
     }
 
     /// Action means `[rows × A]` for raw observation rows `[rows × obs_dim]`, without a tape;
@@ -518,14 +440,11 @@ impl Student {
     }
 
     /// Makes `ac`'s actor this student, as the initial actor of a PPO fine-tune: copies the
-    /// MLP head (`actor.*`), the RNN (`actor_rnn.*`) and the observation normalizer. Errors when
-    /// the student has an image encoder (an actor–critic has none), when `ac` is not built
+    /// image encoder (`encoder.*`, into `ppo.actor_images`' front), the MLP head (`actor.*`),
+    /// the RNN (`actor_rnn.*`) and the observation normalizer. Errors when `ac` is not built
     /// alike (observation or action width, hidden sizes, recurrent core; the mismatches are
     /// listed) or when only one of them normalizes. The critic and the action std are kept.
     pub fn copy_into_actor(&self, ac: &mut ActorCritic) -> Result<()> {
-        if self.encoder.is_some() {
-            return Err(Error::invalid("Student::copy_into_actor", "the student has an image encoder, which an ActorCritic cannot hold"));
-        }
         if ac.estimator.is_some() || ac.obs_dim != self.obs_dim || ac.action.out_dim() != self.action_dim {
             return Err(Error::invalid(
                 "Student::copy_into_actor",
@@ -545,6 +464,20 @@ impl Student {
         let mut ck = Checkpoint::new();
         ck.insert_module("actor", &self.actor);
         ck.load_module("actor", &mut ac.actor)?;
+        match (&self.front, &mut ac.front) {
+            (None, None) => {}
+            (Some(s), Some(a)) => {
+                let mut ck = Checkpoint::new();
+                ck.insert_module("encoder", &s.encoder);
+                ck.load_module("encoder", &mut a.encoder)?;
+            }
+            _ => {
+                return Err(Error::invalid(
+                    "Student::copy_into_actor",
+                    "one of the student and the actor has images (ppo.actor_images), the other not",
+                ));
+            }
+        }
         match (&self.actor_rnn, &mut ac.actor_rnn) {
             (None, None) => {}
             (Some(s), Some(a)) => {
@@ -563,8 +496,8 @@ impl Student {
 
 impl Module<f32> for Student {
     fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, &Param<f32>)) {
-        if let Some(e) = &self.encoder {
-            e.visit(&join(prefix, "encoder"), f);
+        if let Some(e) = &self.front {
+            e.encoder.visit(&join(prefix, "encoder"), f);
         }
         if let Some(r) = &self.actor_rnn {
             r.visit(&join(prefix, "actor_rnn"), f);
@@ -572,8 +505,8 @@ impl Module<f32> for Student {
         self.actor.visit(&join(prefix, "actor"), f);
     }
     fn visit_mut(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param<f32>)) {
-        if let Some(e) = &mut self.encoder {
-            e.visit_mut(&join(prefix, "encoder"), f);
+        if let Some(e) = &mut self.front {
+            e.encoder.visit_mut(&join(prefix, "encoder"), f);
         }
         if let Some(r) = &mut self.actor_rnn {
             r.visit_mut(&join(prefix, "actor_rnn"), f);

@@ -5,6 +5,7 @@
 use super::*;
 use crate::algos::{ActionKind, PpoConfig};
 use crate::envs::{Space, Step};
+use crate::nets::ConvEncoderConfig;
 use std::cell::RefCell;
 
 /// The toy terrain: the observation is `[flag, x1, x2]`, the flag (the terrain's skill, 0 or 1)
@@ -528,6 +529,57 @@ fn student_becomes_the_actor_of_a_ppo_fine_tune() {
             .unwrap();
     let e = s.copy_into_actor(&mut ac).unwrap_err().to_string();
     assert!(e.contains("actor.layers"), "{e}");
+}
+
+#[test]
+fn an_image_student_becomes_a_ppo_actor_with_actor_images() {
+    use crate::algos::policy::Seq;
+    let mut student = image_student(Some(RnnKind::Lstm));
+    student.obs_normalizer = None; // an actor with images reads raw proprio values
+    let pcfg = PpoConfig {
+        actor_hidden_dims: vec![16, 16],
+        critic_hidden_dims: vec![8],
+        rnn_type: Some(RnnKind::Lstm),
+        rnn_hidden_dim: 12,
+        actor_images: student.config.images.clone(),
+        ..PpoConfig::default()
+    };
+    pcfg.validate(4).unwrap();
+    // the critic reads a 5-value privileged observation (no images)
+    let mut ac = ActorCritic::new(student.obs_dim, Some(5), ActionKind::Continuous(2), &pcfg, &mut ChaCha8Rng::seed_from_u64(9)).unwrap();
+    assert_eq!(ac.critic_dim, 5);
+    student.copy_into_actor(&mut ac).unwrap();
+    let (steps, b) = (3, 4);
+    let obs = random_obs(steps * b, student.obs_dim, 5);
+    let ss = student.state_size();
+    let (mut s1, mut s2) = (vec![0.0; b * ss], vec![0.0; b * ss]);
+    let mut by_step = Vec::new();
+    for t in 0..steps {
+        let o = &obs[t * b * student.obs_dim..(t + 1) * b * student.obs_dim];
+        let y1 = student.infer(o, b, &mut s1, &mut StudentScratch::default()).unwrap().to_vec();
+        let y2 = ac.actor_infer(o, b, &mut s2, &mut InferScratch::default()).unwrap().to_vec();
+        assert_eq!(y1, y2, "step {t}");
+        by_step.extend(y2);
+    }
+    // the PPO update's tape path computes the same sequence
+    let resets = vec![false; steps * b];
+    let state0 = vec![0.0; b * ss];
+    let seq = Seq { steps, batch: b, state0: &state0, resets: &resets };
+    let mut tape = Tape::new();
+    let y = ac.actor_tape(&mut tape, obs.clone(), Some(&seq)).unwrap();
+    for (a, t) in tape.value(y).data().iter().zip(&by_step) {
+        assert!((a - t).abs() < 1e-5, "{a} vs {t}");
+    }
+    // the encoder's parameters are named as the student's and train with the actor
+    let mut names = Vec::new();
+    ac.visit("", &mut |n, _| names.push(n.to_string()));
+    assert!(names.iter().any(|n| n.starts_with("encoder.convs.0")), "{names:?}");
+    // images with a normalizer are refused, naming the field
+    let bad = PpoConfig { empirical_normalization: true, ..pcfg };
+    match bad.validate(4) {
+        Err(Error::Config { field, .. }) => assert_eq!(field, "ppo.actor_images"),
+        other => panic!("{other:?}"),
+    }
 }
 
 #[test]

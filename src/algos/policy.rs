@@ -8,7 +8,11 @@
 //!   no tape, no allocation once the scratch buffers have grown;
 //! - `*_tape`: the PPO update, recorded on a [`Tape`].
 //!
-//! Parameter names (checkpoint keys): `actor_rnn.*`, `estimator.embed.*`,
+//! With `actor_images` the actor's observation rows end with depth images, which one shared
+//! [`ImageFront`] encodes before the actor's RNN or MLP (the distilled parkour student as a
+//! PPO actor); the critic never reads images.
+//!
+//! Parameter names (checkpoint keys): `encoder.*`, `actor_rnn.*`, `estimator.embed.*`,
 //! `estimator.body.*`, `actor.layers.{i}.*`, `dist.log_std`, `critic_rnn.*`,
 //! `critic.layers.{i}.*`.
 
@@ -16,7 +20,9 @@ use super::ppo::{EstimatorConfig, PpoConfig};
 use crate::envs::Space;
 use crate::nets::dist::Gaussian;
 use crate::nets::rnn::{Rnn, RnnScratch};
-use crate::nets::{Checkpoint, Mlp, MlpConfig, MlpScratch, Module, Normalizer, NormalizerConfig, Param, Tape, Tensor, Var, join};
+use crate::nets::{
+    Checkpoint, ImageFront, Mlp, MlpConfig, MlpScratch, Module, Normalizer, NormalizerConfig, Param, Tape, Tensor, Var, join,
+};
 use crate::{Error, Result};
 
 /// What the actor outputs.
@@ -174,6 +180,8 @@ pub struct ActorCritic {
     /// the critic reads the policy observation.
     pub critic_dim: usize,
     pub asymmetric: bool,
+    /// The image encoder in front of the actor (`actor_images`).
+    pub front: Option<ImageFront>,
     pub actor_rnn: Option<Rnn<f32>>,
     /// The online state estimator in front of the actor MLP (`[ppo.estimator]`).
     pub estimator: Option<Estimator>,
@@ -201,9 +209,11 @@ impl ActorCritic {
             sizes.push(out);
             Mlp::new(MlpConfig { activation: cfg.activation, ..MlpConfig::new(&sizes) }, rng)
         };
+        let front = cfg.actor_images.as_ref().map(|im| ImageFront::new(im, obs_dim, "ppo.actor_images", rng)).transpose()?;
+        let features = front.as_ref().map_or(obs_dim, ImageFront::feature_dim);
         let (actor_rnn, critic_rnn) = match cfg.rnn_type {
             Some(kind) => (
-                Some(Rnn::with_layers(kind, obs_dim, cfg.rnn_hidden_dim, cfg.rnn_num_layers, rng)?),
+                Some(Rnn::with_layers(kind, features, cfg.rnn_hidden_dim, cfg.rnn_num_layers, rng)?),
                 Some(Rnn::with_layers(kind, critic_dim, cfg.rnn_hidden_dim, cfg.rnn_num_layers, rng)?),
             ),
             None => (None, None),
@@ -212,7 +222,7 @@ impl ActorCritic {
         let a_in = match (&actor_rnn, &estimator) {
             (Some(r), _) => r.hidden_size(),
             (None, Some(e)) => e.row_dim + e.latent_dim(),
-            (None, None) => obs_dim,
+            (None, None) => features,
         };
         let c_in = critic_rnn.as_ref().map_or(critic_dim, |r| r.hidden_size());
         let actor = mlp(a_in, &cfg.actor_hidden_dims, action.out_dim(), rng)?;
@@ -230,6 +240,7 @@ impl ActorCritic {
             obs_dim,
             critic_dim,
             asymmetric,
+            front,
             actor_rnn,
             estimator,
             actor,
@@ -247,6 +258,7 @@ impl ActorCritic {
     /// means a Gaussian actor), then the weights and the normalizer statistics. Errors name
     /// the file and the missing or mismatched tensor.
     pub fn from_checkpoint(ck: &Checkpoint) -> Result<Self> {
+        use rand::SeedableRng;
         let cfg = super::TrainConfig::from_checkpoint(ck)?.ppo;
         let path = ck.source().map_or_else(|| std::path::PathBuf::from("<in-memory checkpoint>"), std::path::Path::to_path_buf);
         let shape = |name: &str| -> Result<Vec<usize>> {
@@ -261,15 +273,19 @@ impl ActorCritic {
                 if cfg.rnn_type.is_some() { format!("policy.{part}_rnn.weight_ih_l0") } else { format!("policy.{part}.layers.0.weight") };
             Ok(shape(&name)?[1])
         };
-        let obs_dim = match cfg.active_estimator() {
-            Some(e) => shape("policy.estimator.embed.layers.0.weight")?[1] * (e.history + 1),
-            None => input("actor")?,
+        let obs_dim = match (cfg.active_estimator(), &cfg.actor_images) {
+            (Some(e), _) => shape("policy.estimator.embed.layers.0.weight")?[1] * (e.history + 1),
+            // the actor reads P + K·D features of a P + K·C·H·W observation
+            (None, Some(im)) => {
+                let enc = crate::nets::ConvEncoder::<f32>::new(im.encoder.clone(), &mut rand_chacha::ChaCha8Rng::seed_from_u64(0))?;
+                input("actor")? + im.count * (enc.in_dim() - enc.head.out_dim())
+            }
+            (None, None) => input("actor")?,
         };
         let critic_dim = input("critic")?;
         let out = shape(&format!("policy.actor.layers.{}.weight", cfg.actor_hidden_dims.len()))?[0];
         let action = if ck.contains("policy.dist.log_std") { ActionKind::Continuous(out) } else { ActionKind::Discrete(out) };
         let asymmetric = critic_dim != obs_dim || ck.contains("critic_normalizer.mean");
-        use rand::SeedableRng;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
         let mut ac = ActorCritic::new(obs_dim, asymmetric.then_some(critic_dim), action, &cfg, &mut rng)?;
         ck.load_module("policy", &mut ac)?;
@@ -327,6 +343,18 @@ impl ActorCritic {
     /// `[rows × obs_dim]`. A recurrent actor advances `state [rows × S]` in place (pass an
     /// empty slice when feed-forward).
     pub fn actor_infer<'s>(&self, raw_obs: &[f32], rows: usize, state: &mut [f32], s: &'s mut InferScratch) -> Result<&'s [f32]> {
+        if let Some(f) = &self.front {
+            // no normalizer with images (checked at construction)
+            let InferScratch { mlp, rnn, x, .. } = s;
+            f.infer_into(raw_obs, rows, None, x)?;
+            return match &self.actor_rnn {
+                Some(r) => {
+                    let h = r.infer_step(x, rows, state, rnn)?;
+                    self.actor.infer(h, rows, mlp)
+                }
+                None => self.actor.infer(x, rows, mlp),
+            };
+        }
         match &self.estimator {
             None => core_infer(self.obs_normalizer.as_ref(), self.actor_rnn.as_ref(), &self.actor, raw_obs, rows, state, s),
             Some(e) => {
@@ -364,6 +392,10 @@ impl ActorCritic {
     /// Actor output on the tape for already-normalized observations `obs [R × obs_dim]`
     /// (`R = T·B` time-major for a recurrent actor, with `seq` describing the sequence).
     pub fn actor_tape(&self, tape: &mut Tape<f32>, obs: Vec<f32>, seq: Option<&Seq>) -> Result<Var> {
+        if let Some(f) = &self.front {
+            let x = f.forward(tape, &obs, obs.len() / self.obs_dim, None)?;
+            return var_tape(tape, self.actor_rnn.as_ref(), &self.actor, x, seq);
+        }
         match &self.estimator {
             None => core_tape(tape, self.actor_rnn.as_ref(), &self.actor, obs, self.obs_dim, seq),
             Some(e) => {
@@ -428,14 +460,17 @@ fn core_infer<'s>(
 }
 
 fn core_tape(tape: &mut Tape<f32>, rnn: Option<&Rnn<f32>>, mlp: &Mlp<f32>, obs: Vec<f32>, dim: usize, seq: Option<&Seq>) -> Result<Var> {
-    let rows = obs.len() / dim;
+    let x = tape.constant(Tensor::new(&[obs.len() / dim, dim], obs)?);
+    var_tape(tape, rnn, mlp, x, seq)
+}
+
+/// The RNN (over the sequence `seq`, rows time-major) and the MLP on inputs `x [R, D]`.
+fn var_tape(tape: &mut Tape<f32>, rnn: Option<&Rnn<f32>>, mlp: &Mlp<f32>, x: Var, seq: Option<&Seq>) -> Result<Var> {
     match (rnn, seq) {
-        (None, _) => {
-            let x = tape.constant(Tensor::new(&[rows, dim], obs)?);
-            mlp.forward(tape, x)
-        }
+        (None, _) => mlp.forward(tape, x),
         (Some(r), Some(q)) => {
-            let x = tape.constant(Tensor::new(&[q.steps, q.batch, dim], obs)?);
+            let dim = tape.shape(x)[1];
+            let x = tape.reshape(x, &[q.steps, q.batch, dim])?;
             let h0 = tape.constant(Tensor::new(&[q.batch, r.state_size()], q.state0.to_vec())?);
             let (out, _) = r.forward_seq(tape, x, h0, Some(q.resets), None)?;
             let flat = tape.reshape(out, &[q.steps * q.batch, r.hidden_size()])?;
@@ -447,6 +482,9 @@ fn core_tape(tape: &mut Tape<f32>, rnn: Option<&Rnn<f32>>, mlp: &Mlp<f32>, obs: 
 
 impl Module<f32> for ActorCritic {
     fn visit(&self, prefix: &str, f: &mut dyn FnMut(&str, &Param<f32>)) {
+        if let Some(e) = &self.front {
+            e.encoder.visit(&join(prefix, "encoder"), f);
+        }
         if let Some(r) = &self.actor_rnn {
             r.visit(&join(prefix, "actor_rnn"), f);
         }
@@ -463,6 +501,9 @@ impl Module<f32> for ActorCritic {
         self.critic.visit(&join(prefix, "critic"), f);
     }
     fn visit_mut(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param<f32>)) {
+        if let Some(e) = &mut self.front {
+            e.encoder.visit_mut(&join(prefix, "encoder"), f);
+        }
         if let Some(r) = &mut self.actor_rnn {
             r.visit_mut(&join(prefix, "actor_rnn"), f);
         }

@@ -32,7 +32,7 @@ use crate::envs::Mirror;
 pub const GRAD_CHUNKS: usize = 2;
 use crate::nets::dist::categorical_sample;
 use crate::nets::rnn::RnnKind;
-use crate::nets::{Activation, OptimKind, Optimizer, ParamGroup, Tape, init};
+use crate::nets::{Activation, ImageInput, OptimKind, Optimizer, ParamGroup, Tape, init};
 use crate::{Error, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -124,6 +124,15 @@ pub struct PpoConfig {
     /// Online state estimator over the observation's past rows (the `[ppo.estimator]`
     /// table; the env must append `history` past rows, `env.obs_history`). Default absent.
     pub estimator: Option<EstimatorConfig>,
+    /// Images at the end of the actor's observation rows (the `[ppo.actor_images]` table): a
+    /// shared conv encoder turns each into a latent before the actor's RNN or MLP, as in the
+    /// distilled parkour student. Needs `empirical_normalization = false` and no estimator.
+    /// Default absent.
+    pub actor_images: Option<ImageInput>,
+    /// Iterations at the start of training in which only the critic learns (the actor, its
+    /// std and the learning rate stay as they are): the critic's pre-training before a
+    /// fine-tune of a distilled actor (parkour-multi-expert-distillation.md §3.4). Default 0.
+    pub critic_warmup_iterations: usize,
 }
 
 /// The online state estimator of beam-walking-rl.md's fig. 1: the `history` past rows of
@@ -212,6 +221,8 @@ impl Default for PpoConfig {
             update_threads: 1,
             symmetry: None,
             estimator: None,
+            actor_images: None,
+            critic_warmup_iterations: 0,
         }
     }
 }
@@ -249,6 +260,12 @@ impl PpoConfig {
             }
             if e.embed_dim == 0 || e.latent_dim == 0 || e.hidden_dims.contains(&0) {
                 return bad("estimator", format!("embed_dim, latent_dim and hidden_dims must be ≥ 1, got {e:?}"));
+            }
+        }
+        if let Some(im) = &self.actor_images {
+            im.validate("ppo.actor_images")?;
+            if self.empirical_normalization || self.active_estimator().is_some() || self.symmetry.is_some() {
+                return bad("actor_images", "works without empirical_normalization, estimator and symmetry".into());
             }
         }
         for (f, v) in [("gamma", self.gamma), ("lam", self.lam)] {
@@ -310,6 +327,9 @@ pub struct Ppo {
     pub rng: ChaCha8Rng,
     /// Current learning rate (adapted by the schedule; saved in checkpoints).
     pub learning_rate: f64,
+    /// While set, updates leave the actor group alone (see
+    /// [`PpoConfig::critic_warmup_iterations`], which the runner applies through it).
+    pub freeze_actor: bool,
     /// Current recurrent states `[N × S]` (empty when feed-forward).
     pub actor_state: Vec<f32>,
     pub critic_state: Vec<f32>,
@@ -358,7 +378,7 @@ impl Ppo {
         let g = |name: &str, lr| ParamGroup::new(name, lr).max_grad_norm(config.max_grad_norm);
         let optimizer = Optimizer::new(
             OptimKind::adam(),
-            g("actor", config.learning_rate).prefix("actor").prefix("actor_rnn").prefix("estimator").prefix("dist"),
+            g("actor", config.learning_rate).prefix("encoder").prefix("actor").prefix("actor_rnn").prefix("estimator").prefix("dist"),
         )?
         .with_group(g("critic", config.learning_rate).prefix("critic").prefix("critic_rnn"))?;
         let pool = update_pool(config.update_threads, "ppo-update", "Ppo::new")?;
@@ -372,6 +392,7 @@ impl Ppo {
             optimizer,
             storage,
             rng: ChaCha8Rng::seed_from_u64(crate::envs::derive_seed(seed, 1)),
+            freeze_actor: false,
             actor_state: vec![0.0; num_envs * sa],
             critic_state: vec![0.0; num_envs * sc],
             scratch: InferScratch::default(),
@@ -766,11 +787,17 @@ impl Ppo {
         mb.approx_kl /= r;
         mb.clip_fraction /= r;
         // KL(old‖new) with the parameters before this minibatch's step → adaptive lr.
-        if cfg.schedule == Schedule::Adaptive {
+        if self.freeze_actor {
+            // the critic's pre-training: the actor group takes no step, the schedule waits
+            self.optimizer.set_lr("actor", 0.0)?;
+        } else if cfg.schedule == Schedule::Adaptive {
             self.learning_rate = adapt_lr(self.learning_rate, mb.kl, cfg);
             self.optimizer.set_lr_all(self.learning_rate)?;
         }
         let step = self.optimizer.step(&mut self.policy, &grads)?;
+        if self.freeze_actor {
+            self.optimizer.set_lr("actor", self.learning_rate)?;
+        }
         mb.grad_norm = step.total_grad_norm();
         Ok(mb)
     }

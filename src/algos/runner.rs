@@ -511,6 +511,7 @@ impl<E: Env> Runner<E> {
         let t0 = Instant::now();
         self.collect()?;
         let t1 = Instant::now();
+        self.ppo.freeze_actor = self.iteration < self.ppo.config.critic_warmup_iterations;
         let amp = &mut self.amp;
         let stats = self.ppo.update_with(&mut |lr| match amp {
             Some(a) => a.update_minibatch(lr),

@@ -6,6 +6,7 @@ use crate::envs::classic::{CartPole, Pendulum};
 use crate::envs::{Env, Space, Step};
 use crate::nets::rnn::RnnKind;
 use crate::nets::{Activation, Module};
+use std::time::Instant;
 
 fn small(num_envs: usize, steps: usize) -> TrainConfig {
     let mut c = TrainConfig::default();
@@ -133,6 +134,27 @@ fn init_weights_copies_the_policy_and_starts_training_afresh() {
     let mut w = Runner::new(wide, |_| Pendulum::new()).unwrap();
     let err = w.init_weights(&ck).expect_err("shape mismatch").to_string();
     assert!(err.contains("actor"), "{err}");
+}
+
+#[test]
+fn critic_warmup_trains_only_the_critic_then_both() {
+    let mut c = small(8, 8);
+    c.ppo.critic_warmup_iterations = 2;
+    let mut r = Runner::new(c.clone(), |_| Pendulum::new()).unwrap();
+    let split = |p: &[(String, Vec<u32>)]| -> (Vec<Vec<u32>>, Vec<Vec<u32>>) {
+        let (a, k): (Vec<_>, Vec<_>) = p.iter().cloned().partition(|(n, _)| !n.starts_with("critic"));
+        (a.into_iter().map(|x| x.1).collect(), k.into_iter().map(|x| x.1).collect())
+    };
+    let (actor0, critic0) = split(&params(&r));
+    for it in 0..2 {
+        r.iterate(Instant::now()).unwrap();
+        let (actor, critic) = split(&params(&r));
+        assert!(actor == actor0, "iteration {it}: the actor and its std did not move");
+        assert!(critic != critic0, "iteration {it}: the critic learned");
+        assert_eq!(r.ppo.learning_rate, c.ppo.learning_rate, "the schedule waits");
+    }
+    r.iterate(Instant::now()).unwrap();
+    assert!(split(&params(&r)).0 != actor0, "after the warm-up the actor learns");
 }
 
 #[test]

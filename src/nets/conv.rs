@@ -578,3 +578,119 @@ mod tests {
         assert!(after < 0.02, "loss {before} → {after}");
     }
 }
+
+/// The image part of an observation row: `count` images of `encoder.in_channels ×
+/// encoder.height × encoder.width` values each (row-major, channel first), after the
+/// proprioceptive values. TOML: `images = { count = 4, encoder = { … } }`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ImageInput {
+    /// Images K per observation. Default 1.
+    pub count: usize,
+    /// The encoder shared over the K images (its latent width D per image). Default: the
+    /// parkour depth encoder of [`ConvEncoderConfig::default`].
+    pub encoder: ConvEncoderConfig,
+}
+
+impl Default for ImageInput {
+    fn default() -> Self {
+        ImageInput { count: 1, encoder: ConvEncoderConfig::default() }
+    }
+}
+
+impl ImageInput {
+    /// Errors naming `field` (the table this input sits in) when there are no images or the
+    /// encoder does not fit them.
+    pub fn validate(&self, field: &str) -> Result<()> {
+        if self.count == 0 {
+            return Err(config_err(&format!("{field}.count"), "must be ≥ 1".into()));
+        }
+        ConvEncoder::<f32>::feature_shape(&self.encoder)
+            .map_err(|e| Error::Config { field: format!("{field}.encoder"), msg: e.to_string() })
+            .map(drop)
+    }
+}
+
+/// The front of a policy whose observation rows are `[P proprioceptive values | K images]`:
+/// the images go through one shared [`ConvEncoder`] and the features are
+/// `[normalized proprio (P) | K latents (K·D)]`, image-major. Parameters: the encoder's,
+/// which the owner visits under `encoder`.
+#[derive(Clone, Debug)]
+pub struct ImageFront {
+    pub encoder: ConvEncoder<f32>,
+    /// Images K per row.
+    pub count: usize,
+    /// Proprioceptive values P at the start of a row.
+    pub proprio_dim: usize,
+}
+
+impl ImageFront {
+    /// The front of `obs_dim`-wide rows; errors naming `field` when the images do not fit.
+    pub fn new(input: &ImageInput, obs_dim: usize, field: &str, rng: &mut impl rand::Rng) -> Result<Self> {
+        input.validate(field)?;
+        let encoder = ConvEncoder::new(input.encoder.clone(), rng)?;
+        let img = input.count * encoder.in_dim();
+        if img > obs_dim {
+            return Err(config_err(
+                field,
+                format!("{} images of {} values do not fit in an observation of {obs_dim}", input.count, encoder.in_dim()),
+            ));
+        }
+        Ok(ImageFront { encoder, count: input.count, proprio_dim: obs_dim - img })
+    }
+    /// Width of an observation row, `P + K·C·H·W`.
+    pub fn obs_dim(&self) -> usize {
+        self.proprio_dim + self.count * self.encoder.in_dim()
+    }
+    /// Width of the features, `P + K·D`.
+    pub fn feature_dim(&self) -> usize {
+        self.proprio_dim + self.count * self.encoder.head.out_dim()
+    }
+
+    /// Proprio rows `[rows × P]` (normalized by `norm`) and image rows `[rows·K × C·H·W]`.
+    fn split(&self, raw: &[f32], rows: usize, norm: Option<&super::Normalizer>) -> Result<(Vec<f32>, Vec<f32>)> {
+        let od = self.obs_dim();
+        if raw.len() != rows * od {
+            return Err(Error::shape("ImageFront (observation vs [rows, obs_dim])", &[raw.len()], &[rows, od]));
+        }
+        let p = self.proprio_dim;
+        let mut proprio = Vec::with_capacity(rows * p);
+        let mut images = Vec::with_capacity(rows * (od - p));
+        for r in raw.chunks_exact(od) {
+            proprio.extend_from_slice(&r[..p]);
+            images.extend_from_slice(&r[p..]);
+        }
+        if let Some(n) = norm {
+            n.normalize_inplace(&mut proprio)?;
+        }
+        Ok((proprio, images))
+    }
+
+    /// The features `[rows × (P + K·D)]` of raw rows into `out`, without a tape (the encoder
+    /// runs on a throwaway tape); the arithmetic of [`ImageFront::forward`].
+    pub fn infer_into(&self, raw: &[f32], rows: usize, norm: Option<&super::Normalizer>, out: &mut Vec<f32>) -> Result<()> {
+        let (proprio, images) = self.split(raw, rows, norm)?;
+        let (k, p) = (self.count, self.proprio_dim);
+        let lat = self.encoder.infer(&Tensor::new(&[rows * k, self.encoder.in_dim()], images)?)?;
+        let d = self.encoder.head.out_dim();
+        out.clear();
+        for r in 0..rows {
+            out.extend_from_slice(&proprio[r * p..(r + 1) * p]);
+            out.extend_from_slice(&lat.data()[r * k * d..(r + 1) * k * d]);
+        }
+        Ok(())
+    }
+
+    /// The features `[rows, P + K·D]` on the tape (the observations enter as constants).
+    pub fn forward(&self, tape: &mut Tape<f32>, raw: &[f32], rows: usize, norm: Option<&super::Normalizer>) -> Result<Var> {
+        let (proprio, images) = self.split(raw, rows, norm)?;
+        let x = tape.constant(Tensor::new(&[rows * self.count, self.encoder.in_dim()], images)?);
+        let lat = self.encoder.forward(tape, x)?;
+        let lat = tape.reshape(lat, &[rows, self.count * self.encoder.head.out_dim()])?;
+        if self.proprio_dim == 0 {
+            return Ok(lat);
+        }
+        let p = tape.constant(Tensor::new(&[rows, self.proprio_dim], proprio)?);
+        tape.concat(&[p, lat], 1)
+    }
+}

@@ -25,7 +25,7 @@ pub mod tape;
 pub mod tensor;
 
 pub use checkpoint::{AnyTensor, Checkpoint};
-pub use conv::{Conv1d, Conv1dEncoder, Conv1dEncoderConfig, Conv2d, ConvEncoder, ConvEncoderConfig};
+pub use conv::{Conv1d, Conv1dEncoder, Conv1dEncoderConfig, Conv2d, ConvEncoder, ConvEncoderConfig, ImageFront, ImageInput};
 pub use dist::Gaussian;
 pub use linear::{Activation, Linear};
 pub use mlp::{Mlp, MlpConfig, MlpScratch};

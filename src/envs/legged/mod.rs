@@ -16,7 +16,9 @@
 //! `observation_noise` is on, clipped to ±100. For the Go2 with K = 1 and no scan that is the
 //! 48-value walk observation. With `obs_history = H` the actor observation is that row
 //! followed by the `H` previous rows, most recent first. Privileged (critic) observation: the
-//! same `A` values without noise (no history), then foot contact states (nf), foot normal
+//! same `A` values without noise (no history; of the task's values only the first `k` when
+//! the task has a teacher observation, [`Task::teacher_task_obs`], so that a student's
+//! critic reads no images), then foot contact states (nf), foot normal
 //! forces / (m·g) (nf), ground friction (1),
 //! trunk mass offset (1), base height above the terrain under it (1), and the height scan when
 //! `height_scan.critic` is on and the actor does not already see it.
@@ -581,7 +583,8 @@ impl<T: Task> LeggedEnv<T> {
         let task_range = base..base + task.obs_dim();
         let obs_dim = task_range.end + if core.cfg.height_scan.actor { scan_len } else { 0 };
         let critic_scan = if core.cfg.height_scan.critic && !core.cfg.height_scan.actor { scan_len } else { 0 };
-        let priv_dim = obs_dim + 2 * nf + 3 + critic_scan;
+        // with a teacher observation (a student's config), the critic's head is the teacher's: no images
+        let priv_dim = task.teacher_task_obs().map_or(obs_dim, |k| task_range.start + k) + 2 * nf + 3 + critic_scan;
         let full_dim = obs_dim;
         let n = &core.cfg.noise;
         let mut noise_scale = vec![0.0; obs_dim];
@@ -1225,9 +1228,22 @@ impl<T: Task> Env for LeggedEnv<T> {
 
     fn privileged_obs_into(&self, out: &mut [f32]) {
         let c = &self.core;
-        let a = self.full_dim;
-        c.clean_obs(&mut out[..a]);
-        self.task.write_obs(c, &mut out[self.task_range.clone()]);
+        let a = match self.task.teacher_task_obs() {
+            None => {
+                c.clean_obs(&mut out[..self.full_dim]);
+                self.task.write_obs(c, &mut out[self.task_range.clone()]);
+                self.full_dim
+            }
+            Some(k) => {
+                // the clean shared part and the task's first k values (the student's images stay out)
+                let head = self.task_range.start + k;
+                let mut full = vec![0.0; self.full_dim];
+                c.clean_obs(&mut full);
+                self.task.write_obs(c, &mut full[self.task_range.clone()]);
+                out[..head].copy_from_slice(&full[..head]);
+                head
+            }
+        };
         out[..a].iter_mut().for_each(|o| *o = o.clamp(-100.0, 100.0));
         let weight = c.mass() * 9.81;
         let nf = c.nf;

@@ -339,6 +339,14 @@ fn the_student_sees_depth_and_the_teacher_sees_the_expert_observation() {
         }
         assert_eq!(t, o, "step {k}");
     }
+    // the critic reads the expert's part, the privileged extras and the scan, but no images
+    let nf = 4;
+    assert_eq!(s.privileged_space().unwrap().dim(), shared + 5 + 2 * nf + 3 + 21 * 11);
+    let mut p = vec![0.0; s.privileged_space().unwrap().dim()];
+    s.privileged_obs_into(&mut p);
+    s.teacher_obs_into(&mut t);
+    assert_eq!(p[..shared + 5], t[..shared + 5]);
+    assert_eq!(p[shared + 5 + 2 * nf + 3..], t[shared + 5..]);
     // env 0 holds the climb column, env 1 the jump column
     assert_eq!(s.expert_index(), Some(1));
     let j = ParkourEnv::with_index(student_cfg(&[Skill::Climb, Skill::Jump]), 1).unwrap();
