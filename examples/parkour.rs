@@ -231,27 +231,113 @@ fn distill(argv: Vec<String>) -> Result<()> {
     Ok(())
 }
 
-/// Success of a PPO policy (an expert) on every skill's course, rows 5–9, 10 episodes each:
-/// one row of the paper's table 4, printed and written to `eval_all.json` beside the run.
-fn eval_expert(argv: Vec<String>) -> Result<()> {
-    use legged_rl::algos::{ActorCritic, InferScratch};
-    use legged_rl::envs::Env;
-    use legged_rl::envs::tasks::ParkourEnv;
+/// Success of a PPO policy (an expert, or a fine-tuned student) on every skill's course,
+/// rows 5–9, 10 episodes each: one row of the paper's table 4, printed and written to
+/// `eval_all.json` beside the run. The env is the checkpoint's own (an expert's observation,
+/// or the student's cameras) on the nine-course terrain; a recurrent policy keeps one state
+/// per evaluated env, zeroed at each row's start.
+fn eval_ppo(argv: Vec<String>) -> Result<()> {
     use legged_rl::nets::Checkpoint;
     let path = std::path::PathBuf::from(
         argv.get(2).ok_or_else(|| Error::Config { field: "parkour".into(), msg: "usage: parkour eval-expert CHECKPOINT".into() })?,
     );
-    let ac = ActorCritic::from_checkpoint(&Checkpoint::load(&path)?)?;
-    let cfg = Parkour::default_config();
-    let obs_dim = ParkourEnv::new(cfg.clone())?.observation_space().dim();
-    let mut scratch = InferScratch::default();
+    let ck = Checkpoint::load(&path)?;
+    let mut cfg = common::legged::task_config::<Parkour>(&legged_rl::algos::TrainConfig::from_checkpoint(&ck)?)?;
+    cfg.sim.terrain = Parkour::default_config().sim.terrain;
     let dir = path.parent().and_then(std::path::Path::parent).unwrap_or(std::path::Path::new("."));
+    let mut act = PpoActor::new(&ck, &cfg)?;
+    let state = std::cell::RefCell::new(&mut act);
+    evaluate_all(&cfg, 10, 1_000, |obs, out| state.borrow_mut().act(obs, out), || state.borrow_mut().reset(), &dir.join("eval_all.json"))
+}
+
+/// A PPO checkpoint's deterministic actor with a recurrent state per row (for any row count).
+struct PpoActor {
+    ac: legged_rl::algos::ActorCritic,
+    obs_dim: usize,
+    state: Vec<f32>,
+    scratch: legged_rl::algos::InferScratch,
+}
+
+impl PpoActor {
+    fn new(ck: &legged_rl::nets::Checkpoint, cfg: &legged_rl::envs::tasks::ParkourConfig) -> Result<Self> {
+        use legged_rl::envs::Env;
+        let ac = legged_rl::algos::ActorCritic::from_checkpoint(ck)?;
+        let obs_dim = legged_rl::envs::tasks::ParkourEnv::new(cfg.clone())?.observation_space().dim();
+        if obs_dim != ac.obs_dim {
+            return Err(Error::Invalid {
+                op: "parkour eval",
+                msg: format!("the policy reads {} values, its env gives {obs_dim}", ac.obs_dim),
+            });
+        }
+        Ok(PpoActor { ac, obs_dim, state: Vec::new(), scratch: Default::default() })
+    }
+    fn act(&mut self, obs: &[f32], out: &mut [f32]) -> Result<()> {
+        let rows = obs.len() / self.obs_dim;
+        self.state.resize(rows * self.ac.state_dims().0, 0.0);
+        self.ac.act_deterministic(obs, rows, &mut self.state, &mut self.scratch, out)
+    }
+    fn reset(&mut self) {
+        self.state.fill(0.0);
+    }
+}
+
+/// The fine-tune's recipe (§3.4): the distilled student as a PPO actor (its CNN, LSTM and
+/// MLP through `ppo.actor_images`, loaded by `--init STUDENT`), a fresh critic on the
+/// privileged observation (the expert's, with contacts, friction, mass and base height; no
+/// images) pre-trained for 50 iterations while the actor waits; conservative steps (init
+/// std 0.2, lr 1e-4 adaptive, entropy 0.001); table 2's weights over the experts' standard
+/// terms, on all nine courses, 64 envs.
+fn finetune_recipe() -> legged_rl::algos::TrainConfig {
+    let mut c = common::legged::recipe::<Parkour>();
+    c.runner.task = "parkour_finetune".into();
+    let mut env = student_config();
+    env.task.rewards = parkour::ParkourRewards::fine_tune();
+    c.env = toml::Table::try_from(env).expect("task configs serialize to TOML");
+    let s = default_distill().student;
+    let p = &mut c.ppo;
+    p.rnn_type = s.rnn_type;
+    p.rnn_hidden_dim = s.rnn_hidden_dim;
+    p.rnn_num_layers = s.rnn_num_layers;
+    p.actor_hidden_dims = s.student_hidden_dims;
+    p.activation = s.activation;
+    p.actor_images = s.images;
+    p.critic_hidden_dims = vec![512, 256, 128];
+    p.init_noise_std = 0.2;
+    p.learning_rate = 1e-4;
+    p.entropy_coef = 0.001;
+    p.critic_warmup_iterations = 50;
+    c
+}
+
+/// PPO fine-tuning of a distilled student (`--init STUDENT`), then its evaluation on every
+/// course (`eval_all.json`) and on the held-out parkour line.
+fn finetune(argv: Vec<String>) -> Result<()> {
+    use legged_rl::algos::Runner;
+    use legged_rl::envs::tasks::ParkourEnv;
+    let args = common::Args::parse_from(argv);
+    if let Some(p) = &args.eval {
+        return eval_ppo(vec![String::new(), String::new(), p.display().to_string()]);
+    }
+    if args.init.is_none() && args.resume.is_none() {
+        return Err(Error::Config { field: "--init".into(), msg: "fine-tuning starts from a distilled student: --init STUDENT_CK".into() });
+    }
+    let cfg = args.train_config(finetune_recipe(), Defaults { steps: 200_000_000, minutes: Some(30.0), envs: 64, threads: 2 })?;
+    let tcfg = common::legged::task_config::<Parkour>(&cfg)?;
+    ParkourEnv::new(tcfg.clone())?; // the config's error before spawning envs
+    let mut runner = Runner::new(cfg, |i| ParkourEnv::with_index(tcfg.clone(), i).expect("checked above"))?;
+    common::maybe_resume(&args, &mut runner)?;
+    let s = runner.learn()?;
+    common::print_summary(&s);
+    let dir = s.run_dir.clone().unwrap_or_default();
+    let ck = runner.checkpoint()?;
+    let mut act = PpoActor::new(&ck, &tcfg)?;
+    let state = std::cell::RefCell::new(&mut act);
     evaluate_all(
-        &cfg,
+        &tcfg,
         10,
-        1_000,
-        |obs, out| ac.act_deterministic(obs, obs.len() / obs_dim, &mut [], &mut scratch, out),
-        || {},
+        args.seed + 1_000,
+        |o, a| state.borrow_mut().act(o, a),
+        || state.borrow_mut().reset(),
         &dir.join("eval_all.json"),
     )
 }
@@ -279,10 +365,11 @@ fn evaluate_all(
 
 fn run() -> Result<()> {
     let argv: Vec<String> = std::env::args().collect();
-    let usage = "usage: parkour expert <skill> [training flags] | parkour distill --expert walk=CK [--expert climb=CK …] [--minutes M] | parkour distill --eval STUDENT | parkour eval-expert CK  (skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones)";
+    let usage = "usage: parkour expert <skill> [training flags] | parkour distill --expert walk=CK [--expert climb=CK …] [--minutes M] | parkour distill --eval STUDENT | parkour finetune --init STUDENT [training flags] | parkour eval-expert CK  (skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones)";
     let bad = |msg: String| Error::Config { field: "parkour".into(), msg: format!("{msg}; {usage}") };
     match argv.get(1).map(String::as_str) {
-        Some("eval-expert") => eval_expert(argv.clone()),
+        Some("eval-expert") => eval_ppo(argv.clone()),
+        Some("finetune") => finetune(std::iter::once("parkour finetune".to_string()).chain(argv[2..].iter().cloned()).collect()),
         Some("distill") => distill(std::iter::once("parkour distill".to_string()).chain(argv[2..].iter().cloned()).collect()),
         Some("expert") => {
             let name = argv.get(2).ok_or_else(|| bad("no skill given".into()))?;

@@ -662,8 +662,14 @@ impl<E: Env> Runner<E> {
     /// normalizers from `ck` (same architecture: every tensor's name and shape must match,
     /// an error lists the mismatches); the optimizer, learning rate, iteration, step count,
     /// RNG and envs stay as they are, so training starts afresh from those weights. The
-    /// policy's exploration std is the checkpoint's too.
+    /// policy's exploration std is the checkpoint's too. A distilled student's checkpoint
+    /// (`metadata.student`, [`super::Distillation::checkpoint`]) becomes the actor only
+    /// ([`super::Student::copy_into_actor`]): the critic and the std stay as built, the start
+    /// of a fine-tune (with `ppo.critic_warmup_iterations` to pre-train that critic).
     pub fn init_weights(&mut self, ck: &Checkpoint) -> Result<()> {
+        if ck.metadata.get("student").is_some() {
+            return super::Student::from_checkpoint(ck)?.copy_into_actor(&mut self.ppo.policy);
+        }
         let p = &mut self.ppo;
         ck.load_module("policy", &mut p.policy)?;
         if let Some(n) = &mut p.policy.obs_normalizer {
