@@ -53,7 +53,7 @@ fn print(r: &SkillEval) {
 fn expert(args: Vec<String>) -> Result<()> {
     let example = TaskExample::<Parkour, SkillEval> {
         defaults: Defaults { steps: 200_000_000, minutes: Some(30.0), envs: 256, threads: 2 },
-        evaluate: |cfg, seed, policy| parkour::evaluate_skill(cfg, skill(), 5..10, 10, seed, policy, || {}),
+        evaluate: |cfg, seed, policy| parkour::evaluate_skill(cfg, skill(), 5..10, 10, seed, |o, _, a| policy(o, a), || {}),
         print,
         video: RolloutVideo { seconds: 10.0, command: None, ..RolloutVideo::default() },
         pictures: |_, _| Ok(()),
@@ -171,7 +171,7 @@ fn distill(argv: Vec<String>) -> Result<()> {
             &cfg,
             a.episodes,
             a.seed + 1_000,
-            |obs, out| {
+            |obs, _, out| {
                 let n = obs.len() / obs_dim;
                 let mut s = st.borrow_mut();
                 if s.len() != n * student.state_size() {
@@ -185,26 +185,8 @@ fn distill(argv: Vec<String>) -> Result<()> {
         )?;
         return Ok(());
     }
-    let mut dc = default_distill();
-    if let Some(p) = &a.config {
-        let text = std::fs::read_to_string(p).map_err(|e| Error::Io { path: p.clone(), source: e })?;
-        let t: toml::Table = toml::from_str(&text).map_err(|e| Error::Config { field: p.display().to_string(), msg: e.to_string() })?;
-        if let Some(toml::Value::Table(d)) = t.get("distill") {
-            // the file's entries over the example's defaults (the student shape included)
-            let mut base = toml::Table::try_from(&dc).map_err(|e| Error::Config { field: "distill".into(), msg: e.to_string() })?;
-            common::merge_table(&mut base, d.clone());
-            dc = base.try_into().map_err(|e: toml::de::Error| Error::Config { field: "distill".into(), msg: e.to_string() })?;
-        }
-    }
-    dc.seed = a.seed;
-    dc.validate()?;
-    let walk = a.experts.iter().find(|(s, _)| *s == Skill::Walk).map(|(_, p)| p.clone());
-    let walk = walk.ok_or_else(|| Error::Config { field: "--expert".into(), msg: "the walk expert is required (walk=PATH)".into() })?;
-    let paths: Vec<std::path::PathBuf> =
-        Skill::EXPERTS.iter().map(|k| a.experts.iter().find(|(s, _)| s == k).map_or(walk.clone(), |(_, p)| p.clone())).collect();
-    for (k, p) in Skill::EXPERTS.iter().zip(&paths) {
-        println!("expert {}: {}", k.name(), p.display());
-    }
+    let dc = distill_config(&a)?;
+    let paths = expert_paths(&a)?;
     let mut teacher = ExpertSet::from_checkpoints(&paths, a.envs)?;
     let envs: Vec<ParkourEnv> = (0..a.envs).map(|i| ParkourEnv::with_index(cfg.clone(), i)).collect::<Result<_>>()?;
     let mut venv = VecEnv::new(envs, a.seed, a.threads)?;
@@ -231,6 +213,113 @@ fn distill(argv: Vec<String>) -> Result<()> {
     Ok(())
 }
 
+/// The example's `[distill]` defaults with the `--config` file's `[distill]` entries over
+/// them and the seed of `--seed`, validated.
+fn distill_config(a: &DistillArgs) -> Result<legged_rl::algos::DistillConfig> {
+    let mut dc = default_distill();
+    if let Some(p) = &a.config {
+        let text = std::fs::read_to_string(p).map_err(|e| Error::Io { path: p.clone(), source: e })?;
+        let t: toml::Table = toml::from_str(&text).map_err(|e| Error::Config { field: p.display().to_string(), msg: e.to_string() })?;
+        if let Some(toml::Value::Table(d)) = t.get("distill") {
+            // the file's entries over the example's defaults (the student shape included)
+            let mut base = toml::Table::try_from(&dc).map_err(|e| Error::Config { field: "distill".into(), msg: e.to_string() })?;
+            common::merge_table(&mut base, d.clone());
+            dc = base.try_into().map_err(|e: toml::de::Error| Error::Config { field: "distill".into(), msg: e.to_string() })?;
+        }
+    }
+    dc.seed = a.seed;
+    dc.validate()?;
+    Ok(dc)
+}
+
+/// The expert checkpoint of every skill in `Skill::EXPERTS` order (the walk expert for a
+/// skill without one), printed.
+fn expert_paths(a: &DistillArgs) -> Result<Vec<std::path::PathBuf>> {
+    let walk = a.experts.iter().find(|(s, _)| *s == Skill::Walk).map(|(_, p)| p.clone());
+    let walk = walk.ok_or_else(|| Error::Config { field: "--expert".into(), msg: "the walk expert is required (walk=PATH)".into() })?;
+    let paths: Vec<std::path::PathBuf> =
+        Skill::EXPERTS.iter().map(|k| a.experts.iter().find(|(s, _)| s == k).map_or(walk.clone(), |(_, p)| p.clone())).collect();
+    for (k, p) in Skill::EXPERTS.iter().zip(&paths) {
+        println!("expert {}: {}", k.name(), p.display());
+    }
+    Ok(paths)
+}
+
+/// The hierarchical baseline (`algos::hierarchical`): a selector of the student's shape with
+/// one score per expert, trained by DAgger on one-hot labels of each env's expert while the
+/// experts it picks act; or, with `--eval SELECTOR`, its success on every course.
+fn hierarchical(argv: Vec<String>) -> Result<()> {
+    use legged_rl::algos::hierarchical::{ExpertSwitch, OneHotTeacher, argmax};
+    use legged_rl::algos::{ActorCritic, Distillation, InferScratch, RunnerConfig, Student, distill};
+    use legged_rl::envs::tasks::ParkourEnv;
+    use legged_rl::envs::{Env, VecEnv};
+    use legged_rl::nets::Checkpoint;
+    let a = DistillArgs::parse_from(argv);
+    let cfg = student_config();
+    let probe = ParkourEnv::new(cfg.clone())?;
+    let (obs_dim, act_dim) = (probe.observation_space().dim(), probe.action_space().dim());
+    let teacher_dim = probe.teacher_space().map_or(0, |s| s.dim());
+    let paths = expert_paths(&a)?;
+    let experts: Vec<ActorCritic> =
+        paths.iter().map(|p| Checkpoint::load(p).and_then(|ck| ActorCritic::from_checkpoint(&ck))).collect::<Result<_>>()?;
+    let experts = std::sync::Arc::new(experts);
+    let k = experts.len();
+    if let Some(path) = &a.eval {
+        let selector = Student::load(path)?;
+        let dir = path.parent().and_then(std::path::Path::parent).unwrap_or(std::path::Path::new("."));
+        let mut state = Vec::new();
+        let (mut ss, mut es) = (distill::StudentScratch::default(), InferScratch::default());
+        let mut t = vec![0.0f32; teacher_dim];
+        let st = std::cell::RefCell::new(&mut state);
+        return evaluate_all(
+            &cfg,
+            a.episodes,
+            a.seed + 1_000,
+            |obs, envs, out| {
+                let n = envs.len();
+                let mut s = st.borrow_mut();
+                s.resize(n * selector.state_size(), 0.0);
+                let scores = selector.infer(obs, n, &mut s, &mut ss)?;
+                for (i, e) in envs.iter().enumerate() {
+                    e.teacher_obs_into(&mut t);
+                    let c = argmax(&scores[i * k..(i + 1) * k]);
+                    experts[c].act_deterministic(&t, 1, &mut [], &mut es, &mut out[i * act_dim..(i + 1) * act_dim])?;
+                }
+                Ok(())
+            },
+            || st.borrow_mut().fill(0.0),
+            &dir.join("eval_all.json"),
+        );
+    }
+    let dc = distill_config(&a)?;
+    let envs: Vec<ExpertSwitch<ParkourEnv>> = (0..a.envs)
+        .map(|i| ParkourEnv::with_index(cfg.clone(), i).and_then(|e| ExpertSwitch::new(e, experts.clone())))
+        .collect::<Result<_>>()?;
+    let mut venv = VecEnv::new(envs, a.seed, a.threads)?;
+    let mut d = Distillation::new(dc, obs_dim, k, a.envs, k)?;
+    let mut teacher = OneHotTeacher::new(k, teacher_dim);
+    let rc = RunnerConfig {
+        task: "parkour_hierarchical".into(),
+        seed: a.seed,
+        num_envs: a.envs,
+        threads: a.threads,
+        max_iterations: a.iterations,
+        minutes: Some(a.minutes),
+        save_interval: 50,
+        out_dir: Some(a.out.clone()),
+        ..RunnerConfig::default()
+    };
+    let s = distill::learn(&mut d, &mut venv, &mut teacher, &rc)?;
+    println!(
+        "hierarchical: {} iterations, {} steps in {:.1} s; run {}",
+        s.iterations,
+        s.steps,
+        s.wall_seconds,
+        s.run_dir.as_ref().map_or(String::new(), |d| d.display().to_string())
+    );
+    Ok(())
+}
+
 /// Success of a PPO policy (an expert, or a fine-tuned student) on every skill's course,
 /// rows 5–9, 10 episodes each: one row of the paper's table 4, printed and written to
 /// `eval_all.json` beside the run. The env is the checkpoint's own (an expert's observation,
@@ -247,7 +336,7 @@ fn eval_ppo(argv: Vec<String>) -> Result<()> {
     let dir = path.parent().and_then(std::path::Path::parent).unwrap_or(std::path::Path::new("."));
     let mut act = PpoActor::new(&ck, &cfg)?;
     let state = std::cell::RefCell::new(&mut act);
-    evaluate_all(&cfg, 10, 1_000, |obs, out| state.borrow_mut().act(obs, out), || state.borrow_mut().reset(), &dir.join("eval_all.json"))
+    evaluate_all(&cfg, 10, 1_000, |obs, _, out| state.borrow_mut().act(obs, out), || state.borrow_mut().reset(), &dir.join("eval_all.json"))
 }
 
 /// A PPO checkpoint's deterministic actor with a recurrent state per row (for any row count).
@@ -336,18 +425,20 @@ fn finetune(argv: Vec<String>) -> Result<()> {
         &tcfg,
         10,
         args.seed + 1_000,
-        |o, a| state.borrow_mut().act(o, a),
+        |o, _, a| state.borrow_mut().act(o, a),
         || state.borrow_mut().reset(),
         &dir.join("eval_all.json"),
     )
 }
 
-/// `parkour::evaluate_skill` on every expert skill (rows 5–9), printed and written to `out`.
+/// `parkour::evaluate_skill` on every expert skill (rows 5–9), then on the held-out parkour
+/// line (a 12 m tile: wall, gap, table and stones, 10 m from start to goal, so 16 s
+/// episodes), printed and written to `out`.
 fn evaluate_all(
     cfg: &legged_rl::envs::tasks::ParkourConfig,
     episodes: usize,
     seed: u64,
-    mut policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
+    mut policy: impl FnMut(&[f32], &[legged_rl::envs::tasks::ParkourEnv], &mut [f32]) -> Result<()>,
     mut begin_level: impl FnMut(),
     out: &std::path::Path,
 ) -> Result<()> {
@@ -357,6 +448,12 @@ fn evaluate_all(
         print(&r);
         rows.push(r);
     }
+    let mut line = cfg.clone();
+    line.sim.terrain = Terrain::Grid(parkour_terrain(10, &[Skill::Line], 12.0));
+    line.episode_length_s = 16.0;
+    let r = parkour::evaluate_skill(&line, Skill::Line, 5..10, episodes, seed, &mut policy, &mut begin_level)?;
+    print(&r);
+    rows.push(r);
     let text = serde_json::to_string_pretty(&rows).map_err(|e| Error::Invalid { op: "parkour eval", msg: e.to_string() })?;
     std::fs::write(out, text).map_err(|e| Error::Io { path: out.to_path_buf(), source: e })?;
     println!("wrote {}", out.display());
@@ -365,10 +462,13 @@ fn evaluate_all(
 
 fn run() -> Result<()> {
     let argv: Vec<String> = std::env::args().collect();
-    let usage = "usage: parkour expert <skill> [training flags] | parkour distill --expert walk=CK [--expert climb=CK …] [--minutes M] | parkour distill --eval STUDENT | parkour finetune --init STUDENT [training flags] | parkour eval-expert CK  (skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones)";
+    let usage = "usage: parkour expert <skill> [training flags] | parkour distill --expert walk=CK [--expert climb=CK …] [--minutes M] | parkour distill --eval STUDENT | parkour finetune --init STUDENT [training flags] | parkour hierarchical --expert walk=CK […] [--eval SELECTOR] | parkour eval-expert CK  (skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones)";
     let bad = |msg: String| Error::Config { field: "parkour".into(), msg: format!("{msg}; {usage}") };
     match argv.get(1).map(String::as_str) {
         Some("eval-expert") => eval_ppo(argv.clone()),
+        Some("hierarchical") => {
+            hierarchical(std::iter::once("parkour hierarchical".to_string()).chain(argv[2..].iter().cloned()).collect())
+        }
         Some("finetune") => finetune(std::iter::once("parkour finetune".to_string()).chain(argv[2..].iter().cloned()).collect()),
         Some("distill") => distill(std::iter::once("parkour distill".to_string()).chain(argv[2..].iter().cloned()).collect()),
         Some("expert") => {

@@ -5,13 +5,15 @@
 //! feature importance of a trained policy ([`importance`]); and [`TdMpc2`], a latent world model
 //! with MPPI planning, trained off-policy by its own [`tdmpc2::Trainer`]; and [`vmp`], the
 //! motion VAE whose latents condition a tracking policy; and [`distill`], DAgger distillation of
-//! several expert policies into one student.
+//! several expert policies into one student, and [`hierarchical`], the baseline that instead
+//! picks which expert acts.
 //!
 //! [`VecEnv`]: crate::envs::VecEnv
 
 pub mod amp;
 pub mod comm;
 pub mod distill;
+pub mod hierarchical;
 pub mod importance;
 mod loss;
 pub mod policy;

@@ -686,9 +686,11 @@ pub struct SkillEval {
 
 /// Runs `episodes` episodes on each row in `levels` of the column of `skill` in `cfg`'s
 /// terrain (randomization, noise and curriculum off; env `i` of row `r` resets with
-/// `derive_seed(seed, r·episodes + i)`). Every step `policy(obs [episodes × obs_dim],
+/// `derive_seed(seed, r·episodes + i)`). Every step `policy(obs [episodes × obs_dim], envs,
 /// actions)` sees all the row's envs in a fixed order, also those whose episode has ended
-/// (their actions are ignored), so a recurrent policy may keep one state per row;
+/// (their actions are ignored), so a recurrent policy may keep one state per row (and a
+/// policy that reads more than the observation, the hierarchical baseline's experts, may ask
+/// the envs);
 /// `begin_level()` runs before each row's first step (reset such a state there). An episode
 /// is a success when [`Parkour::succeeded`] turns true, a fall when it terminates first.
 pub fn evaluate_skill(
@@ -697,7 +699,7 @@ pub fn evaluate_skill(
     levels: std::ops::Range<usize>,
     episodes: usize,
     seed: u64,
-    mut policy: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
+    mut policy: impl FnMut(&[f32], &[ParkourEnv], &mut [f32]) -> Result<()>,
     mut begin_level: impl FnMut(),
 ) -> Result<SkillEval> {
     use crate::envs::Env;
@@ -720,7 +722,7 @@ pub fn evaluate_skill(
         let mut fell = vec![false; episodes];
         begin_level();
         while outcome.iter().any(Option::is_none) {
-            policy(&obs, &mut actions)?;
+            policy(&obs, &envs, &mut actions)?;
             let nt = PARKOUR_TERMS.len();
             let steps: Vec<_> = envs
                 .par_iter_mut()
