@@ -460,15 +460,75 @@ fn evaluate_all(
     Ok(())
 }
 
+/// The table-4 matrix: `parkour matrix NAME=eval_all.json … [--out DIR]` reads each policy's
+/// `eval_all.json` (written by `eval-expert`, `distill --eval`, `finetune`, `hierarchical
+/// --eval`), prints one markdown row per policy (success % per course), and writes
+/// `matrix.json` and `matrix.png` into DIR (default: the current folder).
+fn matrix(argv: &[String]) -> Result<()> {
+    let mut out = std::path::PathBuf::from(".");
+    let mut rows: Vec<(String, Vec<(String, f64)>)> = Vec::new();
+    let mut it = argv.iter();
+    while let Some(a) = it.next() {
+        if a == "--out" {
+            out = it.next().ok_or_else(|| Error::Config { field: "--out".into(), msg: "needs a folder".into() })?.into();
+            continue;
+        }
+        let (name, path) = a
+            .split_once('=')
+            .ok_or_else(|| Error::Config { field: "parkour matrix".into(), msg: format!("`{a}`: expected NAME=eval_all.json") })?;
+        let p = std::path::PathBuf::from(path);
+        let text = std::fs::read_to_string(&p).map_err(|e| Error::Io { path: p.clone(), source: e })?;
+        // read as plain JSON: the per-level `cot` is NaN, written as null
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Format {
+            path: p.clone(),
+            location: "eval_all.json".into(),
+            msg: e.to_string(),
+        })?;
+        let bad = |at: String| Error::Format { path: p.clone(), location: at, msg: "expected a list of {skill, success_rate, …}".into() };
+        let list = v.as_array().ok_or_else(|| bad("top level".into()))?;
+        let mut evals = Vec::new();
+        for (i, e) in list.iter().enumerate() {
+            let skill = e["skill"].as_str().ok_or_else(|| bad(format!("[{i}].skill")))?;
+            let rate = e["success_rate"].as_f64().ok_or_else(|| bad(format!("[{i}].success_rate")))?;
+            evals.push((skill.to_string(), rate));
+        }
+        rows.push((name.to_string(), evals));
+    }
+    if rows.is_empty() {
+        return Err(Error::Config {
+            field: "parkour matrix".into(), msg: "usage: parkour matrix NAME=eval_all.json … [--out DIR]".into()
+        });
+    }
+    let cols: Vec<String> = Skill::EXPERTS.iter().chain([&Skill::Line]).map(|s| s.name().to_string()).collect();
+    let values: Vec<Vec<Option<f64>>> =
+        rows.iter().map(|(_, ev)| cols.iter().map(|c| ev.iter().find(|e| &e.0 == c).map(|e| e.1)).collect()).collect();
+    println!("| policy | {} |", cols.join(" | "));
+    println!("|---|{}", "---|".repeat(cols.len()));
+    for ((name, _), v) in rows.iter().zip(&values) {
+        let cells: Vec<String> = v.iter().map(|x| x.map_or("–".into(), |r| format!("{:.0}", 100.0 * r))).collect();
+        println!("| {name} | {} |", cells.join(" | "));
+    }
+    std::fs::create_dir_all(&out).map_err(|e| Error::Io { path: out.clone(), source: e })?;
+    let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
+    let json = serde_json::json!({ "terrains": cols, "policies": names, "success_rate": values });
+    let jp = out.join("matrix.json");
+    std::fs::write(&jp, serde_json::to_string_pretty(&json).unwrap_or_default()).map_err(|e| Error::Io { path: jp.clone(), source: e })?;
+    let pp = out.join("matrix.png");
+    legged_rl::viz::draw_success_matrix("parkour success rate, % (rows 5-9 of each course)", &names, &cols, &values).save_png(&pp)?;
+    println!("wrote {} and {}", jp.display(), pp.display());
+    Ok(())
+}
+
 fn run() -> Result<()> {
     let argv: Vec<String> = std::env::args().collect();
-    let usage = "usage: parkour expert <skill> [training flags] | parkour distill --expert walk=CK [--expert climb=CK …] [--minutes M] | parkour distill --eval STUDENT | parkour finetune --init STUDENT [training flags] | parkour hierarchical --expert walk=CK […] [--eval SELECTOR] | parkour eval-expert CK  (skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones)";
+    let usage = "usage: parkour expert <skill> [training flags] | parkour distill --expert walk=CK [--expert climb=CK …] [--minutes M] | parkour distill --eval STUDENT | parkour finetune --init STUDENT [training flags] | parkour hierarchical --expert walk=CK […] [--eval SELECTOR] | parkour eval-expert CK | parkour matrix NAME=eval_all.json …  (skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones)";
     let bad = |msg: String| Error::Config { field: "parkour".into(), msg: format!("{msg}; {usage}") };
     match argv.get(1).map(String::as_str) {
         Some("eval-expert") => eval_ppo(argv.clone()),
         Some("hierarchical") => {
             hierarchical(std::iter::once("parkour hierarchical".to_string()).chain(argv[2..].iter().cloned()).collect())
         }
+        Some("matrix") => matrix(&argv[2..]),
         Some("finetune") => finetune(std::iter::once("parkour finetune".to_string()).chain(argv[2..].iter().cloned()).collect()),
         Some("distill") => distill(std::iter::once("parkour distill".to_string()).chain(argv[2..].iter().cloned()).collect()),
         Some("expert") => {

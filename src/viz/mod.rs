@@ -24,5 +24,5 @@ mod tests;
 pub use gif::{GifWriter, RolloutReport, RolloutVideo, record_rollout, write_gif};
 pub use image::{Image, Rgb};
 pub use importance::{FeatureScores, ImportanceTable, draw_importance_bars, draw_phase_heatmap};
-pub use plot::{Metrics, SweepCell, draw_start_poses, draw_sweep_heatmap, plot_run};
+pub use plot::{Metrics, SweepCell, draw_start_poses, draw_success_matrix, draw_sweep_heatmap, plot_run};
 pub use render::{FollowCamera, Overlay, RenderConfig, Renderer, View, render_frame};

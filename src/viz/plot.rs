@@ -465,6 +465,50 @@ pub fn draw_sweep_heatmap(title: &str, cells: &[SweepCell], lin_threshold: f64, 
     im
 }
 
+/// A success matrix like the parkour paper's table 4: one row per policy (`rows`, labels on
+/// the left), one column per terrain (`cols`, names written upwards), `values[r][c]` a rate in
+/// [0, 1] (`None`: not evaluated, grey). A cell runs from red (0) through yellow (0.5) to green
+/// (1) and shows its percentage. Labels are drawn in ASCII (other characters become `?`).
+///
+/// Size: `L + 40·cols + 10` × `T + 20·rows + 10` pixels, `L = 16 + w(longest row label)`,
+/// `T = 30 + w(longest column name)` with `w(s) = 6·chars − 1`, at least as wide as the title.
+pub fn draw_success_matrix(title: &str, rows: &[String], cols: &[String], values: &[Vec<Option<f64>>]) -> Image {
+    let ascii = |s: &str| -> String { s.chars().map(|c| if c.is_ascii() { c } else { '?' }).collect() };
+    let (cw, ch) = (40i64, 20i64);
+    let tw = |s: &str| font::text_width(&ascii(s), 1) as i64;
+    let left = 16 + rows.iter().map(|r| tw(r)).max().unwrap_or(0);
+    let top = 30 + cols.iter().map(|c| tw(c)).max().unwrap_or(0);
+    let width = (left + cw * cols.len() as i64 + 10).max(20 + tw(title));
+    let height = top + ch * rows.len() as i64 + 10;
+    let mut im = Image::new(width as usize, height as usize, [255, 255, 255]);
+    im.text(10, 6, &ascii(title), 1, INK);
+    let color = |v: f64| -> Rgb {
+        let t = v.clamp(0.0, 1.0) * 2.0;
+        let (a, b, u): (Rgb, Rgb, f64) =
+            if t <= 1.0 { ([210, 50, 40], [240, 210, 60], t) } else { ([240, 210, 60], [60, 170, 80], t - 1.0) };
+        [0, 1, 2].map(|k| (a[k] as f64 + (b[k] as f64 - a[k] as f64) * u).round() as u8)
+    };
+    for (j, c) in cols.iter().enumerate() {
+        im.text_vertical(left + cw * j as i64 + (cw - 8) / 2, top - 5, &ascii(c), INK);
+    }
+    for (i, r) in rows.iter().enumerate() {
+        let y = top + ch * i as i64;
+        im.text(left - 6 - tw(r), y + (ch - 7) / 2, &ascii(r), 1, INK);
+        for j in 0..cols.len() {
+            let x = left + cw * j as i64;
+            match values.get(i).and_then(|row| row.get(j)).copied().flatten() {
+                Some(v) if v.is_finite() => {
+                    im.fill_rect(x + 1, y + 1, cw - 2, ch - 2, color(v));
+                    let label = format!("{:.0}", 100.0 * v);
+                    im.text(x + (cw - font::text_width(&label, 1) as i64) / 2, y + (ch - 7) / 2, &label, 1, INK);
+                }
+                _ => im.fill_rect(x + 1, y + 1, cw - 2, ch - 2, [210, 210, 210]),
+            }
+        }
+    }
+    im
+}
+
 /// Start poses of evaluation episodes as arrows (the beam task's out-of-distribution test,
 /// beam-walking-rl.md fig. 6): each `([dx, dy, yaw], success)` is an arrow from `(dx, dy)` (m,
 /// relative to the nominal start; +x, the direction of travel, points right, +y up) along the

@@ -242,6 +242,24 @@ fn sweep_heatmap_shows_the_holes() {
     assert!(diag.iter().all(|&c| c < 90), "cross {diag:?}");
 }
 
+#[test]
+fn success_matrix_colours_cells_by_rate_and_greys_the_missing() {
+    let rows = vec!["pi_w".to_string(), "pi_D".to_string()];
+    let cols = vec!["walk".to_string(), "climb".to_string(), "parkour_line".to_string()];
+    let values = vec![vec![Some(1.0), Some(0.0), None], vec![Some(0.5), Some(0.96), Some(0.2)]];
+    let im = super::plot::draw_success_matrix("success", &rows, &cols, &values);
+    // geometry of the doc: L = 16 + (6·4 − 1), T = 30 + (6·12 − 1), cells 40 × 20
+    let (left, top) = (16 + 6 * 4 - 1, 30 + 6 * 12 - 1);
+    assert_eq!((im.width, im.height), ((left + 40 * 3 + 10) as usize, (top + 20 * 2 + 10) as usize));
+    let px = |r: usize, c: usize| im.get(left + 40 * c + 3, top + 20 * r + 3).unwrap();
+    let (green, red, grey, yellow) = (px(0, 0), px(0, 1), px(0, 2), px(1, 0));
+    assert!(green[1] > 150 && green[0] < 100, "100 % {green:?}");
+    assert!(red[0] > 180 && red[1] < 80, "0 % {red:?}");
+    assert_eq!(grey, [210, 210, 210]);
+    assert!(yellow[0] > 200 && yellow[1] > 180, "50 % {yellow:?}");
+    assert_eq!(im.rgb, super::plot::draw_success_matrix("success", &rows, &cols, &values).rgb);
+}
+
 /// The start-pose arrows: a success is drawn green and a failure red, each from its start
 /// point along its heading, on the (dx right, dy up) square.
 #[test]
