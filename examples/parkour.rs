@@ -11,12 +11,20 @@
 //! ```text
 //! # DAgger distillation of the experts into the depth-camera student (runs/parkour_distill/<stamp>/)
 //! cargo run --release --example parkour -- distill --expert walk=CK --expert climb=CK --minutes 30
-//! # success of a student per skill (rows 5–9) into eval.json beside its checkpoints
+//! # success of a student per skill (rows 5–9) and on the parkour line into eval_all.json, line.gif
 //! cargo run --release --example parkour -- distill --eval runs/parkour_distill/<stamp>/checkpoints/model_<it>.safetensors
 //! ```
 //! ```text
-//! # an expert on every skill's course (one row of table 4) into eval_all.json
+//! # an expert (or a fine-tuned student) on every skill's course and the parkour line (one
+//! # row of table 4) into eval_all.json, and line.gif
 //! cargo run --release --example parkour -- eval-expert runs/parkour_walk/<stamp>/checkpoints/model_<it>.safetensors
+//! # PPO fine-tuning of a distilled student on all nine courses (runs/parkour_finetune/<stamp>/)
+//! cargo run --release --example parkour -- finetune --init runs/parkour_distill/<stamp>/checkpoints/model_<it>.safetensors
+//! # the hierarchical baseline: a selector that picks which expert acts, and its evaluation
+//! cargo run --release --example parkour -- hierarchical --expert walk=CK --expert climb=CK --minutes 10
+//! cargo run --release --example parkour -- hierarchical --expert walk=CK --expert climb=CK --eval SELECTOR_CK
+//! # the table-4 matrix of several policies: matrix.json and matrix.png in DIR
+//! cargo run --release --example parkour -- matrix pi_w=A/eval_all.json pi_D=B/eval_all.json --out DIR
 //! ```
 //! Skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones.
 //! Every flag after the skill is the usual training flag set (`--minutes`, `--seed`, `--config`,
@@ -181,9 +189,18 @@ fn distill(argv: Vec<String>) -> Result<()> {
                 Ok(())
             },
             || st.borrow_mut().fill(0.0),
-            &dir.join("eval.json"),
+            &dir.join("eval_all.json"),
         )?;
-        return Ok(());
+        let one = std::cell::RefCell::new(vec![0.0f32; student.state_size()]);
+        return film_line(
+            &cfg,
+            |o, a| {
+                a.copy_from_slice(student.infer(o, 1, &mut one.borrow_mut(), &mut scratch)?);
+                Ok(())
+            },
+            || one.borrow_mut().fill(0.0),
+            dir,
+        );
     }
     let dc = distill_config(&a)?;
     let paths = expert_paths(&a)?;
@@ -336,7 +353,16 @@ fn eval_ppo(argv: Vec<String>) -> Result<()> {
     let dir = path.parent().and_then(std::path::Path::parent).unwrap_or(std::path::Path::new("."));
     let mut act = PpoActor::new(&ck, &cfg)?;
     let state = std::cell::RefCell::new(&mut act);
-    evaluate_all(&cfg, 10, 1_000, |obs, _, out| state.borrow_mut().act(obs, out), || state.borrow_mut().reset(), &dir.join("eval_all.json"))
+    evaluate_all(
+        &cfg,
+        10,
+        1_000,
+        |obs, _, out| state.borrow_mut().act(obs, out),
+        || state.borrow_mut().reset(),
+        &dir.join("eval_all.json"),
+    )?;
+    let act = std::cell::RefCell::new(act);
+    film_line(&cfg, |o, a| act.borrow_mut().act(o, a), || act.borrow_mut().reset(), dir)
 }
 
 /// A PPO checkpoint's deterministic actor with a recurrent state per row (for any row count).
@@ -421,6 +447,7 @@ fn finetune(argv: Vec<String>) -> Result<()> {
     let ck = runner.checkpoint()?;
     let mut act = PpoActor::new(&ck, &tcfg)?;
     let state = std::cell::RefCell::new(&mut act);
+    film_line(&tcfg, |o, a| state.borrow_mut().act(o, a), || state.borrow_mut().reset(), &dir)?;
     evaluate_all(
         &tcfg,
         10,
@@ -429,6 +456,41 @@ fn finetune(argv: Vec<String>) -> Result<()> {
         || state.borrow_mut().reset(),
         &dir.join("eval_all.json"),
     )
+}
+
+/// A rollout of one policy (single-row `act`) on the held-out parkour line (row 7, 16 s),
+/// filmed into `line.gif` in `dir`. `reset` runs at each episode's first step (the time-left
+/// observation reads 1 only there), so a recurrent policy starts every episode afresh.
+fn film_line(
+    cfg: &legged_rl::envs::tasks::ParkourConfig,
+    mut act: impl FnMut(&[f32], &mut [f32]) -> Result<()>,
+    mut reset: impl FnMut(),
+    dir: &std::path::Path,
+) -> Result<()> {
+    use legged_rl::envs::Env;
+    let mut line = cfg.clone();
+    line.sim.terrain = Terrain::Grid(parkour_terrain(10, &[Skill::Line], 12.0));
+    line.episode_length_s = 16.0;
+    line.randomization.enabled = false;
+    line.observation_noise = false;
+    line.curriculum.enabled = false;
+    line.task.standing_episodes = 0.0;
+    let mut env = legged_rl::envs::tasks::ParkourEnv::new(line)?;
+    env.set_level(7);
+    let terms = env.observation_terms();
+    let goal =
+        terms.iter().find(|t| t.name.starts_with("goal")).ok_or_else(|| Error::Invalid { op: "film_line", msg: "no goal term".into() })?;
+    let t_left = goal.start + 4;
+    let video = RolloutVideo { seconds: 16.0, command: None, seed: 2_000, ..RolloutVideo::default() };
+    let path = dir.join("line.gif");
+    let v = legged_rl::viz::record_rollout(&mut env, &video, &path, |o, a| {
+        if o[t_left] >= 1.0 - 1e-6 {
+            reset();
+        }
+        act(o, a)
+    })?;
+    println!("wrote {} ({} frames, {} falls, {:.1} s)", path.display(), v.frames, v.terminations, v.wall_seconds);
+    Ok(())
 }
 
 /// `parkour::evaluate_skill` on every expert skill (rows 5–9), then on the held-out parkour

@@ -171,6 +171,21 @@ fn the_parkour_line_chains_wall_gap_table_and_stones() {
 }
 
 #[test]
+fn a_robot_stands_at_the_start_of_the_parkour_line() {
+    let mut c = cfg_for(&[Skill::Line]);
+    c.sim.terrain = Terrain::Grid(parkour_terrain(10, &[Skill::Line], 12.0));
+    c.episode_length_s = 16.0;
+    let mut e = ParkourEnv::new(c).unwrap();
+    e.set_level(7);
+    e.reset(Some(2));
+    let [gx, _, _] = e.task().goal();
+    assert!((gx - e.sim().base_state().position.x - 10.0).abs() < 1e-3, "10 m from start to goal");
+    for k in 0..100 {
+        assert!(!e.step(&[0.0; 12]).terminated, "fell at step {k} while standing at the start");
+    }
+}
+
+#[test]
 fn bad_course_parameters_name_the_field() {
     let mut g = parkour_terrain(2, &[Skill::Jump], 8.0);
     g.tiles[0].kind = TileKind::Parkour(Course::Jump { gap: (0.1, f32::NAN), depth: 1.0 });
