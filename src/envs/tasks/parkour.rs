@@ -10,8 +10,9 @@
 //! task's five values `[r*_x, r*_y (base frame, m, clipped to ±10), sin(ψ* − ψ), cos(ψ* − ψ),
 //! t* / T]` (`T` the episode length), then the elevation map (the shared height scan,
 //! 2 m × 1 m: 21 × 11 points 0.1 m apart, in the actor and the critic). The command slot of
-//! the proprioception carries a velocity command toward the target (up to `approach_speed`,
-//! zero at the target; the box task's scheme), so the standard tracking terms guide the
+//! the proprioception carries a velocity command toward the target (between
+//! `approach_min_speed` and `approach_speed` outside the target radius, decaying to zero
+//! inside it; the box task's scheme), so the standard tracking terms guide the
 //! experts; the paper's experts have their own, unpublished rewards.
 //!
 //! Rewards: the ten standard terms, then the fourteen of the paper's table 2 by name
@@ -144,6 +145,11 @@ impl Default for ParkourRewards {
 pub struct ParkourParams {
     /// Largest commanded speed toward the target, m/s. Default 1.0.
     pub approach_speed: f32,
+    /// Smallest commanded speed toward the target while outside `reach_radius`, m/s (inside
+    /// it the command decays with the distance). Default 0.5: a policy trained on the usual
+    /// command ranges stands still below ≈ 0.3 m/s, and the walk expert stalled 0.26–0.36 m
+    /// short of the target under a command of `min(approach_speed, distance)`.
+    pub approach_min_speed: f32,
     /// Largest lateral offset of the start from the course's centre line, m. Default 0.2.
     pub spawn_y_noise: f32,
     /// Largest heading error at the start, rad. Default 0.3.
@@ -240,6 +246,7 @@ impl Default for ParkourParams {
     fn default() -> Self {
         ParkourParams {
             approach_speed: 1.0,
+            approach_min_speed: 0.5,
             spawn_y_noise: 0.2,
             spawn_yaw_noise: 0.3,
             reach_radius: 0.25,
@@ -383,7 +390,12 @@ impl Parkour {
             return;
         }
         let (dx, dy, dpsi, dist) = self.relative(core);
-        let speed = core.cfg.task.approach_speed.min(dist);
+        let p = &core.cfg.task;
+        let speed = if dist > p.reach_radius {
+            dist.clamp(p.approach_min_speed.min(p.approach_speed), p.approach_speed)
+        } else {
+            dist.min(p.approach_speed)
+        };
         core.command = if dist < 0.5 * core.cfg.task.reach_radius {
             [0.0, 0.0, dpsi.clamp(-1.0, 1.0)]
         } else {
@@ -487,6 +499,7 @@ impl Task for Parkour {
         let bad = |field: &str, msg: String| Err(Error::Config { field: field.into(), msg });
         for (field, v) in [
             ("task.approach_speed", p.approach_speed),
+            ("task.approach_min_speed", p.approach_min_speed),
             ("task.spawn_y_noise", p.spawn_y_noise),
             ("task.spawn_yaw_noise", p.spawn_yaw_noise),
             ("task.pit_fall_depth", p.pit_fall_depth),

@@ -255,6 +255,26 @@ fn a_standing_episode_targets_the_start_and_keeps_the_level() {
 }
 
 #[test]
+fn the_approach_command_keeps_a_floor_speed_outside_the_target_radius() {
+    // outside the 0.25 m radius: the distance clamped to [0.5, 1] m/s; inside it: the distance
+    for behind in [3.0f32, 0.8, 0.4, 0.3, 0.15] {
+        let mut e = env_at(Skill::Walk, 0);
+        let [gx, gy, _] = e.task().goal();
+        let z = e.core().spawn_height(gx - behind, gy, 0.0);
+        e.core_mut().place(BaseState::at(Vector::new(gx - behind, gy, z)));
+        e.step(&[0.0; 12]);
+        let dist = {
+            let b = e.sim().base_state();
+            (gx - b.position.x).hypot(gy - b.position.y)
+        };
+        let c = e.command();
+        let speed = c[0].hypot(c[1]);
+        let want = if dist > 0.25 { dist.clamp(0.5, 1.0) } else { dist };
+        assert!((speed - want).abs() < 0.02, "{behind} m behind (now {dist:.3}): speed {speed} vs {want}");
+    }
+}
+
+#[test]
 fn a_robot_placed_at_the_goal_succeeds_and_one_at_the_start_does_not() {
     let mut e = env_at(Skill::Climb, 4);
     let [gx, gy, _] = e.task().goal();
