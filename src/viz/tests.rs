@@ -250,7 +250,7 @@ fn success_matrix_colours_cells_by_rate_and_greys_the_missing() {
     let im = super::plot::draw_success_matrix("success", &rows, &cols, &values);
     // geometry of the doc: L = 16 + (6·4 − 1), T = 30 + (6·12 − 1), cells 40 × 20
     let (left, top) = (16 + 6 * 4 - 1, 30 + 6 * 12 - 1);
-    assert_eq!((im.width, im.height), ((left + 40 * 3 + 10) as usize, (top + 20 * 2 + 10) as usize));
+    assert_eq!((im.width, im.height), (left + 40 * 3 + 10, top + 20 * 2 + 10));
     let px = |r: usize, c: usize| im.get(left + 40 * c + 3, top + 20 * r + 3).unwrap();
     let (green, red, grey, yellow) = (px(0, 0), px(0, 1), px(0, 2), px(1, 0));
     assert!(green[1] > 150 && green[0] < 100, "100 % {green:?}");
