@@ -259,7 +259,7 @@ pub struct StudentScratch {
     rnn: RnnScratch<f32>,
 }
 
-/// The student policy: `[proprio (P) | K images]` → (shared [`ConvEncoder`] per image,
+/// The student policy: `[proprio (P) | K images]` → (shared [`crate::nets::ConvEncoder`] per image,
 /// latents concatenated after the normalized proprio values) → optional LSTM/GRU → MLP →
 /// action mean `[A]`. Without images and RNN it is a plain MLP on the observation.
 ///
