@@ -113,6 +113,23 @@ struct DistillArgs {
     episodes: usize,
 }
 
+impl DistillArgs {
+    /// The budgets, seed and run folder of a distillation-style run named `task`.
+    fn runner_config(&self, task: &str) -> legged_rl::algos::RunnerConfig {
+        legged_rl::algos::RunnerConfig {
+            task: task.into(),
+            seed: self.seed,
+            num_envs: self.envs,
+            threads: self.threads,
+            max_iterations: self.iterations,
+            minutes: Some(self.minutes),
+            save_interval: 50,
+            out_dir: Some(self.out.clone()),
+            ..legged_rl::algos::RunnerConfig::default()
+        }
+    }
+}
+
 fn parse_expert(s: &str) -> std::result::Result<(Skill, std::path::PathBuf), String> {
     let (name, path) = s.split_once('=').ok_or_else(|| format!("`{s}`: expected skill=path"))?;
     let skill = Skill::from_name(name).filter(|s| *s != Skill::Line).ok_or_else(|| format!("unknown skill `{name}`"))?;
@@ -162,7 +179,7 @@ fn default_distill() -> legged_rl::algos::DistillConfig {
 
 fn distill(argv: Vec<String>) -> Result<()> {
     use legged_rl::algos::distill::{self, StudentScratch};
-    use legged_rl::algos::{Distillation, ExpertSet, RunnerConfig, Student};
+    use legged_rl::algos::{Distillation, ExpertSet, Student};
     use legged_rl::envs::tasks::ParkourEnv;
     use legged_rl::envs::{Env, VecEnv};
     let a = DistillArgs::parse_from(argv);
@@ -208,17 +225,7 @@ fn distill(argv: Vec<String>) -> Result<()> {
     let envs: Vec<ParkourEnv> = (0..a.envs).map(|i| ParkourEnv::with_index(cfg.clone(), i)).collect::<Result<_>>()?;
     let mut venv = VecEnv::new(envs, a.seed, a.threads)?;
     let mut d = Distillation::new(dc, obs_dim, act_dim, a.envs, Skill::EXPERTS.len())?;
-    let rc = RunnerConfig {
-        task: "parkour_distill".into(),
-        seed: a.seed,
-        num_envs: a.envs,
-        threads: a.threads,
-        max_iterations: a.iterations,
-        minutes: Some(a.minutes),
-        save_interval: 50,
-        out_dir: Some(a.out.clone()),
-        ..RunnerConfig::default()
-    };
+    let rc = a.runner_config("parkour_distill");
     let s = distill::learn(&mut d, &mut venv, &mut teacher, &rc)?;
     println!(
         "distill: {} iterations, {} steps in {:.1} s; run {}",
@@ -267,7 +274,7 @@ fn expert_paths(a: &DistillArgs) -> Result<Vec<std::path::PathBuf>> {
 /// experts it picks act; or, with `--eval SELECTOR`, its success on every course.
 fn hierarchical(argv: Vec<String>) -> Result<()> {
     use legged_rl::algos::hierarchical::{ExpertSwitch, OneHotTeacher, argmax};
-    use legged_rl::algos::{ActorCritic, Distillation, InferScratch, RunnerConfig, Student, distill};
+    use legged_rl::algos::{ActorCritic, Distillation, InferScratch, Student, distill};
     use legged_rl::envs::tasks::ParkourEnv;
     use legged_rl::envs::{Env, VecEnv};
     use legged_rl::nets::Checkpoint;
@@ -315,17 +322,7 @@ fn hierarchical(argv: Vec<String>) -> Result<()> {
     let mut venv = VecEnv::new(envs, a.seed, a.threads)?;
     let mut d = Distillation::new(dc, obs_dim, k, a.envs, k)?;
     let mut teacher = OneHotTeacher::new(k, teacher_dim);
-    let rc = RunnerConfig {
-        task: "parkour_hierarchical".into(),
-        seed: a.seed,
-        num_envs: a.envs,
-        threads: a.threads,
-        max_iterations: a.iterations,
-        minutes: Some(a.minutes),
-        save_interval: 50,
-        out_dir: Some(a.out.clone()),
-        ..RunnerConfig::default()
-    };
+    let rc = a.runner_config("parkour_hierarchical");
     let s = distill::learn(&mut d, &mut venv, &mut teacher, &rc)?;
     println!(
         "hierarchical: {} iterations, {} steps in {:.1} s; run {}",

@@ -1264,4 +1264,4 @@ pub fn learn<E: Env>(d: &mut Distillation, env: &mut VecEnv<E>, teacher: &mut dy
 
 #[cfg(test)]
 #[path = "distill_tests.rs"]
-mod tests;
+pub(crate) mod tests;

@@ -11,16 +11,18 @@ use std::cell::RefCell;
 /// The toy terrain: the observation is `[flag, x1, x2]`, the flag (the terrain's skill, 0 or 1)
 /// is drawn at each reset and held for the episode, `x` is redrawn every step in `[-1, 1]²`;
 /// the teacher observation is `x` alone (the expert is chosen by the index, not by the flag);
-/// episodes last 8 steps.
-struct Terrain {
+/// episodes last 8 steps. Also the hierarchical baseline's test env (`last_action`: the
+/// action of the last step).
+pub(crate) struct Terrain {
     rng: ChaCha8Rng,
     flag: usize,
-    x: [f32; 2],
+    pub(crate) x: [f32; 2],
+    pub(crate) last_action: f32,
 }
 
 impl Terrain {
-    fn new() -> Self {
-        Terrain { rng: ChaCha8Rng::seed_from_u64(0), flag: 0, x: [0.0; 2] }
+    pub(crate) fn new() -> Self {
+        Terrain { rng: ChaCha8Rng::seed_from_u64(0), flag: 0, x: [0.0; 2], last_action: f32::NAN }
     }
     fn write(&mut self, obs: &mut [f32]) {
         self.x = [self.rng.random_range(-1.0..1.0), self.rng.random_range(-1.0..1.0)];
@@ -50,6 +52,7 @@ impl Env for Terrain {
     }
     fn step_into(&mut self, action: &[f32], obs: &mut [f32], _terms: &mut [f32]) -> Step {
         let target = expert_answer(self.flag, self.x);
+        self.last_action = action[0];
         self.write(obs);
         Step { reward: -(action[0] - target).abs(), ..Step::default() }
     }

@@ -6,60 +6,10 @@ use crate::algos::distill::{Distillation, StudentScratch, learn};
 use crate::algos::{ActionKind, DistillConfig, PpoConfig, RunnerConfig, StudentConfig};
 use crate::envs::VecEnv;
 use crate::nets::rnn::RnnKind;
+// the distillation tests' toy terrain: observation [flag, x1, x2], teacher observation x
+use crate::algos::distill::tests::Terrain as Toy;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-/// Observation `[flag, x1, x2]` (the flag, the terrain's expert, drawn at each reset), the
-/// teacher observation `x`, a 1-D action that the env keeps; episodes of 8 steps.
-struct Toy {
-    rng: ChaCha8Rng,
-    flag: usize,
-    x: [f32; 2],
-    got: f32,
-}
-
-impl Toy {
-    fn new() -> Self {
-        Toy { rng: ChaCha8Rng::seed_from_u64(0), flag: 0, x: [0.0; 2], got: f32::NAN }
-    }
-    fn write(&mut self, obs: &mut [f32]) {
-        self.x = [self.rng.random_range(-1.0..1.0), self.rng.random_range(-1.0..1.0)];
-        obs.copy_from_slice(&[self.flag as f32, self.x[0], self.x[1]]);
-    }
-}
-
-impl Env for Toy {
-    fn observation_space(&self) -> Space {
-        Space::uniform(3, -1.0, 1.0)
-    }
-    fn action_space(&self) -> Space {
-        Space::uniform(1, -5.0, 5.0)
-    }
-    fn teacher_space(&self) -> Option<Space> {
-        Some(Space::uniform(2, -1.0, 1.0))
-    }
-    fn max_episode_steps(&self) -> Option<usize> {
-        Some(8)
-    }
-    fn reset_into(&mut self, seed: Option<u64>, obs: &mut [f32]) {
-        if let Some(s) = seed {
-            self.rng = ChaCha8Rng::seed_from_u64(s);
-        }
-        self.flag = self.rng.random_range(0..2);
-        self.write(obs);
-    }
-    fn step_into(&mut self, action: &[f32], obs: &mut [f32], _terms: &mut [f32]) -> Step {
-        self.got = action[0];
-        self.write(obs);
-        Step::default()
-    }
-    fn teacher_obs_into(&self, out: &mut [f32]) {
-        out.copy_from_slice(&self.x);
-    }
-    fn expert_index(&self) -> Option<usize> {
-        Some(self.flag)
-    }
-}
 
 fn experts(rnn: Option<RnnKind>) -> Arc<Vec<ActorCritic>> {
     let cfg =
@@ -80,7 +30,7 @@ fn the_switch_applies_the_highest_scored_experts_action() {
         let mut want = [0.0f32];
         ex[k].act_deterministic(&x, 1, &mut [], &mut InferScratch::default(), &mut want).unwrap();
         env.step_into(&scores, &mut obs, &mut []);
-        assert_eq!((env.last_choice, env.env.got), (k, want[0]), "scores {scores:?}");
+        assert_eq!((env.last_choice, env.env.last_action), (k, want[0]), "scores {scores:?}");
     }
     assert_ne!(
         ex[0].actor_infer(&[0.3, -0.2], 1, &mut [], &mut InferScratch::default()).unwrap(),
