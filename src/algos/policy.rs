@@ -277,8 +277,14 @@ impl ActorCritic {
             (Some(e), _) => shape("policy.estimator.embed.layers.0.weight")?[1] * (e.history + 1),
             // the actor reads P + K·D features of a P + K·C·H·W observation
             (None, Some(im)) => {
-                let enc = crate::nets::ConvEncoder::<f32>::new(im.encoder.clone(), &mut rand_chacha::ChaCha8Rng::seed_from_u64(0))?;
-                input("actor")? + im.count * (enc.in_dim() - enc.head.out_dim())
+                let e = &im.encoder;
+                (input("actor")? + im.count * e.in_channels * e.height * e.width).checked_sub(im.count * e.latent).ok_or_else(|| {
+                    Error::Format {
+                        path: path.clone(),
+                        location: "policy.actor".into(),
+                        msg: "narrower than the image latents of ppo.actor_images".into(),
+                    }
+                })?
             }
             (None, None) => input("actor")?,
         };

@@ -334,7 +334,7 @@ fn value_info(name: &str, width: usize) -> ValueInfoProto {
 }
 
 /// The architecture of `ac`'s actor; errors on what the exporter does not support (LayerNorm
-/// inside the actor MLP, an online state estimator).
+/// inside the actor MLP, an online state estimator, an image encoder).
 pub fn actor_arch(ac: &ActorCritic) -> Result<ActorArch> {
     let cfg = &ac.actor.config;
     if cfg.layer_norm {
@@ -342,6 +342,9 @@ pub fn actor_arch(ac: &ActorCritic) -> Result<ActorArch> {
     }
     if ac.estimator.is_some() {
         return Err(Error::Unsupported("ONNX export of an actor with an online state estimator ([ppo.estimator])".into()));
+    }
+    if ac.front.is_some() {
+        return Err(Error::Unsupported("ONNX export of an actor with an image encoder ([ppo.actor_images])".into()));
     }
     let (action_kind, action_dim) = match ac.action {
         ActionKind::Continuous(a) => ("continuous", a),

@@ -457,3 +457,51 @@ fn depth_degradation_is_seeded_drops_edges_and_holes_and_keeps_flat_regions() {
     blur.apply(&mut f2, 64, 48, 0.0, 3);
     assert!(f2.iter().all(|x| *x == 0.0 || (x - 1.5).abs() < 1e-5));
 }
+
+#[test]
+fn a_ppo_runner_trains_a_recurrent_image_actor_on_the_student_env_and_reloads_it() {
+    use crate::algos::{ActorCritic, InferScratch, Runner, TrainConfig};
+    use crate::nets::Module;
+    use crate::nets::{ConvEncoderConfig, ImageInput, RnnKind};
+    let cams = StudentCameras::default();
+    let env = student_cfg(&[Skill::Climb]);
+    let mut c = TrainConfig::default();
+    c.runner.num_envs = 2;
+    c.runner.progress = false;
+    let encoder = ConvEncoderConfig {
+        in_channels: 1,
+        height: cams.height,
+        width: cams.width,
+        channels: vec![2],
+        kernels: vec![5],
+        strides: vec![4],
+        hidden: vec![8],
+        latent: 4,
+        ..ConvEncoderConfig::default()
+    };
+    c.ppo.num_steps_per_env = 6;
+    c.ppo.num_mini_batches = 2;
+    c.ppo.actor_hidden_dims = vec![8];
+    c.ppo.critic_hidden_dims = vec![8];
+    c.ppo.rnn_type = Some(RnnKind::Lstm);
+    c.ppo.rnn_hidden_dim = 8;
+    c.ppo.actor_images = Some(ImageInput { count: cams.mounts.len(), encoder });
+    let mut r = Runner::new(c, |i| ParkourEnv::with_index(env.clone(), i).unwrap()).unwrap();
+    assert_eq!(r.ppo.policy.critic_dim, ParkourEnv::new(env.clone()).unwrap().privileged_space().unwrap().dim());
+    let before: Vec<_> = r.ppo.policy.named_tensors().into_iter().filter(|(n, _)| n.starts_with("encoder")).collect();
+    r.iterate(std::time::Instant::now()).unwrap();
+    let after: Vec<_> = r.ppo.policy.named_tensors().into_iter().filter(|(n, _)| n.starts_with("encoder")).collect();
+    assert!(!before.is_empty() && before.iter().zip(&after).any(|(a, b)| a.1.data() != b.1.data()), "PPO trains the encoder");
+    let back = ActorCritic::from_checkpoint(&r.checkpoint().unwrap()).unwrap();
+    assert_eq!((back.obs_dim, back.critic_dim), (r.ppo.policy.obs_dim, r.ppo.policy.critic_dim));
+    let o = ParkourEnv::new(env).unwrap().reset(Some(1));
+    let s = r.ppo.policy.state_dims().0;
+    let (mut h1, mut h2) = (vec![0.0; s], vec![0.0; s]);
+    let (mut s1, mut s2) = (InferScratch::default(), InferScratch::default());
+    assert_eq!(
+        back.actor_infer(&o, 1, &mut h1, &mut s1).unwrap(),
+        r.ppo.policy.actor_infer(&o, 1, &mut h2, &mut s2).unwrap(),
+        "the checkpoint rebuilds the image actor"
+    );
+    assert!(crate::deploy::actor_to_onnx(&back, &[]).is_err(), "export says it cannot");
+}
