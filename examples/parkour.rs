@@ -130,6 +130,12 @@ impl DistillArgs {
     }
 }
 
+/// The one-line summary of a distillation-style run.
+fn print_run(name: &str, s: &legged_rl::algos::Summary) {
+    let dir = s.run_dir.as_ref().map_or(String::new(), |d| d.display().to_string());
+    println!("{name}: {} iterations, {} steps in {:.1} s; run {dir}", s.iterations, s.steps, s.wall_seconds);
+}
+
 fn parse_expert(s: &str) -> std::result::Result<(Skill, std::path::PathBuf), String> {
     let (name, path) = s.split_once('=').ok_or_else(|| format!("`{s}`: expected skill=path"))?;
     let skill = Skill::from_name(name).filter(|s| *s != Skill::Line).ok_or_else(|| format!("unknown skill `{name}`"))?;
@@ -227,13 +233,7 @@ fn distill(argv: Vec<String>) -> Result<()> {
     let mut d = Distillation::new(dc, obs_dim, act_dim, a.envs, Skill::EXPERTS.len())?;
     let rc = a.runner_config("parkour_distill");
     let s = distill::learn(&mut d, &mut venv, &mut teacher, &rc)?;
-    println!(
-        "distill: {} iterations, {} steps in {:.1} s; run {}",
-        s.iterations,
-        s.steps,
-        s.wall_seconds,
-        s.run_dir.as_ref().map_or(String::new(), |d| d.display().to_string())
-    );
+    print_run("distill", &s);
     Ok(())
 }
 
@@ -324,13 +324,7 @@ fn hierarchical(argv: Vec<String>) -> Result<()> {
     let mut teacher = OneHotTeacher::new(k, teacher_dim);
     let rc = a.runner_config("parkour_hierarchical");
     let s = distill::learn(&mut d, &mut venv, &mut teacher, &rc)?;
-    println!(
-        "hierarchical: {} iterations, {} steps in {:.1} s; run {}",
-        s.iterations,
-        s.steps,
-        s.wall_seconds,
-        s.run_dir.as_ref().map_or(String::new(), |d| d.display().to_string())
-    );
+    print_run("hierarchical", &s);
     Ok(())
 }
 
