@@ -342,18 +342,7 @@ fn eval_ppo(argv: Vec<String>) -> Result<()> {
     let mut cfg = common::legged::task_config::<Parkour>(&legged_rl::algos::TrainConfig::from_checkpoint(&ck)?)?;
     cfg.sim.terrain = Parkour::default_config().sim.terrain;
     let dir = path.parent().and_then(std::path::Path::parent).unwrap_or(std::path::Path::new("."));
-    let mut act = PpoActor::new(&ck, &cfg)?;
-    let state = std::cell::RefCell::new(&mut act);
-    evaluate_all(
-        &cfg,
-        10,
-        1_000,
-        |obs, _, out| state.borrow_mut().act(obs, out),
-        || state.borrow_mut().reset(),
-        &dir.join("eval_all.json"),
-    )?;
-    let act = std::cell::RefCell::new(act);
-    film_line(&cfg, |o, a| act.borrow_mut().act(o, a), || act.borrow_mut().reset(), dir)
+    PpoActor::new(&ck, &cfg)?.evaluate_and_film(&cfg, 1_000, dir)
 }
 
 /// A PPO checkpoint's deterministic actor with a recurrent state per row (for any row count).
@@ -384,6 +373,12 @@ impl PpoActor {
     }
     fn reset(&mut self) {
         self.state.fill(0.0);
+    }
+    /// [`evaluate_all`] into `dir/eval_all.json`, then [`film_line`].
+    fn evaluate_and_film(self, cfg: &legged_rl::envs::tasks::ParkourConfig, seed: u64, dir: &std::path::Path) -> Result<()> {
+        let me = std::cell::RefCell::new(self);
+        evaluate_all(cfg, 10, seed, |o, _, a| me.borrow_mut().act(o, a), || me.borrow_mut().reset(), &dir.join("eval_all.json"))?;
+        film_line(cfg, |o, a| me.borrow_mut().act(o, a), || me.borrow_mut().reset(), dir)
     }
 }
 
@@ -435,18 +430,16 @@ fn finetune(argv: Vec<String>) -> Result<()> {
     let s = runner.learn()?;
     common::print_summary(&s);
     let dir = s.run_dir.clone().unwrap_or_default();
-    let ck = runner.checkpoint()?;
-    let mut act = PpoActor::new(&ck, &tcfg)?;
-    let state = std::cell::RefCell::new(&mut act);
-    film_line(&tcfg, |o, a| state.borrow_mut().act(o, a), || state.borrow_mut().reset(), &dir)?;
-    evaluate_all(
-        &tcfg,
-        10,
-        args.seed + 1_000,
-        |o, _, a| state.borrow_mut().act(o, a),
-        || state.borrow_mut().reset(),
-        &dir.join("eval_all.json"),
-    )
+    PpoActor::new(&runner.checkpoint()?, &tcfg)?.evaluate_and_film(&tcfg, args.seed + 1_000, &dir)
+}
+
+/// `cfg` on the held-out parkour line: one column of 12 m tiles (wall, gap, table and stones,
+/// 10 m from start to goal), so 16 s episodes.
+fn line_config(cfg: &legged_rl::envs::tasks::ParkourConfig) -> legged_rl::envs::tasks::ParkourConfig {
+    let mut line = cfg.clone();
+    line.sim.terrain = Terrain::Grid(parkour_terrain(10, &[Skill::Line], 12.0));
+    line.episode_length_s = 16.0;
+    line
 }
 
 /// A rollout of one policy (single-row `act`) on the held-out parkour line (row 7, 16 s),
@@ -459,12 +452,7 @@ fn film_line(
     dir: &std::path::Path,
 ) -> Result<()> {
     use legged_rl::envs::Env;
-    let mut line = cfg.clone();
-    line.sim.terrain = Terrain::Grid(parkour_terrain(10, &[Skill::Line], 12.0));
-    line.episode_length_s = 16.0;
-    line.randomization.enabled = false;
-    line.observation_noise = false;
-    line.curriculum.enabled = false;
+    let (mut line, _) = legged_rl::envs::legged::level_eval_config::<Parkour>(&line_config(cfg), 0)?;
     line.task.standing_episodes = 0.0;
     let mut env = legged_rl::envs::tasks::ParkourEnv::new(line)?;
     env.set_level(7);
@@ -485,8 +473,7 @@ fn film_line(
 }
 
 /// `parkour::evaluate_skill` on every expert skill (rows 5–9), then on the held-out parkour
-/// line (a 12 m tile: wall, gap, table and stones, 10 m from start to goal, so 16 s
-/// episodes), printed and written to `out`.
+/// line ([`line_config`]), printed and written to `out`.
 fn evaluate_all(
     cfg: &legged_rl::envs::tasks::ParkourConfig,
     episodes: usize,
@@ -501,10 +488,7 @@ fn evaluate_all(
         print(&r);
         rows.push(r);
     }
-    let mut line = cfg.clone();
-    line.sim.terrain = Terrain::Grid(parkour_terrain(10, &[Skill::Line], 12.0));
-    line.episode_length_s = 16.0;
-    let r = parkour::evaluate_skill(&line, Skill::Line, 5..10, episodes, seed, &mut policy, &mut begin_level)?;
+    let r = parkour::evaluate_skill(&line_config(cfg), Skill::Line, 5..10, episodes, seed, &mut policy, &mut begin_level)?;
     print(&r);
     rows.push(r);
     let text = serde_json::to_string_pretty(&rows).map_err(|e| Error::Invalid { op: "parkour eval", msg: e.to_string() })?;

@@ -501,6 +501,9 @@ pub struct LeggedEnv<T: Task> {
     select: Option<Vec<usize>>,
     /// The full observation before the selection (used only with `select`).
     full_obs: Vec<f32>,
+    /// The clean full observation behind the teacher's head ([`Self::teacher_head_into`]),
+    /// kept to avoid an allocation per call (those calls have `&self`).
+    head_buf: std::cell::RefCell<Vec<f32>>,
     /// Range of the task observations inside the actor observation.
     task_range: std::ops::Range<usize>,
     /// `terrain_level` (on grid terrain), then the task's metrics.
@@ -608,6 +611,7 @@ impl<T: Task> LeggedEnv<T> {
             priv_dim,
             select: None,
             full_obs: Vec::new(),
+            head_buf: std::cell::RefCell::new(Vec::new()),
             task_range,
             metric_names,
         };
@@ -770,6 +774,20 @@ impl<T: Task> LeggedEnv<T> {
 
     /// The full actor observation: clean, plus uniform noise of half-width `noise_scale`
     /// (raw-unit noise times the observation scale) when enabled.
+    /// The head of the teacher observation — the clean shared part and the task's first `k`
+    /// values ([`Task::teacher_task_obs`]) — into `out[..head]`, clipped to ±100; returns
+    /// `head`. The privileged observation of a student's config starts with it too.
+    fn teacher_head_into(&self, k: usize, out: &mut [f32]) -> usize {
+        let head = self.task_range.start + k;
+        let mut full = self.head_buf.borrow_mut();
+        full.resize(self.full_dim, 0.0);
+        self.core.clean_obs(&mut full);
+        self.task.write_obs(&self.core, &mut full[self.task_range.clone()]);
+        out[..head].copy_from_slice(&full[..head]);
+        out[..head].iter_mut().for_each(|o| *o = o.clamp(-100.0, 100.0));
+        head
+    }
+
     fn write_full_obs(&mut self, obs: &mut [f32]) {
         self.core.update_scan();
         self.core.clean_obs(obs);
@@ -869,14 +887,9 @@ impl<T: Task> Env for LeggedEnv<T> {
     /// [`Task::teacher_task_obs`]), clipped to ±100 like the actor's.
     fn teacher_obs_into(&self, out: &mut [f32]) {
         let Some(k) = self.task.teacher_task_obs() else { return };
-        let c = &self.core;
-        let shared = self.task_range.start; // the proprioception before the task's values
-        let mut full = vec![0.0; self.full_dim];
-        c.clean_obs(&mut full);
-        self.task.write_obs(c, &mut full[self.task_range.clone()]);
-        out[..shared + k].copy_from_slice(&full[..shared + k]);
-        out[shared + k..].copy_from_slice(&c.scan);
-        out.iter_mut().for_each(|o| *o = o.clamp(-100.0, 100.0));
+        let head = self.teacher_head_into(k, out);
+        out[head..].copy_from_slice(&self.core.scan);
+        out[head..].iter_mut().for_each(|o| *o = o.clamp(-100.0, 100.0));
     }
     fn expert_index(&self) -> Option<usize> {
         self.task.expert_index(&self.core)
@@ -1232,19 +1245,12 @@ impl<T: Task> Env for LeggedEnv<T> {
             None => {
                 c.clean_obs(&mut out[..self.full_dim]);
                 self.task.write_obs(c, &mut out[self.task_range.clone()]);
+                out[..self.full_dim].iter_mut().for_each(|o| *o = o.clamp(-100.0, 100.0));
                 self.full_dim
             }
-            Some(k) => {
-                // the clean shared part and the task's first k values (the student's images stay out)
-                let head = self.task_range.start + k;
-                let mut full = vec![0.0; self.full_dim];
-                c.clean_obs(&mut full);
-                self.task.write_obs(c, &mut full[self.task_range.clone()]);
-                out[..head].copy_from_slice(&full[..head]);
-                head
-            }
+            // the student's images stay out
+            Some(k) => self.teacher_head_into(k, out),
         };
-        out[..a].iter_mut().for_each(|o| *o = o.clamp(-100.0, 100.0));
         let weight = c.mass() * 9.81;
         let nf = c.nf;
         for f in 0..nf {
