@@ -11,11 +11,11 @@
 //! ```text
 //! # DAgger distillation of the experts into the depth-camera student (runs/parkour_distill/<stamp>/)
 //! cargo run --release --example parkour -- distill --expert walk=CK --expert climb=CK --minutes 30
-//! # success of a student per skill (rows 5–9) and on the parkour line into eval_all.json, line.gif
+//! # success of a student per skill (rows 5–9) and on the two parkour lines into eval_all.json, line.gif
 //! cargo run --release --example parkour -- distill --eval runs/parkour_distill/<stamp>/checkpoints/model_<it>.safetensors
 //! ```
 //! ```text
-//! # an expert (or a fine-tuned student) on every skill's course and the parkour line (one
+//! # an expert (or a fine-tuned student) on every skill's course and the two parkour lines (one
 //! # row of table 4) into eval_all.json, and line.gif
 //! cargo run --release --example parkour -- eval-expert runs/parkour_walk/<stamp>/checkpoints/model_<it>.safetensors
 //! # PPO fine-tuning of a distilled student on all nine courses (runs/parkour_finetune/<stamp>/)
@@ -138,7 +138,7 @@ fn print_run(name: &str, s: &legged_rl::algos::Summary) {
 
 fn parse_expert(s: &str) -> std::result::Result<(Skill, std::path::PathBuf), String> {
     let (name, path) = s.split_once('=').ok_or_else(|| format!("`{s}`: expected skill=path"))?;
-    let skill = Skill::from_name(name).filter(|s| *s != Skill::Line).ok_or_else(|| format!("unknown skill `{name}`"))?;
+    let skill = Skill::from_name(name).filter(|s| !Skill::HELD_OUT.contains(s)).ok_or_else(|| format!("unknown skill `{name}`"))?;
     Ok((skill, path.into()))
 }
 
@@ -393,6 +393,8 @@ fn finetune_recipe() -> legged_rl::algos::TrainConfig {
     c.runner.task = "parkour_finetune".into();
     let mut env = student_config();
     env.task.rewards = parkour::ParkourRewards::fine_tune();
+    // table 3's critic map: 6 m × 3 m, 0.2 m apart, besides the 2 m × 1 m scan
+    env.height_scan.critic_map = Some(legged_rl::envs::legged::MapGrid { nx: 31, ny: 16, step: 0.2 });
     c.env = toml::Table::try_from(env).expect("task configs serialize to TOML");
     let s = default_distill().student;
     let p = &mut c.ppo;
@@ -411,7 +413,7 @@ fn finetune_recipe() -> legged_rl::algos::TrainConfig {
 }
 
 /// PPO fine-tuning of a distilled student (`--init STUDENT`), then its evaluation on every
-/// course (`eval_all.json`) and on the held-out parkour line.
+/// course (`eval_all.json`) and on the held-out parkour lines.
 fn finetune(argv: Vec<String>) -> Result<()> {
     use legged_rl::algos::Runner;
     use legged_rl::envs::tasks::ParkourEnv;
@@ -433,11 +435,11 @@ fn finetune(argv: Vec<String>) -> Result<()> {
     PpoActor::new(&runner.checkpoint()?, &tcfg)?.evaluate_and_film(&tcfg, args.seed + 1_000, &dir)
 }
 
-/// `cfg` on the held-out parkour line: one column of 12 m tiles (wall, gap, table and stones,
-/// 10 m from start to goal), so 16 s episodes.
-fn line_config(cfg: &legged_rl::envs::tasks::ParkourConfig) -> legged_rl::envs::tasks::ParkourConfig {
+/// `cfg` on a held-out parkour line (`Skill::HELD_OUT`): one column of 12 m tiles (10 m from
+/// start to goal), so 16 s episodes.
+fn line_config(cfg: &legged_rl::envs::tasks::ParkourConfig, line_skill: Skill) -> legged_rl::envs::tasks::ParkourConfig {
     let mut line = cfg.clone();
-    line.sim.terrain = Terrain::Grid(parkour_terrain(10, &[Skill::Line], 12.0));
+    line.sim.terrain = Terrain::Grid(parkour_terrain(10, &[line_skill], 12.0));
     line.episode_length_s = 16.0;
     line
 }
@@ -452,7 +454,7 @@ fn film_line(
     dir: &std::path::Path,
 ) -> Result<()> {
     use legged_rl::envs::Env;
-    let (mut line, _) = legged_rl::envs::legged::level_eval_config::<Parkour>(&line_config(cfg), 0)?;
+    let (mut line, _) = legged_rl::envs::legged::level_eval_config::<Parkour>(&line_config(cfg, Skill::Line), 0)?;
     line.task.standing_episodes = 0.0;
     let mut env = legged_rl::envs::tasks::ParkourEnv::new(line)?;
     env.set_level(7);
@@ -472,8 +474,8 @@ fn film_line(
     Ok(())
 }
 
-/// `parkour::evaluate_skill` on every expert skill (rows 5–9), then on the held-out parkour
-/// line ([`line_config`]), printed and written to `out`.
+/// `parkour::evaluate_skill` on every expert skill (rows 5–9), then on the two held-out parkour
+/// lines ([`line_config`]), printed and written to `out`.
 fn evaluate_all(
     cfg: &legged_rl::envs::tasks::ParkourConfig,
     episodes: usize,
@@ -488,9 +490,11 @@ fn evaluate_all(
         print(&r);
         rows.push(r);
     }
-    let r = parkour::evaluate_skill(&line_config(cfg), Skill::Line, 5..10, episodes, seed, &mut policy, &mut begin_level)?;
-    print(&r);
-    rows.push(r);
+    for line in Skill::HELD_OUT {
+        let r = parkour::evaluate_skill(&line_config(cfg, line), line, 5..10, episodes, seed, &mut policy, &mut begin_level)?;
+        print(&r);
+        rows.push(r);
+    }
     let text = serde_json::to_string_pretty(&rows).map_err(|e| Error::Invalid { op: "parkour eval", msg: e.to_string() })?;
     std::fs::write(out, text).map_err(|e| Error::Io { path: out.to_path_buf(), source: e })?;
     println!("wrote {}", out.display());
@@ -536,7 +540,7 @@ fn matrix(argv: &[String]) -> Result<()> {
             field: "parkour matrix".into(), msg: "usage: parkour matrix NAME=eval_all.json … [--out DIR]".into()
         });
     }
-    let cols: Vec<String> = Skill::EXPERTS.iter().chain([&Skill::Line]).map(|s| s.name().to_string()).collect();
+    let cols: Vec<String> = Skill::EXPERTS.iter().chain(&Skill::HELD_OUT).map(|s| s.name().to_string()).collect();
     let values: Vec<Vec<Option<f64>>> =
         rows.iter().map(|(_, ev)| cols.iter().map(|c| ev.iter().find(|e| &e.0 == c).map(|e| e.1)).collect()).collect();
     println!("| policy | {} |", cols.join(" | "));
@@ -570,7 +574,8 @@ fn run() -> Result<()> {
         Some("distill") => distill(std::iter::once("parkour distill".to_string()).chain(argv[2..].iter().cloned()).collect()),
         Some("expert") => {
             let name = argv.get(2).ok_or_else(|| bad("no skill given".into()))?;
-            let s = Skill::from_name(name).filter(|s| *s != Skill::Line).ok_or_else(|| bad(format!("unknown skill `{name}`")))?;
+            let s =
+                Skill::from_name(name).filter(|s| !Skill::HELD_OUT.contains(s)).ok_or_else(|| bad(format!("unknown skill `{name}`")))?;
             SKILL.set(s).expect("set once");
             let rest: Vec<String> = std::iter::once(format!("parkour expert {name}")).chain(argv[3..].iter().cloned()).collect();
             expert(rest)

@@ -211,11 +211,36 @@ pub struct HeightScan {
     pub clip: f32,
     /// Observation scale. Default 5.
     pub scale: f32,
+    /// A second, wider grid for the critic only (`[env.height_scan.critic_map]`; the
+    /// parkour paper's 6 m × 3 m critic map), at the end of the privileged observation, with
+    /// the same offset, clip and scale. Default none.
+    pub critic_map: Option<MapGrid>,
+}
+
+/// A grid of terrain heights centred on the base, yaw-aligned: `nx` points along the heading,
+/// `ny` across, `step` m apart.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapGrid {
+    pub nx: usize,
+    pub ny: usize,
+    pub step: f32,
+}
+
+impl MapGrid {
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.nx * self.ny
+    }
+    /// Whether the grid has no points.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
 }
 
 impl Default for HeightScan {
     fn default() -> Self {
-        HeightScan { actor: false, critic: false, nx: 17, ny: 11, step: 0.1, offset: 0.5, clip: 1.0, scale: 5.0 }
+        HeightScan { actor: false, critic: false, nx: 17, ny: 11, step: 0.1, offset: 0.5, clip: 1.0, scale: 5.0, critic_map: None }
     }
 }
 
@@ -362,6 +387,11 @@ pub(crate) fn validate<P>(cfg: &LeggedConfig<P>) -> Result<()> {
     let hs = &cfg.height_scan;
     if (hs.actor || hs.critic) && (hs.is_empty() || !(hs.step > 0.0) || !(hs.clip > 0.0) || !hs.scale.is_finite()) {
         return bad("height_scan", "needs nx, ny ≥ 1 and positive step and clip".into());
+    }
+    if let Some(m) = hs.critic_map {
+        if m.is_empty() || !(m.step > 0.0 && m.step.is_finite()) || !(hs.clip > 0.0) || !hs.scale.is_finite() {
+            return bad("height_scan.critic_map", format!("needs nx, ny ≥ 1, a positive step and the scan's positive clip, got {m:?}"));
+        }
     }
     Ok(())
 }

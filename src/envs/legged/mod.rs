@@ -20,8 +20,9 @@
 //! the task has a teacher observation, [`Task::teacher_task_obs`], so that a student's
 //! critic reads no images), then foot contact states (nf), foot normal
 //! forces / (m·g) (nf), ground friction (1),
-//! trunk mass offset (1), base height above the terrain under it (1), and the height scan when
-//! `height_scan.critic` is on and the actor does not already see it.
+//! trunk mass offset (1), base height above the terrain under it (1), the height scan when
+//! `height_scan.critic` is on and the actor does not already see it, and last the wider
+//! critic map when `height_scan.critic_map` is set.
 //!
 //! Rewards are named terms, each `weight · value · dt` (dt = the policy step), logged per
 //! term; their sum is the reward.
@@ -41,7 +42,7 @@ mod stats;
 mod tests;
 
 pub(crate) use config::check_ranges;
-pub use config::{Commands, Curriculum, HeightScan, LeggedConfig, NoParams, Noise, Randomization, RewardWeights};
+pub use config::{Commands, Curriculum, HeightScan, LeggedConfig, MapGrid, NoParams, Noise, Randomization, RewardWeights};
 pub use eval::{EpisodeOutcome, LevelResult, evaluate_levels, level_envs, level_eval_config, max_height_with_success, run_episodes};
 pub use hacking::{GaitTrace, HackingReport, HackingThresholds, TraceStep};
 pub use record::{Samples, foot_names, gait_phase, record_states};
@@ -411,9 +412,18 @@ impl<P> LeggedCore<P> {
             return;
         }
         let hs = &self.cfg.height_scan;
-        self.sim.height_scan_into(hs.nx, hs.ny, hs.step, &mut self.scan);
+        let mut scan = std::mem::take(&mut self.scan);
+        self.scaled_map_into(hs.nx, hs.ny, hs.step, &mut scan);
+        self.scan = scan;
+    }
+
+    /// The `nx × ny` grid of terrain heights `step` m apart around the base (index `i·ny + j`,
+    /// `i` along the heading), scaled like the height scan: `clip(base_z − offset − h)·scale`.
+    fn scaled_map_into(&self, nx: usize, ny: usize, step: f32, out: &mut [f32]) {
+        let hs = &self.cfg.height_scan;
+        self.sim.height_scan_into(nx, ny, step, out);
         let z = self.sim.base_state().position.z;
-        for o in self.scan.iter_mut() {
+        for o in out.iter_mut() {
             *o = (z - hs.offset - *o).clamp(-hs.clip, hs.clip) * hs.scale;
         }
     }
@@ -587,7 +597,8 @@ impl<T: Task> LeggedEnv<T> {
         let obs_dim = task_range.end + if core.cfg.height_scan.actor { scan_len } else { 0 };
         let critic_scan = if core.cfg.height_scan.critic && !core.cfg.height_scan.actor { scan_len } else { 0 };
         // with a teacher observation (a student's config), the critic's head is the teacher's: no images
-        let priv_dim = task.teacher_task_obs().map_or(obs_dim, |k| task_range.start + k) + 2 * nf + 3 + critic_scan;
+        let critic_map = core.cfg.height_scan.critic_map.map_or(0, |m| m.len());
+        let priv_dim = task.teacher_task_obs().map_or(obs_dim, |k| task_range.start + k) + 2 * nf + 3 + critic_scan + critic_map;
         let full_dim = obs_dim;
         let n = &core.cfg.noise;
         let mut noise_scale = vec![0.0; obs_dim];
@@ -936,8 +947,13 @@ impl<T: Task> Env for LeggedEnv<T> {
         let feet: Vec<(usize, f32)> = rm.foot_partner.iter().map(|&f| (f, 1.0)).collect();
         privileged.set(a, &feet);
         privileged.set(a + nf, &feet);
-        if hs.critic && !hs.actor {
+        let critic_scan = if hs.critic && !hs.actor { hs.len() } else { 0 };
+        if critic_scan > 0 {
             privileged.set(a + 2 * nf + 3, &scan);
+        }
+        if let Some(m) = hs.critic_map {
+            let rows: Vec<(usize, f32)> = (0..m.len()).map(|k| (k / m.ny * m.ny + m.ny - 1 - k % m.ny, 1.0)).collect();
+            privileged.set(a + 2 * nf + 3 + critic_scan, &rows);
         }
         let mut action = SignedPerm::identity(nj);
         action.set(0, &joints);
@@ -1260,8 +1276,13 @@ impl<T: Task> Env for LeggedEnv<T> {
         out[a + 2 * nf] = c.friction;
         out[a + 2 * nf + 1] = c.added_mass;
         out[a + 2 * nf + 2] = c.base_height();
+        let mut end = a + 2 * nf + 3;
         if c.cfg.height_scan.critic && !c.cfg.height_scan.actor {
-            out[a + 2 * nf + 3..].copy_from_slice(&c.scan);
+            out[end..end + c.scan.len()].copy_from_slice(&c.scan);
+            end += c.scan.len();
+        }
+        if let Some(m) = c.cfg.height_scan.critic_map {
+            c.scaled_map_into(m.nx, m.ny, m.step, &mut out[end..end + m.len()]);
         }
     }
 }

@@ -105,7 +105,7 @@ fn every_skill_tile_has_its_obstacle_at_the_difficulty_it_was_given() {
                 let top = (-250..250).map(|i| profile(&e, i as f32 * 0.01)).fold(0.0f32, f32::max);
                 assert!(top > 0.0 && top <= want + 1e-6, "roughness top {top}");
             }
-            Skill::Line => unreachable!(),
+            Skill::Line | Skill::Line2 => unreachable!(),
         }
         // the easiest row is (nearly) flat along the line the robot walks
         let easy = env_at(skill, 0);
@@ -118,7 +118,7 @@ fn every_skill_tile_has_its_obstacle_at_the_difficulty_it_was_given() {
             Course::Tables { height, .. } | Course::RockPile { height, .. } | Course::LowWall { height, .. } => height.0,
             Course::Beams { width, .. } => width.0,
             Course::SteppingStones { gap, .. } => gap.0,
-            Course::Line { .. } => unreachable!(),
+            Course::Line { .. } | Course::Line2 { .. } => unreachable!(),
         };
         assert!((value - lo).abs() < 1e-6, "{}: row 0 value {value} vs {lo}", skill.name());
     }
@@ -168,6 +168,26 @@ fn the_parkour_line_chains_wall_gap_table_and_stones() {
     short.tiles[0].kind = TileKind::Parkour(Course::Line { scale: 1.0 });
     let err = Terrain::Grid(short).build().err().unwrap().to_string();
     assert!(err.contains("terrain.tile_length"), "{err}");
+}
+
+#[test]
+fn the_second_line_chains_rocks_platform_and_beam() {
+    let map = Terrain::Grid(parkour_terrain(10, &[Skill::Line2], 12.0)).build().unwrap();
+    let t = map.tile(9, 0).unwrap();
+    let Some(TileGeometry::Course { start, goal, value, .. }) = Some(t.geometry.clone()) else { panic!() };
+    assert!((goal.x - start.x - 10.0).abs() < 1e-5);
+    assert!((value - 1.0).abs() < 1e-6, "difficulty {value}");
+    let h = |dx: f32, dy: f32| map.height(t.origin.x + dx, t.origin.y + dy);
+    // x0 = −6 + 2.5 = −3.5: rocks over [−3.5, −1.5), platform [−1, 1.5), beam [2.3, 4.3)
+    let rock = (0..200).map(|i| h(-3.5 + i as f32 * 0.01, 0.0)).fold(0.0f32, f32::max);
+    let top = 0.25; // the rock pile's range at d = 1
+    assert!(rock > 0.0 && rock <= top + 1e-6, "rocks {rock}");
+    assert!((h(0.0, 0.0) - 0.35).abs() < 1e-5, "platform {}", h(0.0, 0.0));
+    let w = 0.15; // the beam's width at d = 1
+    assert_eq!(h(3.3, 0.0), 0.0, "beam");
+    assert_eq!(h(3.3, 0.5 * w + 0.02), -1.0, "pit beside the beam");
+    assert_eq!(h(5.0, 0.0), 0.0, "ground at the goal");
+    assert!(Skill::from_name("parkour_line_2") == Some(Skill::Line2));
 }
 
 #[test]
@@ -392,6 +412,43 @@ fn the_student_sees_depth_and_the_teacher_sees_the_expert_observation() {
     let front = &img[..cams.width * cams.height];
     let returns = front.iter().filter(|d| **d > 0.0 && **d < cams.far).count();
     assert!(returns > front.len() / 2, "{returns} of {} front pixels hit something", front.len());
+}
+
+#[test]
+fn the_critic_map_is_a_wider_coarser_scan_at_the_end_of_the_privileged_observation() {
+    use crate::envs::legged::MapGrid;
+    let plain = ParkourEnv::new(cfg_for(&[Skill::Walk])).unwrap();
+    let mut c = cfg_for(&[Skill::Walk]);
+    c.height_scan.critic_map = Some(MapGrid { nx: 11, ny: 5, step: 0.2 });
+    let mut e = ParkourEnv::new(c.clone()).unwrap();
+    e.set_level(9);
+    let o = e.reset(Some(3));
+    let (d0, d) = (plain.privileged_space().unwrap().dim(), e.privileged_space().unwrap().dim());
+    assert_eq!(d, d0 + 55);
+    let mut p = vec![0.0; d];
+    e.privileged_obs_into(&mut p);
+    assert_eq!(p[..o.len()], o[..], "the actor's observation first (noise off)");
+    // map point (i, j) lies where scan point (10 + 2(i − 5), 5 + 2(j − 2)) does
+    let scan = &o[o.len() - 21 * 11..];
+    let map = &p[d0..];
+    let mut same = 0;
+    for i in 0..11 {
+        for j in 0..5 {
+            let k = (10 + 2 * (i - 5) as isize) as usize * 11 + (5 + 2 * (j as isize - 2)) as usize;
+            same += usize::from((map[i * 5 + j] - scan[k]).abs() < 1e-5);
+        }
+    }
+    assert!(same >= 53, "{same} of 55 map points match the scan");
+    assert!(map.iter().any(|&v| (v - map[0]).abs() > 1e-3), "the rough course shows in the map");
+    // the mirror flips the map across (j ↦ ny − 1 − j), like the scan
+    let m = e.mirror().unwrap().privileged.unwrap();
+    for k in 0..55 {
+        assert_eq!(m.src[d0 + k], d0 + k / 5 * 5 + 4 - k % 5);
+    }
+    // a bad grid is refused, naming the field
+    c.height_scan.critic_map = Some(MapGrid { nx: 0, ny: 5, step: 0.2 });
+    let err = ParkourEnv::new(c).err().unwrap().to_string();
+    assert!(err.contains("height_scan.critic_map"), "{err}");
 }
 
 #[test]

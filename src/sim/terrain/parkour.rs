@@ -20,8 +20,9 @@ use crate::error::Result;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-/// The nine skills of the paper's table 4, and the parkour line (held out of expert training
-/// and distillation in the paper's protocol).
+/// The nine skills of the paper's table 4, and two parkour lines (held out of expert training
+/// and distillation: the paper's protocol has the first; the second is one more unseen
+/// arrangement).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum Skill {
     /// Walking over low random blocks.
@@ -42,8 +43,10 @@ pub enum Skill {
     Beams,
     /// Crossing stepping stones over a pit.
     SteppingStones,
-    /// Several obstacles in a row.
+    /// Several obstacles in a row: wall, gap, table, stones.
     Line,
+    /// Another arrangement: rocks, a platform up and down, a narrow beam.
+    Line2,
 }
 
 impl Skill {
@@ -60,6 +63,9 @@ impl Skill {
         Skill::SteppingStones,
     ];
 
+    /// The courses held out of expert training and distillation.
+    pub const HELD_OUT: [Skill; 2] = [Skill::Line, Skill::Line2];
+
     /// Snake-case name (file names, metrics, tables).
     pub fn name(self) -> &'static str {
         match self {
@@ -73,12 +79,13 @@ impl Skill {
             Skill::Beams => "beams",
             Skill::SteppingStones => "stepping_stones",
             Skill::Line => "parkour_line",
+            Skill::Line2 => "parkour_line_2",
         }
     }
 
     /// The skill of a snake-case name.
     pub fn from_name(name: &str) -> Option<Skill> {
-        Skill::EXPERTS.into_iter().chain([Skill::Line]).find(|s| s.name() == name)
+        Skill::EXPERTS.into_iter().chain(Skill::HELD_OUT).find(|s| s.name() == name)
     }
 
     /// The course of this skill with the default difficulty ranges.
@@ -94,6 +101,7 @@ impl Skill {
             Skill::Beams => Course::Beams { width: (0.6, 0.15), length: 3.0, depth: 1.0 },
             Skill::SteppingStones => Course::SteppingStones { size: (0.8, 0.35), gap: (0.05, 0.25), depth: 1.0 },
             Skill::Line => Course::Line { scale: 1.0 },
+            Skill::Line2 => Course::Line2 { scale: 1.0 },
         }
     }
 }
@@ -125,6 +133,10 @@ pub enum Course {
     /// A low wall, a gap, a table and stepping stones in a row over the middle of the tile
     /// (which must be at least 12 m long), each at `scale·d` of its skill's default range.
     Line { scale: f32 },
+    /// Rocks, a platform to climb up onto and down from, then a narrow beam over a pit, in a
+    /// row over the middle of the tile (at least 12 m long), each at `scale·d` of its skill's
+    /// default range (the platform at the climb's heights).
+    Line2 { scale: f32 },
 }
 
 impl Course {
@@ -141,13 +153,14 @@ impl Course {
             Course::Beams { .. } => Skill::Beams,
             Course::SteppingStones { .. } => Skill::SteppingStones,
             Course::Line { .. } => Skill::Line,
+            Course::Line2 { .. } => Skill::Line2,
         }
     }
 
     /// Shortest tile length (x) the course fits in, m.
     pub fn min_length(&self) -> f32 {
         match self {
-            Course::Line { .. } => 12.0,
+            Course::Line { .. } | Course::Line2 { .. } => 12.0,
             Course::Beams { length, .. } => length + 4.0,
             _ => 6.0,
         }
@@ -218,7 +231,7 @@ impl Course {
                 }
                 len("depth", depth, 10.0)
             }
-            Course::Line { scale } => {
+            Course::Line { scale } | Course::Line2 { scale } => {
                 if !(scale.is_finite() && (0.0..=1.0).contains(&scale)) {
                     return Err(cfg_err(format!("{p}.scale"), format!("{scale} must lie in [0, 1]")));
                 }
@@ -319,6 +332,31 @@ impl Course {
                 blocks.push(across(x + 3.5, x + 4.7, lerp(th, e)));
                 stones(&mut blocks, x + 5.0, x + 8.0, lerp(size, e), lerp(sg, e), e, hw, rng);
                 blocks.push(across(x + 8.0, hl, 0.0));
+                (-1.0, blocks, e)
+            }
+            Course::Line2 { scale } => {
+                // rocks, platform, beam, each at its skill's default range
+                let e = scale * d;
+                let def = |s: Skill| s.default_course();
+                let (Course::RockPile { height: rh, .. }, Course::Climb { height: ch }, Course::Beams { width: bw, .. }) =
+                    (def(Skill::RockPile), def(Skill::Climb), def(Skill::Beams))
+                else {
+                    unreachable!("default courses of the line's skills")
+                };
+                let x = -hl + 2.5; // the obstacles start 2.5 m into the tile
+                blocks.push(across(-hl, x + 5.8, 0.0));
+                let h = lerp(rh, e);
+                let band = (hw - 0.3).max(0.0).min(1.0);
+                for _ in 0..12 {
+                    let (sx, sy) = (rng.random_range(0.2..0.6f32), rng.random_range(0.2..0.6f32));
+                    let (cx, cy) = (rng.random_range(x..x + 2.0), rng.random_range(-band..=band));
+                    let top = h * rng.random_range(0.3..=1.0f32);
+                    blocks.push(Block { x0: cx - 0.5 * sx, x1: cx + 0.5 * sx, y0: cy - 0.5 * sy, y1: cy + 0.5 * sy, top });
+                }
+                blocks.push(across(x + 2.5, x + 5.0, lerp(ch, e)));
+                let w = lerp(bw, e);
+                blocks.push(Block { x0: x + 5.8, x1: x + 7.8, y0: -0.5 * w, y1: 0.5 * w, top: 0.0 });
+                blocks.push(across(x + 7.8, hl, 0.0));
                 (-1.0, blocks, e)
             }
         }
