@@ -108,6 +108,11 @@ struct DistillArgs {
     /// Evaluate this student checkpoint instead of training.
     #[arg(long)]
     eval: Option<std::path::PathBuf>,
+    /// Continue exactly where this checkpoint of the same stage left it (student, optimizer,
+    /// aggregate buffer, RNGs, every env's state: same flags); the minute budget counts from
+    /// now, `--iterations` from the original start.
+    #[arg(long)]
+    resume: Option<std::path::PathBuf>,
     /// Evaluation episodes per row (rows 5–9 of every skill).
     #[arg(long, default_value_t = 10)]
     episodes: usize,
@@ -123,7 +128,8 @@ impl DistillArgs {
             threads: self.threads,
             max_iterations: self.iterations,
             minutes: Some(self.minutes),
-            save_interval: 50,
+            // each checkpoint holds the aggregate buffer (≈ 80 MB at the defaults)
+            save_interval: 100,
             out_dir: Some(self.out.clone()),
             ..legged_rl::algos::RunnerConfig::default()
         }
@@ -231,6 +237,9 @@ fn distill(argv: Vec<String>) -> Result<()> {
     let envs: Vec<ParkourEnv> = (0..a.envs).map(|i| ParkourEnv::with_index(cfg.clone(), i)).collect::<Result<_>>()?;
     let mut venv = VecEnv::new(envs, a.seed, a.threads)?;
     let mut d = Distillation::new(dc, obs_dim, act_dim, a.envs, Skill::EXPERTS.len())?;
+    if let Some(p) = &a.resume {
+        distill::resume(&mut d, &mut venv, &mut teacher, &legged_rl::nets::Checkpoint::load(p)?)?;
+    }
     let rc = a.runner_config("parkour_distill");
     let s = distill::learn(&mut d, &mut venv, &mut teacher, &rc)?;
     print_run("distill", &s);
@@ -322,6 +331,9 @@ fn hierarchical(argv: Vec<String>) -> Result<()> {
     let mut venv = VecEnv::new(envs, a.seed, a.threads)?;
     let mut d = Distillation::new(dc, obs_dim, k, a.envs, k)?;
     let mut teacher = OneHotTeacher::new(k, teacher_dim);
+    if let Some(p) = &a.resume {
+        distill::resume(&mut d, &mut venv, &mut teacher, &legged_rl::nets::Checkpoint::load(p)?)?;
+    }
     let rc = a.runner_config("parkour_hierarchical");
     let s = distill::learn(&mut d, &mut venv, &mut teacher, &rc)?;
     print_run("hierarchical", &s);

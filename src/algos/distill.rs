@@ -530,6 +530,14 @@ pub trait Teacher {
     /// The episodes of the envs where `done[i]` ended (`done [N]`): a stateful teacher forgets
     /// them. Default: nothing.
     fn reset(&mut self, _done: &[bool]) {}
+    /// The teacher's per-env state (recurrent experts), for an exact resume. Default: none.
+    fn save_state(&self) -> Result<Vec<u8>> {
+        Ok(Vec::new())
+    }
+    /// Restores [`Teacher::save_state`]. Default: accepts only an empty state.
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        if bytes.is_empty() { Ok(()) } else { Err(Error::invalid("Teacher::load_state", "this teacher keeps no state")) }
+    }
 }
 
 /// Labels every env by its expert: groups the envs by `experts[i]`, runs each expert once on
@@ -650,10 +658,24 @@ impl Teacher for ExpertSet {
             }
         }
     }
+    fn save_state(&self) -> Result<Vec<u8>> {
+        crate::envs::state::encode(&(&self.states, &self.last))
+    }
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let (states, last): (Vec<Vec<f32>>, Vec<usize>) = crate::envs::state::decode(bytes, "ExpertSet")?;
+        if last.len() != self.last.len()
+            || states.len() != self.states.len()
+            || states.iter().zip(&self.states).any(|(a, b)| a.len() != b.len())
+        {
+            return Err(Error::invalid("ExpertSet::load_state", "the state is of another expert set or env count"));
+        }
+        (self.states, self.last) = (states, last);
+        Ok(())
+    }
 }
 
 /// `num_steps_per_env` consecutive steps of one env, as collected.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Chunk {
     /// The iteration that collected it.
     pub iteration: usize,
@@ -1054,6 +1076,50 @@ impl Distillation {
         Ok((loss_sum, grad_sum, steps))
     }
 
+    /// The learner's state beyond [`Distillation::checkpoint`], at an update boundary: the
+    /// RNG streams (exploration noise and β draws, minibatch shuffles), the per-env student
+    /// states and β draws, and the aggregate buffer. With the envs' and the teacher's state it
+    /// makes a resume exact ([`learn`] stores all three in its checkpoints as `rollout_state`;
+    /// [`resume`] reads them). Errors in the middle of a rollout.
+    pub fn rollout_state(&self) -> Result<Vec<u8>> {
+        if self.step != 0 {
+            return Err(Error::invalid("Distillation::rollout_state", "only at an update boundary (the rollout is not empty)"));
+        }
+        let b = &self.buffer;
+        crate::envs::state::encode(&(&self.rng, &self.shuffle_rng, &self.student_state, &self.teacher_drives, &b.chunks, b.dropped))
+    }
+
+    /// Restores [`Distillation::rollout_state`]; errors (restoring nothing) when it is of
+    /// another learner's shape (env count, widths, buffer capacity).
+    pub fn load_rollout_state(&mut self, bytes: &[u8]) -> Result<()> {
+        type State = (ChaCha8Rng, ChaCha8Rng, Vec<f32>, Vec<bool>, VecDeque<Chunk>, u64);
+        let (rng, shuffle_rng, student_state, teacher_drives, chunks, dropped): State = crate::envs::state::decode(bytes, "Distillation")?;
+        let (t, od, a, s) = (self.config.num_steps_per_env, self.student.obs_dim, self.student.action_dim, self.student.state_size());
+        let chunk_ok = |c: &Chunk| {
+            c.env < self.num_envs
+                && c.obs.len() == t * od
+                && c.labels.len() == t * a
+                && c.dones.len() == t
+                && c.experts.len() == t
+                && c.experts.iter().all(|&e| e < self.num_experts)
+                && c.state0.len() == s
+        };
+        if student_state.len() != self.student_state.len()
+            || teacher_drives.len() != self.num_envs
+            || chunks.len() > self.buffer.capacity_chunks
+            || !chunks.iter().all(chunk_ok)
+        {
+            return Err(Error::invalid(
+                "Distillation::load_rollout_state",
+                "the state is of another learner (env count, observation, action or state width, rollout length or buffer capacity)",
+            ));
+        }
+        (self.rng, self.shuffle_rng, self.student_state, self.teacher_drives) = (rng, shuffle_rng, student_state, teacher_drives);
+        (self.buffer.chunks, self.buffer.dropped) = (chunks, dropped);
+        self.step = 0;
+        Ok(())
+    }
+
     /// The student, the optimizer state and the iteration (metadata `iteration`, `distill`:
     /// the config, `student`: the architecture). [`Student::from_checkpoint`] reads the student
     /// back; [`Distillation::restore`] the whole learner.
@@ -1069,8 +1135,8 @@ impl Distillation {
     }
 
     /// Restores [`Distillation::checkpoint`] (same architecture): the student, its normalizer,
-    /// the optimizer state and the iteration. The aggregate buffer and the rollout are not in a
-    /// checkpoint: they start empty.
+    /// the optimizer state and the iteration. The aggregate buffer starts empty; [`resume`]
+    /// also restores it, the RNGs and the envs from a [`learn`] checkpoint.
     pub fn restore(&mut self, ck: &Checkpoint) -> Result<()> {
         ck.load_module("policy", &mut self.student)?;
         if let Some(n) = &mut self.student.obs_normalizer {
@@ -1115,7 +1181,8 @@ pub const DISTILL_METRIC_COLUMNS: [&str; 14] = [
 /// With `out_dir`, writes `out_dir/<task>/<timestamp>/`: `config.toml` (`[runner]` and
 /// `[distill]`), `metrics.csv` (one row per iteration: [`DISTILL_METRIC_COLUMNS`] and one
 /// `Expert/<k>/action_error` per expert), `checkpoints/model_<it>.safetensors` every
-/// `save_interval` iterations and at the end ([`Distillation::checkpoint`]), `summary.json`.
+/// `save_interval` iterations and at the end ([`learn_checkpoint`]: [`resume`] continues
+/// from one exactly), `summary.json`.
 /// The envs name the expert of each state ([`crate::envs::Env::expert_index`]); with a single
 /// expert they may name none.
 pub fn learn<E: Env>(d: &mut Distillation, env: &mut VecEnv<E>, teacher: &mut dyn Teacher, rc: &RunnerConfig) -> Result<Summary> {
@@ -1162,9 +1229,12 @@ pub fn learn<E: Env>(d: &mut Distillation, env: &mut VecEnv<E>, teacher: &mut dy
         metrics = Some(w);
         run_dir = Some(dir);
     }
-    let save = |d: &Distillation, dir: &Option<PathBuf>| -> Result<()> {
+    let save = |d: &Distillation, env: &VecEnv<E>, teacher: &dyn Teacher, dir: &Option<PathBuf>| -> Result<()> {
         match dir {
-            Some(dir) => d.checkpoint().save(dir.join("checkpoints").join(format!("model_{}.safetensors", d.iteration))),
+            Some(dir) => {
+                let path = dir.join("checkpoints").join(format!("model_{}.safetensors", d.iteration));
+                learn_checkpoint(d, env, teacher)?.save(path)
+            }
             None => Ok(()),
         }
     };
@@ -1226,7 +1296,7 @@ pub fn learn<E: Env>(d: &mut Distillation, env: &mut VecEnv<E>, teacher: &mut dy
         bar.set_position(d.iteration as u64);
         bar.set_message(format!("loss {:.4}, action error {:.4}, β {:.2}", stats.loss, stats.action_error, stats.beta));
         if d.iteration.is_multiple_of(rc.save_interval) {
-            save(d, &run_dir)?;
+            save(d, env, teacher, &run_dir)?;
             saved = Some(d.iteration);
         }
         if rc.stop_at_return.is_some_and(|r| ret >= r) {
@@ -1239,7 +1309,7 @@ pub fn learn<E: Env>(d: &mut Distillation, env: &mut VecEnv<E>, teacher: &mut dy
     }
     bar.finish_and_clear();
     if saved != Some(d.iteration) {
-        save(d, &run_dir)?;
+        save(d, env, teacher, &run_dir)?;
     }
     let wall = start.elapsed().as_secs_f64();
     let ep = env.episodes();
@@ -1260,6 +1330,41 @@ pub fn learn<E: Env>(d: &mut Distillation, env: &mut VecEnv<E>, teacher: &mut dy
         std::fs::write(&p, s).map_err(|e| Error::io(&p, e))?;
     }
     Ok(summary)
+}
+
+/// [`Distillation::checkpoint`] plus, when the envs can save their state, the tensor
+/// `rollout_state`: the vector env's state, [`Distillation::rollout_state`] and the teacher's
+/// state, so that [`resume`] continues bit for bit (same env count and config).
+pub fn learn_checkpoint<E: Env>(d: &Distillation, env: &VecEnv<E>, teacher: &dyn Teacher) -> Result<Checkpoint> {
+    let mut ck = d.checkpoint();
+    if let Some(e) = env.save_state()? {
+        let bytes = crate::envs::state::encode(&(e, d.rollout_state()?, teacher.save_state()?))?;
+        ck.insert("rollout_state".to_string(), crate::nets::AnyTensor::u8_vec(bytes));
+    }
+    Ok(ck)
+}
+
+/// Restores a [`learn`] checkpoint into `d`, the envs and the teacher, for [`learn`] to
+/// continue: exactly when it holds `rollout_state` (written by envs that save their state),
+/// else the student, optimizer and iteration only, with an empty buffer and the envs reset
+/// from `derive_seed(seed, iteration + 1)`. Errors name the checkpoint's tensor at fault.
+pub fn resume<E: Env>(d: &mut Distillation, env: &mut VecEnv<E>, teacher: &mut dyn Teacher, ck: &Checkpoint) -> Result<()> {
+    d.restore(ck)?;
+    if !ck.contains("rollout_state") {
+        env.reset(derive_seed(d.config.seed, d.iteration as u64 + 1));
+        d.reset_episodes(teacher);
+        return Ok(());
+    }
+    let located = |e: Error| Error::Format {
+        path: ck.source().map_or_else(|| PathBuf::from("<in-memory checkpoint>"), Path::to_path_buf),
+        location: "tensor `rollout_state`".into(),
+        msg: e.to_string(),
+    };
+    let (e, learner, t): (Vec<u8>, Vec<u8>, Vec<u8>) =
+        crate::envs::state::decode(ck.bytes("rollout_state")?, "rollout").map_err(located)?;
+    d.load_rollout_state(&learner).map_err(located)?;
+    teacher.load_state(&t).map_err(located)?;
+    env.load_state(&e).map_err(located)
 }
 
 #[cfg(test)]

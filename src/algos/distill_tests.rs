@@ -62,6 +62,13 @@ impl Env for Terrain {
     fn expert_index(&self) -> Option<usize> {
         Some(self.flag)
     }
+    fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        crate::envs::state::encode(&(&self.rng, self.flag, self.x, self.last_action)).map(Some)
+    }
+    fn load_state(&mut self, state: &[u8]) -> Result<()> {
+        (self.rng, self.flag, self.x, self.last_action) = crate::envs::state::decode(state, "toy terrain")?;
+        Ok(())
+    }
 }
 
 /// The two experts' answers: two different linear functions of `x`.
@@ -437,6 +444,53 @@ fn a_recurrent_student_learns_the_toy_problem_through_bptt() {
     assert_eq!(d.iteration, 40);
     assert!(last.action_error < 0.1 && last.action_error < 0.2 * first.action_error, "{} → {}", first.action_error, last.action_error);
     assert!(last.loss < 0.05 * first.loss, "{} → {}", first.loss, last.loss);
+}
+
+#[test]
+fn learn_resumes_exactly_from_its_checkpoint() {
+    // a recurrent student, β draws, a buffer that drops chunks: everything a resume must carry
+    let cfg = DistillConfig {
+        gradient_length: 3,
+        buffer_capacity: 8 * 8 * 2,
+        teacher_act_prob: TeacherActProb::Exp { scale: 3.0 },
+        student: StudentConfig {
+            student_hidden_dims: vec![16],
+            rnn_type: Some(RnnKind::Gru),
+            rnn_hidden_dim: 8,
+            ..StudentConfig::default()
+        },
+        ..small_config()
+    };
+    let dir = std::env::temp_dir().join(format!("legged-rl-distill-resume-{}", std::process::id()));
+    let rc = |it: usize, task: &str| RunnerConfig { out_dir: Some(dir.clone()), task: task.into(), save_interval: 3, ..quiet(it) };
+    let new = || (Distillation::new(cfg.clone(), 3, 1, 8, 2).unwrap(), terrain_env(8, 1));
+    let (mut whole, mut env) = new();
+    learn(&mut whole, &mut env, &mut LinearExperts, &rc(6, "whole")).unwrap();
+    let (mut first, mut env) = new();
+    let run = learn(&mut first, &mut env, &mut LinearExperts, &rc(3, "first")).unwrap().run_dir.unwrap();
+    let ck = Checkpoint::load(run.join("checkpoints/model_3.safetensors")).unwrap();
+    assert!(ck.contains("rollout_state"));
+    let (mut resumed, mut env) = new();
+    resume(&mut resumed, &mut env, &mut LinearExperts, &ck).unwrap();
+    assert_eq!(resumed.iteration, 3);
+    assert_eq!(resumed.buffer.len(), first.buffer.len());
+    learn(&mut resumed, &mut env, &mut LinearExperts, &rc(6, "resumed")).unwrap();
+    assert_eq!(bits(&resumed.student), bits(&whole.student));
+    assert_eq!(resumed.student_state, whole.student_state);
+    assert_eq!(resumed.last_stats.unwrap().loss.to_bits(), whole.last_stats.unwrap().loss.to_bits());
+    // a checkpoint without the rollout state resumes the learner only, envs reset
+    let mut bare = ck.clone();
+    bare.remove("rollout_state");
+    let (mut d, mut env) = new();
+    resume(&mut d, &mut env, &mut LinearExperts, &bare).unwrap();
+    assert_eq!((d.iteration, d.buffer.len()), (3, 0));
+    learn(&mut d, &mut env, &mut LinearExperts, &rc(6, "bare")).unwrap();
+    assert_ne!(bits(&d.student), bits(&whole.student), "without the rollout state the run diverges");
+    // a rollout state of another learner is refused, naming the tensor
+    let (mut other, mut env) = (Distillation::new(cfg.clone(), 3, 1, 4, 2).unwrap(), terrain_env(4, 1));
+    let e = resume(&mut other, &mut env, &mut LinearExperts, &ck).unwrap_err().to_string();
+    assert!(e.contains("rollout_state"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
