@@ -388,10 +388,10 @@ pub(crate) fn validate<P>(cfg: &LeggedConfig<P>) -> Result<()> {
     if (hs.actor || hs.critic) && (hs.is_empty() || !(hs.step > 0.0) || !(hs.clip > 0.0) || !hs.scale.is_finite()) {
         return bad("height_scan", "needs nx, ny ≥ 1 and positive step and clip".into());
     }
-    if let Some(m) = hs.critic_map {
-        if m.is_empty() || !(m.step > 0.0 && m.step.is_finite()) || !(hs.clip > 0.0) || !hs.scale.is_finite() {
-            return bad("height_scan.critic_map", format!("needs nx, ny ≥ 1, a positive step and the scan's positive clip, got {m:?}"));
-        }
+    if let Some(m) = hs.critic_map
+        && !(!m.is_empty() && m.step > 0.0 && m.step.is_finite() && hs.clip > 0.0 && hs.scale.is_finite())
+    {
+        return bad("height_scan.critic_map", format!("needs nx, ny ≥ 1, a positive step and the scan's positive clip, got {m:?}"));
     }
     Ok(())
 }

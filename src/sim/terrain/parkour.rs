@@ -346,7 +346,7 @@ impl Course {
                 let x = -hl + 2.5; // the obstacles start 2.5 m into the tile
                 blocks.push(across(-hl, x + 5.8, 0.0));
                 let h = lerp(rh, e);
-                let band = (hw - 0.3).max(0.0).min(1.0);
+                let band = (hw - 0.3).clamp(0.0, 1.0);
                 for _ in 0..12 {
                     let (sx, sy) = (rng.random_range(0.2..0.6f32), rng.random_range(0.2..0.6f32));
                     let (cx, cy) = (rng.random_range(x..x + 2.0), rng.random_range(-band..=band));
