@@ -466,8 +466,7 @@ fn film_line(
     dir: &std::path::Path,
 ) -> Result<()> {
     use legged_rl::envs::Env;
-    let (mut line, _) = legged_rl::envs::legged::level_eval_config::<Parkour>(&line_config(cfg, Skill::Line), 0)?;
-    line.task.standing_episodes = 0.0;
+    let (line, _, _) = parkour::skill_eval_config(&line_config(cfg, Skill::Line), Skill::Line)?;
     let mut env = legged_rl::envs::tasks::ParkourEnv::new(line)?;
     env.set_level(7);
     let terms = env.observation_terms();

@@ -697,6 +697,22 @@ pub struct SkillEval {
     pub per_level: Vec<LevelResult>,
 }
 
+/// `cfg` for evaluating on the column of `skill` in its terrain, that column's map and its
+/// index: [`level_eval_config`] (randomization, noise and curriculum off, one column) with
+/// no standing episodes. Errors when the terrain is not a grid or has no such column.
+pub fn skill_eval_config(cfg: &ParkourConfig, skill: Skill) -> Result<(ParkourConfig, crate::sim::TerrainMap, usize)> {
+    let Terrain::Grid(g) = &cfg.sim.terrain else {
+        return Err(Error::Config { field: "sim.terrain".into(), msg: "parkour is evaluated on a Grid terrain".into() });
+    };
+    let all = cfg.sim.terrain.build()?;
+    let Some(column) = (0..g.cols).find(|&c| matches!(all.column_kind(c), Some(TileKind::Parkour(k)) if k.skill() == skill)) else {
+        return Err(Error::Config { field: "sim.terrain".into(), msg: format!("no column holds the {} course", skill.name()) });
+    };
+    let (mut cfg, map) = level_eval_config::<Parkour>(cfg, column)?;
+    cfg.task.standing_episodes = 0.0;
+    Ok((cfg, map, column))
+}
+
 /// Runs `episodes` episodes on each row in `levels` of the column of `skill` in `cfg`'s
 /// terrain (randomization, noise and curriculum off; env `i` of row `r` resets with
 /// `derive_seed(seed, r·episodes + i)`). Every step `policy(obs [episodes × obs_dim], envs,
@@ -717,15 +733,7 @@ pub fn evaluate_skill(
 ) -> Result<SkillEval> {
     use crate::envs::Env;
     use rayon::prelude::*;
-    let Terrain::Grid(g) = &cfg.sim.terrain else {
-        return Err(Error::Config { field: "sim.terrain".into(), msg: "parkour is evaluated on a Grid terrain".into() });
-    };
-    let all = cfg.sim.terrain.build()?;
-    let Some(column) = (0..g.cols).find(|&c| matches!(all.column_kind(c), Some(TileKind::Parkour(k)) if k.skill() == skill)) else {
-        return Err(Error::Config { field: "sim.terrain".into(), msg: format!("no column holds the {} course", skill.name()) });
-    };
-    let (mut cfg, map) = level_eval_config::<Parkour>(cfg, column)?;
-    cfg.task.standing_episodes = 0.0;
+    let (cfg, map, column) = skill_eval_config(cfg, skill)?;
     let mut per_level = Vec::new();
     for row in levels.filter(|&r| r < map.rows()) {
         let (mut envs, mut obs) = level_envs::<Parkour>(&cfg, row, episodes, seed, |_| {})?;
