@@ -82,11 +82,12 @@ fn every_skill_tile_has_its_obstacle_at_the_difficulty_it_was_given() {
                 assert_eq!(t.height(start.x, y + 1.5), 0.0, "the start platform is wide");
             }
             Skill::SteppingStones => {
-                // along the centre line: stones and pit alternate, and the pit is never longer than a gap (+ jitter)
+                // along the centre line: stones and pit alternate, and the pit is never longer than
+                // a gap (+ jitter), also between the platforms and the first and last stones
                 let mut run = 0.0f32;
                 let mut longest = 0.0f32;
-                let mut k = -2.0;
-                while k < 2.0 {
+                let mut k = -3.0;
+                while k < 3.0 {
                     if profile(&e, k) < -0.5 {
                         run += 0.01;
                         longest = longest.max(run);
@@ -122,6 +123,32 @@ fn every_skill_tile_has_its_obstacle_at_the_difficulty_it_was_given() {
         };
         assert!((value - lo).abs() < 1e-6, "{}: row 0 value {value} vs {lo}", skill.name());
     }
+}
+
+#[test]
+fn the_easiest_stepping_stones_have_only_their_own_small_gaps() {
+    // row 0: 5 cm gaps, also between the platforms and the first and last stones; sampled
+    // along a line through a column of stones (0.8 m stones, 0.85 m apart: centres at y = ±0.425)
+    let pit_runs = |skill: Skill, length: f32| {
+        let map = Terrain::Grid(parkour_terrain(10, &[skill], length)).build().unwrap();
+        let t = map.tile(0, 0).unwrap();
+        let (mut run, mut longest, mut total) = (0.0f32, 0.0f32, 0.0f32);
+        for i in (-50 * length as i32)..(50 * length as i32) {
+            if map.height(t.origin.x + i as f32 * 0.01, t.origin.y + 0.425) < -0.5 {
+                run += 0.01;
+                total += 0.01;
+                longest = longest.max(run);
+            } else {
+                run = 0.0;
+            }
+        }
+        (longest, total)
+    };
+    let (longest, _) = pit_runs(Skill::SteppingStones, 8.0);
+    assert!(longest > 0.02 && longest <= 0.05 * 1.5 + 0.015, "longest pit run {longest} at the easiest row");
+    // the parkour line at d = 0: the 5 cm gap and four 5 cm gaps around three stones
+    let (longest, total) = pit_runs(Skill::Line, 12.0);
+    assert!(longest <= 0.05 * 1.5 + 0.015 && total < 5.0 * 0.075 + 0.02, "line: longest {longest}, total {total}");
 }
 
 #[test]

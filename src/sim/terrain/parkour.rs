@@ -309,9 +309,9 @@ impl Course {
             }
             Course::SteppingStones { size, gap, depth } => {
                 let (s, g) = (lerp(size, d), lerp(gap, d));
-                stones(&mut blocks, -2.0, 2.0, s, g, d, hw, rng);
-                blocks.push(across(-hl, -2.0, 0.0));
-                blocks.push(across(2.0, hl, 0.0));
+                let (a, b) = stones(&mut blocks, -2.0, 2.0, s, g, d, hw, rng);
+                blocks.push(across(-hl, a, 0.0));
+                blocks.push(across(b, hl, 0.0));
                 (-depth, blocks, g)
             }
             Course::Line { scale } => {
@@ -328,10 +328,10 @@ impl Course {
                 blocks.push(across(-hl, x + 2.0, 0.0));
                 blocks.push(across(x + 0.5, x + 0.5 + thickness, lerp(wh, e)));
                 let g = lerp(gap, e);
-                blocks.push(across(x + 2.0 + g, x + 5.0, 0.0));
+                let (a, b) = stones(&mut blocks, x + 5.0, x + 8.0, lerp(size, e), lerp(sg, e), e, hw, rng);
+                blocks.push(across(x + 2.0 + g, a, 0.0));
                 blocks.push(across(x + 3.5, x + 4.7, lerp(th, e)));
-                stones(&mut blocks, x + 5.0, x + 8.0, lerp(size, e), lerp(sg, e), e, hw, rng);
-                blocks.push(across(x + 8.0, hl, 0.0));
+                blocks.push(across(b, hl, 0.0));
                 (-1.0, blocks, e)
             }
             Course::Line2 { scale } => {
@@ -363,9 +363,11 @@ impl Course {
     }
 }
 
-/// Stones of side `s`, `g` apart, filling `[xa, xb]` × a band of ±1.2 m (or the tile).
+/// Stones of side `s`, `g` apart, centred in `[xa, xb]` × a band of ±1.2 m (or the tile);
+/// returns `(a, b)`: where the ground before and after them should end and begin (`g` from
+/// the first and last row of stones, before their jitter), so every gap is the stones' own.
 #[allow(clippy::too_many_arguments)]
-fn stones(blocks: &mut Vec<Block>, xa: f32, xb: f32, s: f32, g: f32, d: f32, hw: f32, rng: &mut impl Rng) {
+fn stones(blocks: &mut Vec<Block>, xa: f32, xb: f32, s: f32, g: f32, d: f32, hw: f32, rng: &mut impl Rng) -> (f32, f32) {
     let pitch = s + g;
     let band = hw.min(1.2);
     let nx = (((xb - xa) - g) / pitch).floor().max(1.0) as usize;
@@ -381,6 +383,7 @@ fn stones(blocks: &mut Vec<Block>, xa: f32, xb: f32, s: f32, g: f32, d: f32, hw:
             blocks.push(Block { x0: x, x1: x + s, y0: y, y1: y + s, top });
         }
     }
+    (x0 - g, x0 + nx as f32 * pitch)
 }
 
 /// An axis-aligned block of a course, tile-local, m: `[x0, x1) × [y0, y1)` from the base
