@@ -126,7 +126,7 @@ fn every_skill_tile_has_its_obstacle_at_the_difficulty_it_was_given() {
 }
 
 #[test]
-fn the_easiest_stepping_stones_have_only_their_own_small_gaps() {
+fn the_easiest_pit_courses_have_small_gaps_and_shallow_pits() {
     // row 0: 5 cm gaps, also between the platforms and the first and last stones; sampled
     // along a line through a column of stones (0.8 m stones, 0.85 m apart: centres at y = ±0.425)
     let pit_runs = |skill: Skill, length: f32| {
@@ -134,7 +134,7 @@ fn the_easiest_stepping_stones_have_only_their_own_small_gaps() {
         let t = map.tile(0, 0).unwrap();
         let (mut run, mut longest, mut total) = (0.0f32, 0.0f32, 0.0f32);
         for i in (-50 * length as i32)..(50 * length as i32) {
-            if map.height(t.origin.x + i as f32 * 0.01, t.origin.y + 0.425) < -0.5 {
+            if map.height(t.origin.x + i as f32 * 0.01, t.origin.y + 0.425) < -0.05 {
                 run += 0.01;
                 total += 0.01;
                 longest = longest.max(run);
@@ -149,6 +149,19 @@ fn the_easiest_stepping_stones_have_only_their_own_small_gaps() {
     // the parkour line at d = 0: the 5 cm gap and four 5 cm gaps around three stones
     let (longest, total) = pit_runs(Skill::Line, 12.0);
     assert!(longest <= 0.05 * 1.5 + 0.015 && total < 5.0 * 0.075 + 0.02, "line: longest {longest}, total {total}");
+    // the beams' and the stones' pits are shallow on the easiest rows, full from d = 0.3 on
+    for skill in [Skill::Beams, Skill::SteppingStones] {
+        let map = Terrain::Grid(parkour_terrain(10, &[skill], 8.0)).build().unwrap();
+        let depth = |row: usize| match map.tile(row, 0).unwrap().geometry {
+            TileGeometry::Course { depth, .. } => depth,
+            _ => panic!(),
+        };
+        let d: Vec<f32> = (0..10).map(depth).collect();
+        assert!((d[0] - 0.1).abs() < 1e-6 && d[1] > d[0] && d[2] > d[1], "{}: {d:?}", skill.name());
+        assert!(d[3..].iter().all(|&x| (x - 1.0).abs() < 1e-6), "{}: {d:?}", skill.name());
+        let t = map.tile(0, 0).unwrap();
+        assert!((map.height(t.origin.x, t.origin.y + 1.9) + 0.1).abs() < 1e-6, "{}: the easiest pit floor", skill.name());
+    }
 }
 
 #[test]

@@ -125,10 +125,12 @@ pub enum Course {
     RockPile { height: (f32, f32), count: usize },
     /// A wall `thickness` long across the tile at its middle, `height` high.
     LowWall { height: (f32, f32), thickness: f32 },
-    /// A pit over the middle `length` of the tile with a beam `width` wide on the centre line.
+    /// A pit over the middle `length` of the tile with a beam `width` wide on the centre line;
+    /// the pit is `depth` deep from `d = 0.3` on, shallower below (10 % of it at `d = 0`).
     Beams { width: (f32, f32), length: f32, depth: f32 },
     /// A pit over the middle 4 m filled with square stones of side `size`, `gap` apart, in a
-    /// 2.4 m wide band; stone tops jitter by up to ±3 cm·d and their centres by ±gap/4.
+    /// 2.4 m wide band; stone tops jitter by up to ±3 cm·d and their centres by ±gap/4; the
+    /// pit deepens like the beams'.
     SteppingStones { size: (f32, f32), gap: (f32, f32), depth: f32 },
     /// A low wall, a gap, a table and stepping stones in a row over the middle of the tile
     /// (which must be at least 12 m long), each at `scale·d` of its skill's default range.
@@ -305,14 +307,14 @@ impl Course {
                 blocks.push(across(-hl, -0.5 * l, 0.0));
                 blocks.push(Block { x0: -0.5 * l, x1: 0.5 * l, y0: -0.5 * bw, y1: 0.5 * bw, top: 0.0 });
                 blocks.push(across(0.5 * l, hl, 0.0));
-                (-depth, blocks, bw)
+                (-pit_depth(depth, d), blocks, bw)
             }
             Course::SteppingStones { size, gap, depth } => {
                 let (s, g) = (lerp(size, d), lerp(gap, d));
                 let (a, b) = stones(&mut blocks, -2.0, 2.0, s, g, d, hw, rng);
                 blocks.push(across(-hl, a, 0.0));
                 blocks.push(across(b, hl, 0.0));
-                (-depth, blocks, g)
+                (-pit_depth(depth, d), blocks, g)
             }
             Course::Line { scale } => {
                 // wall, gap, table, stones, each at its skill's default range
@@ -361,6 +363,14 @@ impl Course {
             }
         }
     }
+}
+
+/// The pit depth of the beams and the stones at difficulty `d`: `depth` from `d = 0.3` on,
+/// shallower below (10 % at `d = 0`), so that the easiest rows teach staying on the beam or
+/// the stones by a stumble rather than end every misstep — a walk policy's first steps
+/// there mostly go off the edge.
+fn pit_depth(depth: f32, d: f32) -> f32 {
+    depth * (d / 0.3).clamp(0.1, 1.0)
 }
 
 /// Stones of side `s`, `g` apart, centred in `[xa, xb]` × a band of ±1.2 m (or the tile);
