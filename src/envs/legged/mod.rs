@@ -916,7 +916,9 @@ impl<T: Task> Env for LeggedEnv<T> {
         let rm = c.sim.robot().mirror()?;
         let joints: Vec<(usize, f32)> = rm.joint_partner.iter().zip(&rm.joint_sign).map(|(&k, &s)| (k, s)).collect();
         let hs = &c.cfg.height_scan;
-        let scan: Vec<(usize, f32)> = (0..hs.len()).map(|k| (k / hs.ny * hs.ny + hs.ny - 1 - k % hs.ny, 1.0)).collect();
+        // a grid of len points, ny across: row j ↦ ny − 1 − j
+        let flip = |len: usize, ny: usize| -> Vec<(usize, f32)> { (0..len).map(|k| (k / ny * ny + ny - 1 - k % ny, 1.0)).collect() };
+        let scan = flip(hs.len(), hs.ny);
         let task = self
             .task
             .mirror_obs()
@@ -952,8 +954,7 @@ impl<T: Task> Env for LeggedEnv<T> {
             privileged.set(a + 2 * nf + 3, &scan);
         }
         if let Some(m) = hs.critic_map {
-            let rows: Vec<(usize, f32)> = (0..m.len()).map(|k| (k / m.ny * m.ny + m.ny - 1 - k % m.ny, 1.0)).collect();
-            privileged.set(a + 2 * nf + 3 + critic_scan, &rows);
+            privileged.set(a + 2 * nf + 3 + critic_scan, &flip(m.len(), m.ny));
         }
         let mut action = SignedPerm::identity(nj);
         action.set(0, &joints);

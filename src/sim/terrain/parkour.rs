@@ -288,13 +288,7 @@ impl Course {
             }
             Course::RockPile { height, count } => {
                 let h = lerp(height, d);
-                for _ in 0..count {
-                    let (sx, sy) = (rng.random_range(0.2..0.6f32), rng.random_range(0.2..0.6f32));
-                    let cx = rng.random_range(-2.0..2.0f32);
-                    let cy = rng.random_range(-(hw - 0.3).max(0.0)..=(hw - 0.3).max(0.0));
-                    let top = h * rng.random_range(0.3..=1.0f32);
-                    blocks.push(Block { x0: cx - 0.5 * sx, x1: cx + 0.5 * sx, y0: cy - 0.5 * sy, y1: cy + 0.5 * sy, top });
-                }
+                rocks(&mut blocks, count, -2.0, 2.0, (hw - 0.3).max(0.0), h, rng);
                 (0.0, blocks, h)
             }
             Course::LowWall { height, thickness } => {
@@ -347,14 +341,7 @@ impl Course {
                 };
                 let x = -hl + 2.5; // the obstacles start 2.5 m into the tile
                 blocks.push(across(-hl, x + 5.8, 0.0));
-                let h = lerp(rh, e);
-                let band = (hw - 0.3).clamp(0.0, 1.0);
-                for _ in 0..12 {
-                    let (sx, sy) = (rng.random_range(0.2..0.6f32), rng.random_range(0.2..0.6f32));
-                    let (cx, cy) = (rng.random_range(x..x + 2.0), rng.random_range(-band..=band));
-                    let top = h * rng.random_range(0.3..=1.0f32);
-                    blocks.push(Block { x0: cx - 0.5 * sx, x1: cx + 0.5 * sx, y0: cy - 0.5 * sy, y1: cy + 0.5 * sy, top });
-                }
+                rocks(&mut blocks, 12, x, x + 2.0, (hw - 0.3).clamp(0.0, 1.0), lerp(rh, e), rng);
                 blocks.push(across(x + 2.5, x + 5.0, lerp(ch, e)));
                 let w = lerp(bw, e);
                 blocks.push(Block { x0: x + 5.8, x1: x + 7.8, y0: -0.5 * w, y1: 0.5 * w, top: 0.0 });
@@ -371,6 +358,17 @@ impl Course {
 /// there mostly go off the edge.
 fn pit_depth(depth: f32, d: f32) -> f32 {
     depth * (d / 0.3).clamp(0.1, 1.0)
+}
+
+/// `count` boxes with sides in [0.2, 0.6) m, centres in `[xa, xb) × [−band, band]` and tops in
+/// `[0.3, 1]·h` (the rock pile's, and the second line's rocks).
+fn rocks(blocks: &mut Vec<Block>, count: usize, xa: f32, xb: f32, band: f32, h: f32, rng: &mut impl Rng) {
+    for _ in 0..count {
+        let (sx, sy) = (rng.random_range(0.2..0.6f32), rng.random_range(0.2..0.6f32));
+        let (cx, cy) = (rng.random_range(xa..xb), rng.random_range(-band..=band));
+        let top = h * rng.random_range(0.3..=1.0f32);
+        blocks.push(Block { x0: cx - 0.5 * sx, x1: cx + 0.5 * sx, y0: cy - 0.5 * sy, y1: cy + 0.5 * sy, top });
+    }
 }
 
 /// Stones of side `s`, `g` apart, centred in `[xa, xb]` × a band of ±1.2 m (or the tile);
