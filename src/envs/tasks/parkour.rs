@@ -22,7 +22,9 @@
 //!
 //! Success (`$L` of table 1 held at the episode's end, or reached and held for
 //! `hold_s`): base within 0.25 m of the target and heading within 0.5 rad. Curriculum: up a
-//! row after a success, down after covering less than half the course, else stay.
+//! row after a success, down after a fall (trunk contact, a flip or the pit) or after covering
+//! less than half the course, else (a time-out past half way) stay, so the level settles
+//! where successes balance falls rather than climbing on episodes that only get half way.
 //! `standing_episodes` of the episodes (training only) have the start as their target.
 
 use super::beam::perception::CameraMount;
@@ -661,12 +663,12 @@ impl Task for Parkour {
         self.in_pit(core)
     }
 
-    fn level_change(&self, _core: &LeggedCore<ParkourParams>) -> LevelChange {
+    fn level_change(&self, core: &LeggedCore<ParkourParams>) -> LevelChange {
         if self.s.standing {
             LevelChange::Stay
         } else if self.s.succeeded {
             LevelChange::Up
-        } else if self.s.progress < 0.5 * self.s.course {
+        } else if self.s.progress < 0.5 * self.s.course || core.fell() || self.in_pit(core) {
             LevelChange::Down
         } else {
             LevelChange::Stay

@@ -4,6 +4,7 @@ use crate::envs::check::check_env;
 use crate::envs::tasks::parkour::StudentCameras;
 use crate::sim::BaseState;
 use crate::sim::terrain::Block;
+use rapier3d::prelude::Rotation;
 
 fn cfg_for(skills: &[Skill]) -> ParkourConfig {
     let mut c = Parkour::default_config();
@@ -358,6 +359,35 @@ fn a_robot_placed_at_the_goal_succeeds_and_one_at_the_start_does_not() {
     }
     assert!(!s.task().succeeded());
     assert!(terms_at[dont_wait] < 0.0, "standing at the start is waiting");
+}
+
+#[test]
+fn a_fall_past_half_way_moves_down_and_a_time_out_there_stays() {
+    // flat course (walk), level 4: placed at 70 % of the course, upright (a time-out there
+    // keeps the level) and then flipped (a fall there moves down)
+    let mut e = env_at(Skill::Walk, 4);
+    let [gx, gy, _] = e.task().goal();
+    let Some(&TileGeometry::Course { start, .. }) = e.core().tile_geometry() else { panic!() };
+    let x = start.x + 0.7 * (gx - start.x);
+    let z = e.core().spawn_height(x, gy, 0.0);
+    e.core_mut().place(BaseState::at(Vector::new(x, gy, z)));
+    let q = vec![0.0; 12];
+    for _ in 0..5 {
+        assert!(!e.step(&q).terminated);
+    }
+    assert!(e.task().progress() > 0.6 * (gx - start.x) && !e.task().succeeded());
+    assert_eq!(e.task().level_change(e.core()), LevelChange::Stay, "upright past half way");
+    let flipped = BaseState { orientation: Rotation::from_rotation_x(std::f32::consts::PI), ..BaseState::at(Vector::new(x, gy, 0.5)) };
+    e.core_mut().place(flipped);
+    let mut ended = false;
+    for _ in 0..100 {
+        if e.step(&q).terminated {
+            ended = true;
+            break;
+        }
+    }
+    assert!(ended && e.core().fell());
+    assert_eq!(e.task().level_change(e.core()), LevelChange::Down, "a fall past half way");
 }
 
 #[test]
