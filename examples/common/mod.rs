@@ -156,11 +156,16 @@ impl Job {
     }
 }
 
-/// Deep merge: every entry of `over` replaces the one of `base`, except tables, which merge.
+/// Deep merge: every entry of `over` replaces the one of `base`, except tables, which merge
+/// — unless they name different variants of a tagged enum (`type = "…"`, as in
+/// `teacher_act_prob = { type = "exp", scale = 100.0 }` over a constant): then `over`'s table
+/// replaces `base`'s whole, so no field of the other variant is left behind.
 pub fn merge_table(base: &mut toml::Table, over: toml::Table) {
     for (k, v) in over {
         match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_table(b, o),
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) if o.get("type").is_none_or(|t| b.get("type") == Some(t)) => {
+                merge_table(b, o)
+            }
             (_, v) => {
                 base.insert(k, v);
             }
