@@ -23,8 +23,8 @@
 //! Success (`$L` of table 1 held at the episode's end, or reached and held for
 //! `hold_s`): base within 0.25 m of the target and heading within 0.5 rad. Curriculum: up a
 //! row after a success, down after a fall (trunk contact, a flip or the pit) or after covering
-//! less than half the course, else (a time-out past half way) stay, so the level settles
-//! where successes balance falls rather than climbing on episodes that only get half way.
+//! less than half the course, else (a time-out past half way) stay, so a fall past half way
+//! no longer holds a level the robot cannot cross.
 //! `standing_episodes` of the episodes (training only) have the start as their target.
 
 use super::beam::perception::CameraMount;
