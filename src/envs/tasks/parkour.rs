@@ -668,7 +668,7 @@ impl Task for Parkour {
             LevelChange::Stay
         } else if self.s.succeeded {
             LevelChange::Up
-        } else if self.s.progress < 0.5 * self.s.course || core.fell() || self.in_pit(core) {
+        } else if self.s.progress < 0.5 * self.s.course || core.fell() || self.terminated(core) {
             LevelChange::Down
         } else {
             LevelChange::Stay
