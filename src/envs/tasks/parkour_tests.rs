@@ -616,7 +616,11 @@ fn a_ppo_runner_trains_a_recurrent_image_actor_on_the_student_env_and_reloads_it
     let mut r = Runner::new(c, |i| ParkourEnv::with_index(env.clone(), i).unwrap()).unwrap();
     assert_eq!(r.ppo.policy.critic_dim, ParkourEnv::new(env.clone()).unwrap().privileged_space().unwrap().dim());
     let before: Vec<_> = r.ppo.policy.named_tensors().into_iter().filter(|(n, _)| n.starts_with("encoder")).collect();
-    r.iterate(std::time::Instant::now()).unwrap();
+    for _ in 0..2 {
+        let s = r.iterate(std::time::Instant::now()).unwrap();
+        // the update's sequence forward over the stored images and states sees the rollout's policy
+        assert!(s.first_ratio_dev < 1e-4, "first ratio off by {}", s.first_ratio_dev);
+    }
     let after: Vec<_> = r.ppo.policy.named_tensors().into_iter().filter(|(n, _)| n.starts_with("encoder")).collect();
     assert!(!before.is_empty() && before.iter().zip(&after).any(|(a, b)| a.1.data() != b.1.data()), "PPO trains the encoder");
     let back = ActorCritic::from_checkpoint(&r.checkpoint().unwrap()).unwrap();
@@ -631,4 +635,27 @@ fn a_ppo_runner_trains_a_recurrent_image_actor_on_the_student_env_and_reloads_it
         "the checkpoint rebuilds the image actor"
     );
     assert!(crate::deploy::actor_to_onnx(&back, &[]).is_err(), "export says it cannot");
+}
+
+/// The expert's PPO (MLP on the height scan, mirrored copies in the batch) sees at its first
+/// minibatch the policy that collected the rollout: the KL that the adaptive schedule reads
+/// comes from the update's own steps, not from a mismatch of stored and recomputed means.
+#[test]
+fn the_expert_update_starts_from_the_rollout_policy() {
+    use crate::algos::{Runner, SymmetryConfig, TrainConfig};
+    let mut c = TrainConfig::default();
+    c.runner.num_envs = 2;
+    c.runner.progress = false;
+    c.ppo.num_steps_per_env = 8;
+    c.ppo.num_mini_batches = 2;
+    c.ppo.actor_hidden_dims = vec![16];
+    c.ppo.critic_hidden_dims = vec![16];
+    c.ppo.symmetry = Some(SymmetryConfig::default());
+    let env = cfg_for(&[Skill::SteppingStones]);
+    let mut r = Runner::new(c, |i| ParkourEnv::with_index(env.clone(), i).unwrap()).unwrap();
+    for _ in 0..3 {
+        let s = r.iterate(std::time::Instant::now()).unwrap();
+        assert!(s.first_ratio_dev < 1e-5, "first ratio off by {}", s.first_ratio_dev);
+        assert!(s.kl > 0.0, "the update moved the policy");
+    }
 }
