@@ -248,7 +248,10 @@ pub struct LeggedCore<P> {
     pub column: usize,
     /// Where the current episode started (world frame).
     pub origin: Vector,
-    /// Whether the last step ended the episode (terminated or truncated).
+    /// Whether the last step ended the episode by the task's rules (terminated or
+    /// truncated): the episode the curriculum judges at the next reset. False after a step
+    /// whose simulation failed (that episode ends with the `failed` flag and moves no level:
+    /// a blown-up state says nothing of the policy).
     pub episode_ended: bool,
     /// The scaled height scan of the current state (empty when no observation uses it),
     /// computed once per step for both observations.
@@ -1191,7 +1194,7 @@ impl<T: Task> Env for LeggedEnv<T> {
         if let SimStatus::Failed(_) = status {
             obs.iter_mut().for_each(|o| *o = 0.0);
             terms.iter_mut().for_each(|t| *t = 0.0);
-            c.episode_ended = true;
+            c.episode_ended = false; // no level change from a blown-up state
             return Step { reward: 0.0, terminated: true, truncated: false, failed: true };
         }
         let dt = c.policy_dt;

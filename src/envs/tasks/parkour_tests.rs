@@ -391,6 +391,24 @@ fn a_fall_past_half_way_moves_down_and_a_time_out_there_stays() {
 }
 
 #[test]
+fn a_blown_up_episode_moves_no_level() {
+    // an episode that just began ends by a failed simulation: short of half the course,
+    // which would move it down if the curriculum judged it
+    for kick in [5000.0, f32::NAN] {
+        let mut c = cfg_for(&[Skill::Climb]);
+        c.curriculum.enabled = true;
+        let mut e = ParkourEnv::new(c).unwrap();
+        e.set_level(4);
+        e.reset(Some(0));
+        let s = e.sim().base_state();
+        e.core_mut().sim.set_base_velocity(Vector::new(kick, 0.0, 0.0), s.ang_vel);
+        assert!(e.step(&[0.0; 12]).info.failed, "kick {kick}: the sim fails");
+        e.reset(None);
+        assert_eq!(e.core().level, Some(4), "kick {kick}");
+    }
+}
+
+#[test]
 fn falling_into_a_pit_ends_the_episode() {
     let mut e = env_at(Skill::Jump, 9);
     let [gx, _, _] = e.task().goal();
