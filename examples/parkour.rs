@@ -249,16 +249,16 @@ fn distill(argv: Vec<String>) -> Result<()> {
 /// The example's `[distill]` defaults with the `--config` file's `[distill]` entries over
 /// them and the seed of `--seed`, validated.
 fn distill_config(a: &DistillArgs) -> Result<legged_rl::algos::DistillConfig> {
+    /// The `[distill]` table of a `--config` file (other tables are for other stages).
+    #[derive(serde::Serialize, serde::Deserialize)]
+    struct File {
+        distill: legged_rl::algos::DistillConfig,
+    }
     let mut dc = default_distill();
     if let Some(p) = &a.config {
         let text = std::fs::read_to_string(p).map_err(|e| Error::Io { path: p.clone(), source: e })?;
-        let t: toml::Table = toml::from_str(&text).map_err(|e| Error::Config { field: p.display().to_string(), msg: e.to_string() })?;
-        if let Some(toml::Value::Table(d)) = t.get("distill") {
-            // the file's entries over the example's defaults (the student shape included)
-            let mut base = toml::Table::try_from(&dc).map_err(|e| Error::Config { field: "distill".into(), msg: e.to_string() })?;
-            common::merge_table(&mut base, d.clone());
-            dc = base.try_into().map_err(|e: toml::de::Error| Error::Config { field: "distill".into(), msg: e.to_string() })?;
-        }
+        // the file's entries over the example's defaults (the student shape included)
+        dc = legged_rl::algos::overlay_toml(&File { distill: dc }, &text, p)?.distill;
     }
     dc.seed = a.seed;
     dc.validate()?;

@@ -51,6 +51,28 @@ fn cartpole_reaches_475_within_150k_steps() {
     assert!(s.mean_return >= 475.0 && s.steps <= 150_000, "{s:?}");
 }
 
+/// The recurrent path (an LSTM before actor and critic, truncated BPTT over the stored
+/// sequences from the rollout's states) learns CartPole as the feed-forward one does.
+#[test]
+fn recurrent_cartpole_reaches_475_within_300k_steps() {
+    let mut c = TrainConfig::default();
+    small_tanh(&mut c);
+    c.ppo.rnn_type = Some(legged_rl::nets::RnnKind::Lstm);
+    c.ppo.rnn_hidden_dim = 32;
+    c.runner.num_envs = 16;
+    c.runner.max_steps = Some(300_000);
+    c.runner.stop_at_return = Some(475.0);
+    c.ppo.num_steps_per_env = 32;
+    c.ppo.num_learning_epochs = 10;
+    c.ppo.num_mini_batches = 2;
+    c.ppo.gamma = 0.98;
+    c.ppo.lam = 0.8;
+    let mut r = Runner::new(c, |_| CartPole::new()).unwrap();
+    let s = r.learn().unwrap();
+    eprintln!("recurrent cartpole: {s:?}");
+    assert!(s.mean_return >= 475.0 && s.steps <= 300_000, "{s:?}");
+}
+
 /// Reward 1 forever, cut by a 20-step time limit: the true value is 1/(1 − γ) = 50.
 struct Forever(usize);
 impl Env for Forever {

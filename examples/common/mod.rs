@@ -156,27 +156,6 @@ impl Job {
     }
 }
 
-/// Deep merge: every entry of `over` replaces the one of `base`, except tables, which merge
-/// — unless they name different variants of a tagged enum (`type = "…"`, as in
-/// `teacher_act_prob = { type = "exp", scale = 100.0 }` over a constant): then `over`'s table
-/// replaces `base`'s whole, so no field of the other variant is left behind.
-pub fn merge_table(base: &mut toml::Table, over: toml::Table) {
-    for (k, v) in over {
-        match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) if o.get("type").is_none_or(|t| b.get("type") == Some(t)) => {
-                merge_table(b, o)
-            }
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
-    }
-}
-
-fn bad_config(p: &std::path::Path, e: impl std::fmt::Display) -> legged_rl::Error {
-    legged_rl::Error::Format { path: p.into(), location: "file".into(), msg: e.to_string() }
-}
-
 /// What an example uses for the flags that were not given.
 #[derive(Clone, Copy)]
 pub struct Defaults {
@@ -192,13 +171,8 @@ impl Args {
         let mut cfg = match &self.config {
             Some(p) => {
                 let text = std::fs::read_to_string(p).map_err(|e| legged_rl::Error::Io { path: p.clone(), source: e })?;
-                // parsed alone first, so that a bad file is an error naming its line
-                TrainConfig::from_toml_str(&text, p)?;
-                let given: toml::Table = toml::from_str(&text).map_err(|e| bad_config(p, e))?;
                 // only what the file gives overrides the example's recipe, table by table
-                let mut merged = toml::Table::try_from(&default).map_err(|e| bad_config(p, e))?;
-                merge_table(&mut merged, given);
-                merged.try_into().map_err(|e: toml::de::Error| bad_config(p, e))?
+                legged_rl::algos::overlay_toml(&default, &text, p)?
             }
             None => default,
         };

@@ -140,11 +140,50 @@ impl TrainConfig {
 
     /// Parses `text`, the contents of file `p`: errors name `p` and the line at fault.
     pub fn from_toml_str(text: &str, p: &Path) -> Result<Self> {
-        toml::from_str(text).map_err(|e| Error::Format {
-            path: p.into(),
-            location: e.span().map_or("file".into(), |s| format!("line {}", text[..s.start.min(text.len())].matches('\n').count() + 1)),
-            msg: e.message().to_string(),
-        })
+        toml::from_str(text).map_err(|e| toml_error(p, text, &e))
+    }
+}
+
+/// Deep merge of TOML tables, how a `--config` file goes over an example's recipe: every
+/// entry of `over` replaces `base`'s, except tables, which merge key by key — unless the two
+/// name different variants of a tagged enum (`type = "…"`, as `teacher_act_prob = { type =
+/// "exp", scale = 100.0 }` over a constant): then `over`'s table replaces `base`'s whole, so
+/// no field of the other variant is left behind.
+pub fn merge_toml(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) if o.get("type").is_none_or(|t| b.get("type") == Some(t)) => {
+                merge_toml(b, o)
+            }
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+/// `over` (the contents of file `p`, in TOML) merged over the serialized `base` by
+/// [`merge_toml`], read back as a `T`: only what the file gives changes. Errors name `p` and,
+/// where the file alone shows the fault (bad syntax, an unknown field, a wrong type), its line.
+pub fn overlay_toml<T: Serialize + serde::de::DeserializeOwned>(base: &T, over: &str, p: &Path) -> Result<T> {
+    let located = |e: &toml::de::Error| toml_error(p, over, e);
+    let given: toml::Table = toml::from_str(over).map_err(|e| located(&e))?;
+    let mut merged =
+        toml::Table::try_from(base).map_err(|e| Error::Format { path: p.into(), location: "file".into(), msg: e.to_string() })?;
+    merge_toml(&mut merged, given);
+    merged.try_into().map_err(|e: toml::de::Error| match toml::from_str::<T>(over) {
+        // the file read alone names the line at fault, when it is one
+        Err(alone) if alone.span().is_some() => located(&alone),
+        _ => Error::Format { path: p.into(), location: "file".into(), msg: e.message().to_string() },
+    })
+}
+
+/// A TOML error in `text`, the contents of file `p`, naming the line of its span.
+fn toml_error(p: &Path, text: &str, e: &toml::de::Error) -> Error {
+    Error::Format {
+        path: p.into(),
+        location: e.span().map_or("file".into(), |s| format!("line {}", text[..s.start.min(text.len())].matches('\n').count() + 1)),
+        msg: e.message().to_string(),
     }
 }
 

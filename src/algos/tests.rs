@@ -467,3 +467,32 @@ fn the_history_estimator_matches_its_tape_trains_and_reloads() {
     let plain = ActorCritic::new(d, None, ActionKind::Continuous(2), &cfg, &mut rng).unwrap();
     assert!(plain.estimator.is_none() && plain.actor.in_dim() == d);
 }
+
+/// A `--config` file over a recipe: scalars replace, tables merge key by key, a table naming
+/// another variant of a tagged enum replaces the recipe's whole, and a bad field is an error
+/// that names the file and its line.
+#[test]
+fn a_config_file_overlays_the_recipe_only_where_it_speaks() {
+    use crate::algos::distill::TeacherActProb;
+    use crate::algos::{DistillConfig, overlay_toml};
+    let p = std::path::Path::new("over.toml");
+    let mut base = TrainConfig::default();
+    base.ppo.learning_rate = 3e-4;
+    base.ppo.num_mini_batches = 8;
+    let c = overlay_toml(&base, "[ppo]\nlearning_rate = 1e-5\n[runner]\nseed = 7\n", p).unwrap();
+    assert_eq!((c.ppo.learning_rate, c.ppo.num_mini_batches, c.runner.seed), (1e-5, 8, 7), "merged, not replaced");
+    assert_eq!(c.runner.num_envs, base.runner.num_envs);
+    // another variant of a tagged enum: no field of the recipe's variant is left behind
+    let d = DistillConfig { teacher_act_prob: TeacherActProb::Constant { value: 0.5 }, ..DistillConfig::default() };
+    let e = overlay_toml(&d, "teacher_act_prob = { type = \"exp\", scale = 100.0 }\n", p).unwrap();
+    assert_eq!(e.teacher_act_prob, TeacherActProb::Exp { scale: 100.0 });
+    assert_eq!(e.buffer_capacity, d.buffer_capacity);
+    // the same variant merges
+    let f = overlay_toml(&d, "[teacher_act_prob]\ntype = \"constant\"\nvalue = 0.25\n", p).unwrap();
+    assert_eq!(f.teacher_act_prob, TeacherActProb::Constant { value: 0.25 });
+    for (text, line) in [("[ppo]\n\nlearning_rat = 1.0\n", "line 3"), ("[ppo]\nlearning_rate = \"fast\"\n", "line 2"), ("[ppo\n", "line 1")]
+    {
+        let err = overlay_toml(&base, text, p).unwrap_err().to_string();
+        assert!(err.contains("over.toml") && err.contains(line), "{text:?}: {err}");
+    }
+}
