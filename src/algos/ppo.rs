@@ -32,7 +32,7 @@ use crate::envs::Mirror;
 pub const GRAD_CHUNKS: usize = 2;
 use crate::nets::dist::categorical_sample;
 use crate::nets::rnn::RnnKind;
-use crate::nets::{Activation, ImageInput, OptimKind, Optimizer, ParamGroup, Tape, init};
+use crate::nets::{Activation, ImageInput, Module, OptimKind, Optimizer, ParamGroup, Tape, init};
 use crate::{Error, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -133,6 +133,11 @@ pub struct PpoConfig {
     /// std and the learning rate stay as they are): the critic's pre-training before a
     /// fine-tune of a distilled actor (parkour-multi-expert-distillation.md §3.4). Default 0.
     pub critic_warmup_iterations: usize,
+    /// Parameter-name prefixes of the policy that take no optimizer step (a whole component
+    /// of the dotted name: `"encoder"`, `"actor_rnn"`; `ActorCritic::named_tensors` lists the
+    /// names), as when fine-tuning only the MLP head of a distilled student. Each must match
+    /// a parameter. Default empty.
+    pub frozen: Vec<String>,
 }
 
 /// The online state estimator of beam-walking-rl.md's fig. 1: the `history` past rows of
@@ -223,6 +228,7 @@ impl Default for PpoConfig {
             estimator: None,
             actor_images: None,
             critic_warmup_iterations: 0,
+            frozen: Vec::new(),
         }
     }
 }
@@ -375,6 +381,17 @@ impl Ppo {
         config.validate(shard.total_envs)?;
         let mut init_rng = ChaCha8Rng::seed_from_u64(seed);
         let policy = ActorCritic::new(obs_dim, critic_dim, action, &config, &mut init_rng)?;
+        for f in &config.frozen {
+            let mut hit = false;
+            policy.visit("", &mut |n, _| hit |= is_under(n, f));
+            if !hit {
+                let names: Vec<String> = policy.named_tensors().into_iter().map(|(n, _)| n).collect();
+                return Err(Error::Config {
+                    field: "ppo.frozen".into(),
+                    msg: format!("`{f}` names no parameter of the policy ({names:?})"),
+                });
+            }
+        }
         let g = |name: &str, lr| ParamGroup::new(name, lr).max_grad_norm(config.max_grad_norm);
         let optimizer = Optimizer::new(
             OptimKind::adam(),
@@ -794,6 +811,14 @@ impl Ppo {
             self.learning_rate = adapt_lr(self.learning_rate, mb.kl, cfg);
             self.optimizer.set_lr_all(self.learning_rate)?;
         }
+        // frozen parameters: no gradient, so no step and no moment update
+        if !cfg.frozen.is_empty() {
+            self.policy.visit("", &mut |n, p| {
+                if cfg.frozen.iter().any(|f| is_under(n, f)) {
+                    grads.remove_param(p);
+                }
+            });
+        }
         let step = self.optimizer.step(&mut self.policy, &grads)?;
         if self.freeze_actor {
             self.optimizer.set_lr("actor", self.learning_rate)?;
@@ -801,6 +826,12 @@ impl Ppo {
         mb.grad_norm = step.total_grad_norm();
         Ok(mb)
     }
+}
+
+/// Whether parameter `name` lies under the dotted prefix `prefix` (`encoder` holds
+/// `encoder.conv0.weight`, not `encoder2.w`).
+fn is_under(name: &str, prefix: &str) -> bool {
+    name.strip_prefix(prefix).is_some_and(|r| r.is_empty() || r.starts_with('.'))
 }
 
 /// The rayon pool of an update on `threads` threads (`None` for 0 or 1: the caller's

@@ -496,3 +496,28 @@ fn a_config_file_overlays_the_recipe_only_where_it_speaks() {
         assert!(err.contains("over.toml") && err.contains(line), "{text:?}: {err}");
     }
 }
+
+/// `ppo.frozen`: the named components keep their values through updates while the rest
+/// learns; a prefix that names nothing is a config error that lists the names.
+#[test]
+fn frozen_parameters_take_no_step() {
+    let mut c = small(4, 16);
+    c.ppo.frozen = vec!["actor".into()];
+    let mut r = Runner::new(c.clone(), |_| Pendulum::new()).unwrap();
+    let before = r.ppo.policy.named_tensors();
+    r.iterate(std::time::Instant::now()).unwrap();
+    let after = r.ppo.policy.named_tensors();
+    let (mut frozen, mut moved) = (0, 0);
+    for ((n, a), (_, b)) in before.iter().zip(&after) {
+        if n.starts_with("actor.") {
+            assert_eq!(a.data(), b.data(), "{n} moved");
+            frozen += 1;
+        } else if a.data() != b.data() {
+            moved += 1;
+        }
+    }
+    assert!(frozen > 0 && moved > 0, "{frozen} frozen, {moved} moved");
+    c.ppo.frozen = vec!["actr".into()];
+    let e = Runner::new(c, |_| Pendulum::new()).err().expect("a prefix naming nothing").to_string();
+    assert!(e.contains("ppo.frozen") && e.contains("actr") && e.contains("actor."), "{e}");
+}

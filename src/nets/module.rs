@@ -125,6 +125,10 @@ impl<T: Real> Grads<T> {
             g.data_mut().iter_mut().for_each(|v| *v *= s);
         }
     }
+    /// Drops the gradient of `p`: an optimizer step then leaves `p` and its state untouched.
+    pub fn remove_param(&mut self, p: &Param<T>) {
+        self.params.remove(&p.id());
+    }
     /// Replaces the gradient of `p` (used by tests and by code that computes a gradient
     /// outside the tape).
     pub fn set_param(&mut self, p: &Param<T>, g: Tensor<T>) {
