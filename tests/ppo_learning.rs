@@ -33,18 +33,24 @@ fn pendulum_reaches_minus_250_within_500k_steps() {
     assert!(s.mean_return >= -250.0 && s.steps <= 500_000, "{s:?}");
 }
 
-#[test]
-fn cartpole_reaches_475_within_150k_steps() {
+/// CartPole's recipe: stops at a return of 475 or after `max_steps`.
+fn cartpole_config(max_steps: u64) -> TrainConfig {
     let mut c = TrainConfig::default();
     small_tanh(&mut c);
     c.runner.num_envs = 16;
-    c.runner.max_steps = Some(150_000);
+    c.runner.max_steps = Some(max_steps);
     c.runner.stop_at_return = Some(475.0);
     c.ppo.num_steps_per_env = 32;
     c.ppo.num_learning_epochs = 10;
     c.ppo.num_mini_batches = 2;
     c.ppo.gamma = 0.98;
     c.ppo.lam = 0.8;
+    c
+}
+
+#[test]
+fn cartpole_reaches_475_within_150k_steps() {
+    let c = cartpole_config(150_000);
     let mut r = Runner::new(c, |_| CartPole::new()).unwrap();
     let s = r.learn().unwrap();
     eprintln!("cartpole: {s:?}");
@@ -55,18 +61,9 @@ fn cartpole_reaches_475_within_150k_steps() {
 /// sequences from the rollout's states) learns CartPole as the feed-forward one does.
 #[test]
 fn recurrent_cartpole_reaches_475_within_300k_steps() {
-    let mut c = TrainConfig::default();
-    small_tanh(&mut c);
+    let mut c = cartpole_config(300_000);
     c.ppo.rnn_type = Some(legged_rl::nets::RnnKind::Lstm);
     c.ppo.rnn_hidden_dim = 32;
-    c.runner.num_envs = 16;
-    c.runner.max_steps = Some(300_000);
-    c.runner.stop_at_return = Some(475.0);
-    c.ppo.num_steps_per_env = 32;
-    c.ppo.num_learning_epochs = 10;
-    c.ppo.num_mini_batches = 2;
-    c.ppo.gamma = 0.98;
-    c.ppo.lam = 0.8;
     let mut r = Runner::new(c, |_| CartPole::new()).unwrap();
     let s = r.learn().unwrap();
     eprintln!("recurrent cartpole: {s:?}");
