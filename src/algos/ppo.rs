@@ -31,6 +31,7 @@ use crate::envs::Mirror;
 /// bit-identical results.
 pub const GRAD_CHUNKS: usize = 2;
 use crate::nets::dist::categorical_sample;
+use crate::nets::module::is_under;
 use crate::nets::rnn::RnnKind;
 use crate::nets::{Activation, ImageInput, Module, OptimKind, Optimizer, ParamGroup, Tape, init};
 use crate::{Error, Result};
@@ -826,12 +827,6 @@ impl Ppo {
         mb.grad_norm = step.total_grad_norm();
         Ok(mb)
     }
-}
-
-/// Whether parameter `name` lies under the dotted prefix `prefix` (`encoder` holds
-/// `encoder.conv0.weight`, not `encoder2.w`).
-fn is_under(name: &str, prefix: &str) -> bool {
-    name.strip_prefix(prefix).is_some_and(|r| r.is_empty() || r.starts_with('.'))
 }
 
 /// The rayon pool of an update on `threads` threads (`None` for 0 or 1: the caller's

@@ -91,6 +91,12 @@ pub fn join(prefix: &str, name: &str) -> String {
     if prefix.is_empty() { name.to_string() } else { format!("{prefix}.{name}") }
 }
 
+/// Whether parameter `name` lies under the dotted prefix `prefix` (`encoder` holds
+/// `encoder.conv0.weight`, not `encoder2.w`).
+pub(crate) fn is_under(name: &str, prefix: &str) -> bool {
+    name.strip_prefix(prefix).is_some_and(|r| r.is_empty() || r.starts_with('.'))
+}
+
 /// Gradients of one scalar loss with respect to parameters (by [`ParamId`]) and to leaf
 /// variables created with `Tape::leaf`. A missing entry means the loss does not depend on it.
 #[derive(Debug, Default)]

@@ -192,7 +192,7 @@ fn group_of(groups: &[ParamGroup], name: &str) -> usize {
     let mut best = (0, 0usize, false);
     for (i, g) in groups.iter().enumerate() {
         for p in &g.prefixes {
-            let hit = name.strip_prefix(p.as_str()).is_some_and(|r| r.is_empty() || r.starts_with('.'));
+            let hit = super::module::is_under(name, p);
             if hit && (!best.2 || p.len() > best.1) {
                 best = (i, p.len(), true);
             }
