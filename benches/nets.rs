@@ -111,5 +111,30 @@ fn main() {
             std::hint::black_box(tape.backward(l).unwrap());
         });
         line("conv_encoder_ms", s * 1e3, "ms", ", \"images\": \"64x1x48x64\", \"includes\": \"forward+backward\"");
+        // the parkour student's encoder (examples/parkour.rs) on 1024 transitions' four
+        // 16×24 depth images: conv 8@5×5/2 → conv 16@3×3/1 → FC 64 → 32
+        let cfg = ConvEncoderConfig {
+            height: 16,
+            width: 24,
+            channels: vec![8, 16],
+            strides: vec![2, 1],
+            hidden: vec![64],
+            ..ConvEncoderConfig::default()
+        };
+        let enc: ConvEncoder<f32> = ConvEncoder::new(cfg, &mut rng).unwrap();
+        let imgs: Tensor<f32> = Tensor::from_fn(&[4096, 1, 16, 24], |i| ((i * 13 % 101) as f32) / 101.0);
+        let s = median_secs(2, 9, || {
+            tape.clear();
+            let xv = tape.constant(imgs.clone());
+            let z = enc.forward(&mut tape, xv).unwrap();
+            let l = tape.mean(z);
+            std::hint::black_box(tape.backward(l).unwrap());
+        });
+        line(
+            "conv_encoder_ms",
+            s * 1e3,
+            "ms",
+            ", \"images\": \"4096x1x16x24\", \"config\": \"parkour_student\", \"includes\": \"forward+backward\"",
+        );
     }
 }

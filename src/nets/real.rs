@@ -55,6 +55,10 @@ pub trait Real:
     /// (relative error below 2e-7 on the clamped range, auto-vectorizes); for `f64` the
     /// exact `exp` so that gradient checks see exact math.
     fn fast_exp(self) -> Self;
+    /// `tanh` that vectorizes, for the fused LSTM cell. For `f32` within 3 ulp of the exact
+    /// value (tested), where libm's scalar `tanhf` was a fifth of an LSTM step; for `f64`
+    /// the exact `tanh`.
+    fn fast_tanh(self) -> Self;
     /// `Σ a[i]·b[i]` over the common length. `f32` uses AVX-512 or AVX2+FMA kernels when the
     /// CPU has them (the batch-1 inference path); the order of summation depends only on
     /// the length and the CPU's kernel, so repeated calls agree bit for bit.
@@ -150,6 +154,10 @@ macro_rules! impl_real {
             #[inline(always)]
             fn fast_exp(self) -> Self {
                 fast_exp_impl(self)
+            }
+            #[inline(always)]
+            fn fast_tanh(self) -> Self {
+                self.fast_tanh_impl()
             }
             #[inline]
             fn dot(a: &[Self], b: &[Self]) -> Self {
@@ -382,19 +390,45 @@ fn fast_exp_f32(x: f32) -> f32 {
     e * f32::from_bits(bits)
 }
 
+/// `tanh(x)` in f32 without branches, so that loops over it vectorize: for |x| < 0.625 an
+/// odd polynomial (Cephes tanhf's coefficients), above it `1 − 2/(e^{2|x|} + 1)` with the sign
+/// of x, by [`fast_exp_f32`] (clamped, so ±1 for large |x|); NaN stays NaN.
+#[inline(always)]
+fn fast_tanh_f32(x: f32) -> f32 {
+    let a = x.abs();
+    let z = x * x;
+    let p = -5.704_988_7e-3_f32;
+    let p = p * z + 2.063_908_9e-2;
+    let p = p * z - 5.373_971_6e-2;
+    let p = p * z + 1.333_144_2e-1;
+    let p = p * z - 3.333_328_2e-1;
+    let small = p * z * x + x;
+    let large = (1.0 - 2.0 / (fast_exp_f32(2.0 * a) + 1.0)).copysign(x);
+    if a < 0.625 { small } else { large }
+}
+
 trait FastExp {
     fn fast(self) -> Self;
+    fn fast_tanh_impl(self) -> Self;
 }
 impl FastExp for f32 {
     #[inline(always)]
     fn fast(self) -> Self {
         fast_exp_f32(self)
     }
+    #[inline(always)]
+    fn fast_tanh_impl(self) -> Self {
+        fast_tanh_f32(self)
+    }
 }
 impl FastExp for f64 {
     #[inline(always)]
     fn fast(self) -> Self {
         self.exp()
+    }
+    #[inline(always)]
+    fn fast_tanh_impl(self) -> Self {
+        self.tanh()
     }
 }
 #[inline(always)]
@@ -434,7 +468,7 @@ pub fn simd<R>(f: impl FnOnce() -> R) -> R {
 /// known at compile time (dispatch on a runtime kind *outside* the call, not inside `f`).
 #[inline(always)]
 pub fn map1<T: Real>(x: &[T], f: impl Fn(T) -> T) -> Vec<T> {
-    let mut out = Vec::with_capacity(x.len());
+    let mut out = super::pool::with_capacity(x.len());
     simd(
         #[inline(always)]
         || {
@@ -516,5 +550,34 @@ mod tests {
             x += 0.0137;
         }
         assert!(worst < 5e-7, "worst relative error {worst}");
+    }
+
+    /// Distance in representable f32 values (both finite, same sign or zero).
+    fn ulps(a: f32, b: f32) -> u32 {
+        let key = |x: f32| if x.is_sign_negative() { -(x.abs().to_bits() as i64) } else { x.to_bits() as i64 };
+        (key(a) - key(b)).unsigned_abs() as u32
+    }
+
+    #[test]
+    fn fast_tanh_is_within_three_ulp() {
+        // every 61st f32 on (0, 12) (past 9.1 tanh rounds to 1), every f32 on [0.5, 0.75]
+        // (around the switch of formula), and their negations; then the edges
+        let mut worst = (0, 0.0f32);
+        let mut check = |x: f32| {
+            for x in [x, -x] {
+                let d = ulps(fast_tanh_f32(x), (x as f64).tanh() as f32);
+                if d > worst.0 {
+                    worst = (d, x);
+                }
+            }
+        };
+        (1..12.0f32.to_bits()).step_by(61).for_each(|b| check(f32::from_bits(b)));
+        (0.5f32.to_bits()..=0.75f32.to_bits()).for_each(|b| check(f32::from_bits(b)));
+        assert!(worst.0 <= 3, "{} ulp at x = {}", worst.0, worst.1);
+        assert_eq!(fast_tanh_f32(0.0), 0.0);
+        assert_eq!(fast_tanh_f32(1e4), 1.0);
+        assert_eq!(fast_tanh_f32(-1e4), -1.0);
+        assert_eq!(fast_tanh_f32(f32::INFINITY), 1.0);
+        assert!(fast_tanh_f32(f32::NAN).is_nan());
     }
 }

@@ -134,7 +134,9 @@ impl<T: Real> Tensor<T> {
         if self.shape != o.shape {
             return Err(Error::shape(op, &self.shape, &o.shape));
         }
-        Ok(Tensor { shape: self.shape.clone(), data: self.data.iter().zip(&o.data).map(|(&a, &b)| f(a, b)).collect() })
+        let mut data = super::pool::with_capacity(self.data.len());
+        data.extend(self.data.iter().zip(&o.data).map(|(&a, &b)| f(a, b)));
+        Ok(Tensor { shape: self.shape.clone(), data })
     }
     pub fn sum(&self) -> T {
         self.data.iter().copied().sum()

@@ -131,8 +131,8 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
         Op::Binary { kind, a, b } => {
             let (av, bv) = (val(*a), val(*b));
             let (ga, gb): (Option<Tensor<T>>, Option<Tensor<T>>) = match kind {
-                BinaryKind::Add => (Some(g.clone()), Some(g.clone())),
-                BinaryKind::Sub => (Some(g.clone()), Some(g.map(|v| -v))),
+                BinaryKind::Add => (Some(g.pooled_copy()), Some(g.pooled_copy())),
+                BinaryKind::Sub => (Some(g.pooled_copy()), Some(g.map(|v| -v))),
                 // d(ab) = b·da + a·db
                 BinaryKind::Mul => (
                     need(*a).then(|| binary_values(g, bv, |x, y| x * y)).transpose()?,
@@ -222,7 +222,7 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
             }
             accumulate(grads, *a, Tensor::from_parts(g.shape().to_vec(), d));
         }
-        Op::Reshape { a } => accumulate(grads, *a, g.clone().reshape(val(*a).shape())?),
+        Op::Reshape { a } => accumulate(grads, *a, g.pooled_copy().reshape(val(*a).shape())?),
         Op::Transpose { a } => accumulate(grads, *a, g.t()?),
         Op::Concat { parts, axis } => {
             let mut off = 0;
@@ -242,7 +242,7 @@ pub(crate) fn numeric<T: Real>(tape: &Tape<T>, out: Var, g_owned: Tensor<T>, gra
             let dpre = Tensor::from_parts(vec![rows, 4 * n], dpre);
             match (need(*gi), need(*gh)) {
                 (true, true) => {
-                    accumulate(grads, *gi, dpre.clone());
+                    accumulate(grads, *gi, dpre.pooled_copy());
                     accumulate(grads, *gh, dpre);
                 }
                 (true, false) => accumulate(grads, *gi, dpre),

@@ -432,10 +432,10 @@ pub(crate) fn broadcast_to<T: Real>(a: &Tensor<T>, shape: &[usize]) -> Result<Te
         return Err(Error::shape("broadcast_to", a.shape(), shape));
     }
     if a.shape() == shape {
-        return Ok(a.clone());
+        return Ok(a.pooled_copy());
     }
     let total: usize = shape.iter().product();
-    let mut out = Vec::with_capacity(total);
+    let mut out = crate::nets::pool::with_capacity(total);
     if is_suffix(a.shape(), shape) {
         while out.len() < total {
             out.extend_from_slice(a.data());
@@ -452,7 +452,7 @@ pub(crate) fn broadcast_to<T: Real>(a: &Tensor<T>, shape: &[usize]) -> Result<Te
 /// [`broadcast_to`].
 pub(crate) fn sum_to<T: Real>(g: &Tensor<T>, shape: &[usize]) -> Tensor<T> {
     if g.shape() == shape {
-        return g.clone();
+        return g.pooled_copy();
     }
     let n: usize = shape.iter().product();
     let mut out = crate::nets::pool::zeros(n);
@@ -477,7 +477,7 @@ pub(crate) fn binary_values<T: Real>(a: &Tensor<T>, b: &Tensor<T>, f: impl Fn(T,
     let out = broadcast_shape(a.shape(), b.shape())?;
     let total: usize = out.iter().product();
     let (ad, bd) = (a.data(), b.data());
-    let mut data = Vec::with_capacity(total);
+    let mut data = crate::nets::pool::with_capacity(total);
     if a.shape() == &out[..] && is_suffix(b.shape(), &out) {
         for chunk in ad.chunks_exact(bd.len().max(1)) {
             data.extend(chunk.iter().zip(bd).map(|(&x, &y)| f(x, y)));

@@ -1,9 +1,10 @@
 //! The fused LSTM cell: one op for the gate activations, the cell update and the output,
 //! instead of a dozen element-wise nodes with their slices and temporaries. The values and
-//! gradients are bit for bit those of the unfused chain (`sigmoid`/`tanh` of the gate slices
-//! of `gi + gh`, `c' = f⊙c + i⊙g`, `h = o⊙tanh(c')`): the same operations in the same order.
+//! gradients are those of the unfused chain (`sigmoid`/`tanh` of the gate slices of
+//! `gi + gh`, `c' = f⊙c + i⊙g`, `h = o⊙tanh(c')`), the same operations in the same order,
+//! except that its tanh is [`Real::fast_tanh`] (within 3 ulp of libm's, and vectorized).
 
-use super::elementwise::code::{SIGMOID, TANH};
+use super::elementwise::code::SIGMOID;
 use super::elementwise::f_k;
 use crate::nets::real::{Real, simd};
 use crate::nets::tape::{Op, Tape, Var};
@@ -52,7 +53,7 @@ fn forward<T: Real>(gi: &[T], gh: &[T], c: &[T], rows: usize, n: usize) -> (Vec<
                     &a[2 * n..3 * n],
                     &b[2 * n..3 * n],
                     #[inline(always)]
-                    |p| f_k::<T, TANH>(T::ZERO, p),
+                    |p| p.fast_tanh(),
                 );
                 add_map(
                     og,
@@ -66,7 +67,7 @@ fn forward<T: Real>(gi: &[T], gh: &[T], c: &[T], rows: usize, n: usize) -> (Vec<
                 let (cr, tc) = (&c[r * n..(r + 1) * n], &mut tanh_c[r * n..(r + 1) * n]);
                 for j in 0..n {
                     c2[j] = f[j] * cr[j] + i[j] * g[j];
-                    tc[j] = f_k::<T, TANH>(T::ZERO, c2[j]);
+                    tc[j] = c2[j].fast_tanh();
                     h[j] = og[j] * tc[j];
                 }
             }

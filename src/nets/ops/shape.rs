@@ -27,7 +27,7 @@ pub(crate) fn concat_values<T: Real>(parts: &[&Tensor<T>], axis: usize) -> Resul
         shape[axis] += p.shape()[axis];
     }
     let (outer, _, inner) = split_at_axis(&shape, axis);
-    let mut data = Vec::with_capacity(shape.iter().product());
+    let mut data = crate::nets::pool::with_capacity(shape.iter().product());
     for o in 0..outer {
         for p in parts {
             let block = p.shape()[axis] * inner;
@@ -44,7 +44,7 @@ pub(crate) fn slice_values<T: Real>(a: &Tensor<T>, axis: usize, start: usize, en
     let (outer, len, inner) = split_at_axis(a.shape(), axis);
     let mut shape = a.shape().to_vec();
     shape[axis] = end - start;
-    let mut data = Vec::with_capacity(outer * (end - start) * inner);
+    let mut data = crate::nets::pool::with_capacity(outer * (end - start) * inner);
     for o in 0..outer {
         let base = o * len * inner;
         data.extend_from_slice(&a.data()[base + start * inner..base + end * inner]);
@@ -55,7 +55,7 @@ pub(crate) fn slice_values<T: Real>(a: &Tensor<T>, axis: usize, start: usize, en
 impl<T: Real> Tape<T> {
     /// Same data under a new shape with the same element count.
     pub fn reshape(&mut self, a: Var, shape: &[usize]) -> Result<Var> {
-        let t = self.value(a).clone().reshape(shape)?;
+        let t = self.value(a).pooled_copy().reshape(shape)?;
         Ok(self.push(t, Op::Reshape { a }, &[a]))
     }
     /// Transpose of a 2-D value.
@@ -82,7 +82,7 @@ impl<T: Real> Tape<T> {
         if let Some(&bad) = idx.iter().find(|&&i| i >= rows) {
             return Err(Error::invalid("index_rows", format!("index {bad} out of range for {rows} rows (shape {:?})", v.shape())));
         }
-        let mut data = Vec::with_capacity(idx.len() * c);
+        let mut data = crate::nets::pool::with_capacity(idx.len() * c);
         for &i in idx {
             data.extend_from_slice(v.row(i));
         }

@@ -288,7 +288,7 @@ fn lstm_cell_unfused(tape: &mut Tape<f32>, gi: Var, gh: Var, c: Var, n: usize) -
 }
 
 #[test]
-fn fused_lstm_cell_is_bit_identical_to_the_unfused_chain() {
+fn fused_lstm_cell_matches_the_unfused_chain() {
     let (b, n) = (37, 19);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let mut r = |len: usize, scale: f32| -> Vec<f32> { (0..len).map(|_| rng.random_range(-scale..scale)).collect() };
@@ -300,14 +300,20 @@ fn fused_lstm_cell_is_bit_identical_to_the_unfused_chain() {
         let vc = tape.leaf(Tensor::from_parts(vec![b, n], c.clone()));
         let out = if fused { tape.lstm_cell(vi, vh, vc).unwrap() } else { lstm_cell_unfused(&mut tape, vi, vh, vc, n) };
         let g = tape.backward_with(out, Tensor::from_parts(vec![b, 2 * n], seed.clone())).unwrap();
-        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        let grads: Vec<Vec<u32>> = [vi, vh, vc].iter().map(|v| bits(g.leaf_index(v.index()).unwrap().data())).collect();
-        (bits(tape.value(out).data()), grads)
+        let grads: Vec<Vec<f32>> = [vi, vh, vc].iter().map(|v| g.leaf_index(v.index()).unwrap().data().to_vec()).collect();
+        (tape.value(out).data().to_vec(), grads)
+    };
+    // the chain's tanh is libm's, the cell's `fast_tanh` (≤ 3 ulp): agreement to a few ulp
+    let close = |a: &[f32], b: &[f32], what: &str| {
+        assert_eq!(a.len(), b.len());
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!((x - y).abs() <= 2e-6 * (1.0 + y.abs()), "{what}[{i}]: fused {x}, chain {y}");
+        }
     };
     let (fused, unfused) = (run(true), run(false));
-    assert_eq!(fused.0, unfused.0, "values differ");
+    close(&fused.0, &unfused.0, "value");
     for (k, name) in ["gi", "gh", "c"].iter().enumerate() {
-        assert_eq!(fused.1[k], unfused.1[k], "gradient of {name} differs");
+        close(&fused.1[k], &unfused.1[k], &format!("gradient of {name}"));
     }
     // and the shapes are checked
     let mut tape = Tape::<f32>::new();
