@@ -99,17 +99,21 @@ fn main() {
         line("lstm_step_ms", s * 1e3, "ms", ", \"hidden\": 256, \"batch\": 4096, \"input\": 48, \"includes\": \"forward+backward\"");
     }
     if wanted("conv_encoder_ms") {
-        // 64 depth images 64×48 → conv 5×5/2 → conv 3×3/2 → MLP → 32, forward + backward
+        // forward + backward of `enc` on `imgs`, loss = mean of the latents
+        let mut tape = Tape::new();
+        let mut time = |enc: &ConvEncoder<f32>, imgs: &Tensor<f32>| {
+            median_secs(2, 9, || {
+                tape.clear();
+                let xv = tape.constant(imgs.clone());
+                let z = enc.forward(&mut tape, xv).unwrap();
+                let l = tape.mean(z);
+                std::hint::black_box(tape.backward(l).unwrap());
+            })
+        };
+        // 64 depth images 64×48 → conv 5×5/2 → conv 3×3/2 → MLP → 32
         let enc: ConvEncoder<f32> = ConvEncoder::new(ConvEncoderConfig::default(), &mut rng).unwrap();
         let imgs: Tensor<f32> = Tensor::from_fn(&[64, 1, 48, 64], |i| ((i * 13 % 101) as f32) / 101.0);
-        let mut tape = Tape::new();
-        let s = median_secs(2, 9, || {
-            tape.clear();
-            let xv = tape.constant(imgs.clone());
-            let z = enc.forward(&mut tape, xv).unwrap();
-            let l = tape.mean(z);
-            std::hint::black_box(tape.backward(l).unwrap());
-        });
+        let s = time(&enc, &imgs);
         line("conv_encoder_ms", s * 1e3, "ms", ", \"images\": \"64x1x48x64\", \"includes\": \"forward+backward\"");
         // the parkour student's encoder (examples/parkour.rs) on 1024 transitions' four
         // 16×24 depth images: conv 8@5×5/2 → conv 16@3×3/1 → FC 64 → 32
@@ -123,13 +127,7 @@ fn main() {
         };
         let enc: ConvEncoder<f32> = ConvEncoder::new(cfg, &mut rng).unwrap();
         let imgs: Tensor<f32> = Tensor::from_fn(&[4096, 1, 16, 24], |i| ((i * 13 % 101) as f32) / 101.0);
-        let s = median_secs(2, 9, || {
-            tape.clear();
-            let xv = tape.constant(imgs.clone());
-            let z = enc.forward(&mut tape, xv).unwrap();
-            let l = tape.mean(z);
-            std::hint::black_box(tape.backward(l).unwrap());
-        });
+        let s = time(&enc, &imgs);
         line(
             "conv_encoder_ms",
             s * 1e3,
