@@ -330,11 +330,12 @@ impl<T: Real> Rnn<T> {
                         RnnKind::Lstm => {
                             let i = sig.f(a[j] + bh[j]);
                             let f = sig.f(a[n + j] + bh[n + j]);
-                            let gg = (a[2 * n + j] + bh[2 * n + j]).tanh();
+                            // the fused cell's tanh (`Tape::lstm_cell`), so that rollout and update agree
+                            let gg = (a[2 * n + j] + bh[2 * n + j]).fast_tanh();
                             let og = sig.f(a[3 * n + j] + bh[3 * n + j]);
                             let c = f * st[n + j] + i * gg;
                             st[n + j] = c;
-                            og * c.tanh()
+                            og * c.fast_tanh()
                         }
                         RnnKind::Gru => {
                             let rg = sig.f(a[j] + bh[j]);
