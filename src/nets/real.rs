@@ -552,7 +552,7 @@ mod tests {
         assert!(worst < 5e-7, "worst relative error {worst}");
     }
 
-    /// Distance in representable f32 values (both finite, same sign or zero).
+    /// Distance in representable f32 values between two finite floats.
     fn ulps(a: f32, b: f32) -> u32 {
         let key = |x: f32| if x.is_sign_negative() { -(x.abs().to_bits() as i64) } else { x.to_bits() as i64 };
         (key(a) - key(b)).unsigned_abs() as u32

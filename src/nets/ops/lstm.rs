@@ -2,7 +2,7 @@
 //! instead of a dozen element-wise nodes with their slices and temporaries. The values and
 //! gradients are those of the unfused chain (`sigmoid`/`tanh` of the gate slices of
 //! `gi + gh`, `c' = f⊙c + i⊙g`, `h = o⊙tanh(c')`), the same operations in the same order,
-//! except that its tanh is [`Real::fast_tanh`] (within 3 ulp of libm's, and vectorized).
+//! except that its tanh is [`Real::fast_tanh`] (within 3 ulp of the exact value, and vectorized).
 
 use super::elementwise::code::SIGMOID;
 use super::elementwise::f_k;
