@@ -124,19 +124,16 @@ impl<T: Real> Tensor<T> {
     pub fn cast<U: Real>(&self) -> Tensor<U> {
         Tensor { shape: self.shape.clone(), data: self.data.iter().map(|v| U::from_f64(v.to_f64())).collect() }
     }
+    /// `f` of every element ([`super::real::map1`]: a pooled buffer, vectorized).
     pub fn map(&self, f: impl Fn(T) -> T) -> Self {
-        let mut data = super::pool::with_capacity(self.data.len());
-        data.extend(self.data.iter().map(|&v| f(v)));
-        Tensor { shape: self.shape.clone(), data }
+        Tensor { shape: self.shape.clone(), data: super::real::map1(&self.data, f) }
     }
-    /// Element-wise combination of two tensors of identical shape.
+    /// Element-wise combination of two tensors of identical shape ([`super::real::map2`]).
     pub fn zip(&self, o: &Self, op: &'static str, f: impl Fn(T, T) -> T) -> Result<Self> {
         if self.shape != o.shape {
             return Err(Error::shape(op, &self.shape, &o.shape));
         }
-        let mut data = super::pool::with_capacity(self.data.len());
-        data.extend(self.data.iter().zip(&o.data).map(|(&a, &b)| f(a, b)));
-        Ok(Tensor { shape: self.shape.clone(), data })
+        Ok(Tensor { shape: self.shape.clone(), data: super::real::map2(&self.data, &o.data, f) })
     }
     pub fn sum(&self) -> T {
         self.data.iter().copied().sum()
