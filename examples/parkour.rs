@@ -102,7 +102,9 @@ struct DistillArgs {
     #[arg(long, default_value = "runs")]
     out: std::path::PathBuf,
     /// A TOML file with a `[distill]` table (fields of `algos::DistillConfig`; the ones it
-    /// gives replace the example's defaults).
+    /// gives replace the example's defaults). Its `expert_weights` are in the skill order
+    /// above (walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams,
+    /// stepping_stones).
     #[arg(long)]
     config: Option<std::path::PathBuf>,
     /// Evaluate this student checkpoint instead of training.

@@ -168,6 +168,13 @@ pub struct DistillConfig {
     pub max_grad_norm: Option<f64>,
     /// `"mse"`, `"huber"` or `"l1"`. Default mse.
     pub loss_type: LossType,
+    /// Loss weight of the labels of each expert, indexed by expert (the env's
+    /// [`crate::envs::Env::expert_index`]); empty (the default): all 1. A weighted minibatch's
+    /// loss is `Σ_r w_e(r)·ℓ_r / Σ_r w_e(r)` over its transitions `r` (`ℓ_r` the loss averaged
+    /// over the action elements), so the weights shift the fit toward some experts' states
+    /// without changing the loss scale. Each weight finite and ≥ 0; the list as long as the
+    /// expert count.
+    pub expert_weights: Vec<f64>,
     /// Std σ of the Gaussian noise added to the student's mean when it acts (per action
     /// element, in action units). Default 0.1 (Isaac Lab's student `init_noise_std`).
     pub action_noise_std: f64,
@@ -194,6 +201,7 @@ impl Default for DistillConfig {
             learning_rate: 1e-3,
             max_grad_norm: None,
             loss_type: LossType::Mse,
+            expert_weights: Vec::new(),
             action_noise_std: 0.1,
             teacher_act_prob: TeacherActProb::Constant { value: 0.0 },
             buffer_capacity: 100_000,
@@ -235,6 +243,9 @@ impl DistillConfig {
         }
         if !(self.action_noise_std >= 0.0 && self.action_noise_std.is_finite()) {
             return bad("action_noise_std", format!("must be ≥ 0 and finite, got {}", self.action_noise_std));
+        }
+        if let Some((i, w)) = self.expert_weights.iter().enumerate().find(|(_, w)| !(**w >= 0.0 && w.is_finite())) {
+            return bad(&format!("expert_weights[{i}]"), format!("must be ≥ 0 and finite, got {w}"));
         }
         self.teacher_act_prob.validate()?;
         let s = &self.student;
@@ -811,6 +822,12 @@ impl Distillation {
         if num_envs == 0 || num_experts == 0 {
             return Err(Error::invalid("Distillation::new", "needs at least one env and one expert"));
         }
+        if !config.expert_weights.is_empty() && config.expert_weights.len() != num_experts {
+            return Err(Error::Config {
+                field: "distill.expert_weights".into(),
+                msg: format!("{} weights for {num_experts} experts", config.expert_weights.len()),
+            });
+        }
         let student = Student::new(config.student.clone(), obs_dim, action_dim, &mut ChaCha8Rng::seed_from_u64(config.seed))?;
         let mut group = ParamGroup::new("student", config.learning_rate);
         if let Some(n) = config.max_grad_norm {
@@ -1006,19 +1023,37 @@ impl Distillation {
         Ok(stats)
     }
 
-    /// The loss of the student's means against `labels` on the tape.
-    fn loss(&self, tape: &mut Tape<f32>, mean: Var, labels: Vec<f32>) -> Result<Var> {
+    /// The loss of the student's means `[R, A]` against `labels` on the tape; `experts [R]`
+    /// names each row's expert for `expert_weights`.
+    fn loss(&self, tape: &mut Tape<f32>, mean: Var, labels: Vec<f32>, experts: &[usize]) -> Result<Var> {
         let shape = tape.shape(mean).to_vec();
         let target = tape.constant(Tensor::new(&shape, labels)?);
-        match self.config.loss_type {
-            LossType::Mse => tape.mse(mean, target),
-            LossType::Huber => tape.huber(mean, target, 1.0),
-            LossType::L1 => {
-                let d = tape.sub(mean, target)?;
-                let d = tape.abs(d);
-                Ok(tape.mean(d))
-            }
+        let w = &self.config.expert_weights;
+        if w.is_empty() {
+            return match self.config.loss_type {
+                LossType::Mse => tape.mse(mean, target),
+                LossType::Huber => tape.huber(mean, target, 1.0),
+                LossType::L1 => {
+                    let d = tape.sub(mean, target)?;
+                    let d = tape.abs(d);
+                    Ok(tape.mean(d))
+                }
+            };
         }
+        let d = tape.sub(mean, target)?;
+        let e = match self.config.loss_type {
+            LossType::Mse => tape.square(d),
+            LossType::Huber => tape.unary(crate::nets::ops::UnaryKind::Huber(1.0), d),
+            LossType::L1 => tape.abs(d),
+        };
+        // each row's weight over the minibatch's mean weight: mean(e·w') = Σ w ℓ / Σ w
+        let total: f64 = experts.iter().map(|&k| w[k]).sum();
+        let scale = if total > 0.0 { experts.len() as f64 / total } else { 0.0 };
+        let a = shape.get(1).copied().unwrap_or(1);
+        let row_w: Vec<f32> = experts.iter().flat_map(|&k| std::iter::repeat_n((w[k] * scale) as f32, a)).collect();
+        let wv = tape.constant(Tensor::new(&shape, row_w)?);
+        let e = tape.mul(e, wv)?;
+        Ok(tape.mean(e))
     }
 
     /// Gradient steps on the chunks `idx` of the buffer; returns (Σ loss, Σ grad norm, steps).
@@ -1028,13 +1063,15 @@ impl Distillation {
         let b = chunks.len();
         let mut tape = Tape::new();
         let Some(rnn) = &self.student.actor_rnn else {
-            let (mut obs, mut labels) = (Vec::with_capacity(b * t * od), Vec::with_capacity(b * t * a));
+            let (mut obs, mut labels, mut experts) =
+                (Vec::with_capacity(b * t * od), Vec::with_capacity(b * t * a), Vec::with_capacity(b * t));
             for c in &chunks {
                 obs.extend_from_slice(&c.obs);
                 labels.extend_from_slice(&c.labels);
+                experts.extend_from_slice(&c.experts);
             }
             let (mean, _) = self.student.forward_tape(&mut tape, &obs, None)?;
-            let loss = self.loss(&mut tape, mean, labels)?;
+            let loss = self.loss(&mut tape, mean, labels, &experts)?;
             let lv = tape.value(loss).data()[0] as f64;
             let grads = tape.backward(loss)?;
             let st = self.optimizer.step(&mut self.student, &grads)?;
@@ -1047,12 +1084,13 @@ impl Distillation {
         while t0 < t {
             let t1 = (t0 + self.config.gradient_length).min(t);
             let w = t1 - t0;
-            let (mut obs, mut labels, mut resets) =
-                (Vec::with_capacity(w * b * od), Vec::with_capacity(w * b * a), Vec::with_capacity(w * b));
+            let (mut obs, mut labels, mut resets, mut experts) =
+                (Vec::with_capacity(w * b * od), Vec::with_capacity(w * b * a), Vec::with_capacity(w * b), Vec::with_capacity(w * b));
             for k in t0..t1 {
                 for c in &chunks {
                     obs.extend_from_slice(&c.obs[k * od..(k + 1) * od]);
                     labels.extend_from_slice(&c.labels[k * a..(k + 1) * a]);
+                    experts.push(c.experts[k]);
                     // the state is zeroed before step k when the episode ended at k − 1
                     resets.push(k > 0 && c.dones[k - 1]);
                 }
@@ -1060,7 +1098,7 @@ impl Distillation {
             let seq = Seq { steps: w, batch: b, state0: &state, resets: &resets };
             tape.clear();
             let (mean, fin) = self.student.forward_tape(&mut tape, &obs, Some(&seq))?;
-            let loss = self.loss(&mut tape, mean, labels)?;
+            let loss = self.loss(&mut tape, mean, labels, &experts)?;
             loss_sum += tape.value(loss).data()[0] as f64;
             let grads = tape.backward(loss)?;
             // detached: the next window starts from the state these parameters reached

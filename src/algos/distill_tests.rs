@@ -416,6 +416,79 @@ fn distillation_learns_a_toy_two_expert_problem() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The toy terrain without the flag in the student's observation: the student cannot tell the
+/// experts apart, so the best it can answer is the loss-weighted mean of their labels.
+struct Blind(Terrain);
+
+impl Env for Blind {
+    fn observation_space(&self) -> Space {
+        Space::uniform(2, -1.0, 1.0)
+    }
+    fn action_space(&self) -> Space {
+        self.0.action_space()
+    }
+    fn teacher_space(&self) -> Option<Space> {
+        self.0.teacher_space()
+    }
+    fn max_episode_steps(&self) -> Option<usize> {
+        self.0.max_episode_steps()
+    }
+    fn reset_into(&mut self, seed: Option<u64>, obs: &mut [f32]) {
+        let mut full = [0.0; 3];
+        self.0.reset_into(seed, &mut full);
+        obs.copy_from_slice(&full[1..]);
+    }
+    fn step_into(&mut self, action: &[f32], obs: &mut [f32], terms: &mut [f32]) -> Step {
+        let mut full = [0.0; 3];
+        let s = self.0.step_into(action, &mut full, terms);
+        obs.copy_from_slice(&full[1..]);
+        s
+    }
+    fn teacher_obs_into(&self, out: &mut [f32]) {
+        self.0.teacher_obs_into(out)
+    }
+    fn expert_index(&self) -> Option<usize> {
+        self.0.expert_index()
+    }
+}
+
+#[test]
+fn expert_weights_pull_an_ambiguous_answer_toward_the_heavier_expert() {
+    // both experts label the same states; the MSE optimum is (3·f₀ + 1·f₁)/4 with the weights
+    // and (f₀ + f₁)/2 without them
+    let n = 32;
+    let train = |weights: Vec<f64>| {
+        let mut env = VecEnv::new((0..n).map(|_| Blind(Terrain::new())).collect(), 3, 1).unwrap();
+        let cfg = DistillConfig { expert_weights: weights, ..small_config() };
+        let mut d = Distillation::new(cfg, 2, 1, n, 2).unwrap();
+        learn(&mut d, &mut env, &mut LinearExperts, &quiet(60)).unwrap();
+        d.student
+    };
+    let error_to = |s: &Student, w0: f32| {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let xs: Vec<[f32; 2]> = (0..256).map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)]).collect();
+        let obs: Vec<f32> = xs.iter().flatten().copied().collect();
+        let y = s.infer(&obs, 256, &mut [], &mut StudentScratch::default()).unwrap().to_vec();
+        let mix = |x: [f32; 2]| w0 * expert_answer(0, x) + (1.0 - w0) * expert_answer(1, x);
+        xs.iter().zip(&y).map(|(x, &y)| (y - mix(*x)).abs() as f64).sum::<f64>() / 256.0
+    };
+    let weighted = train(vec![3.0, 1.0]);
+    let plain = train(Vec::new());
+    let (w_to_w, w_to_p) = (error_to(&weighted, 0.75), error_to(&weighted, 0.5));
+    let (p_to_w, p_to_p) = (error_to(&plain, 0.75), error_to(&plain, 0.5));
+    eprintln!("weighted student: |error| {w_to_w:.4} to the 3:1 mix, {w_to_p:.4} to 1:1; plain: {p_to_w:.4} / {p_to_p:.4}");
+    // the two mixes differ by |f₀ − f₁|/4 ≈ 0.2 on average, so 0.06 separates them
+    assert!(w_to_w < 0.06 && w_to_p > 0.1, "weighted: {w_to_w} to 3:1, {w_to_p} to 1:1");
+    assert!(p_to_p < 0.06 && p_to_w > 0.1, "plain: {p_to_p} to 1:1, {p_to_w} to 3:1");
+    // a weight list of the wrong length or a negative weight is named
+    let e = Distillation::new(DistillConfig { expert_weights: vec![1.0; 3], ..small_config() }, 2, 1, n, 2).err().unwrap();
+    assert!(matches!(&e, Error::Config { field, .. } if field == "distill.expert_weights"), "{e}");
+    match DistillConfig::from_toml_str("expert_weights = [1.0, -2.0]") {
+        Err(Error::Config { field, .. }) => assert_eq!(field, "distill.expert_weights[1]"),
+        other => panic!("{other:?}"),
+    }
+}
+
 #[test]
 fn a_recurrent_student_learns_the_toy_problem_through_bptt() {
     let n = 16;
