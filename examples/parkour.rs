@@ -249,7 +249,7 @@ fn distill(argv: Vec<String>) -> Result<()> {
 }
 
 /// The example's `[distill]` defaults with the `--config` file's `[distill]` entries over
-/// them and the seed of `--seed`, validated.
+/// them, the seed of `--seed` and the update threads of `--threads`, validated.
 fn distill_config(a: &DistillArgs) -> Result<legged_rl::algos::DistillConfig> {
     /// The `[distill]` table of a `--config` file (other tables are for other stages).
     #[derive(serde::Serialize, serde::Deserialize)]
@@ -263,6 +263,8 @@ fn distill_config(a: &DistillArgs) -> Result<legged_rl::algos::DistillConfig> {
         dc = legged_rl::algos::overlay_toml(&File { distill: dc }, &text, p)?.distill;
     }
     dc.seed = a.seed;
+    // the update's two gradient parts on the env threads (the result does not depend on it)
+    dc.update_threads = a.threads;
     dc.validate()?;
     Ok(dc)
 }

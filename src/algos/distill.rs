@@ -189,6 +189,10 @@ pub struct DistillConfig {
     pub seed: u64,
     /// The student network (the `[distill.student]` table).
     pub student: StudentConfig,
+    /// Threads of the update (0 or 1: the calling thread). Every gradient step is computed
+    /// in [`GRAD_PARTS`] fixed parts whose gradients are summed in order, so the result
+    /// does not depend on it. Default 1.
+    pub update_threads: usize,
 }
 
 impl Default for DistillConfig {
@@ -207,6 +211,7 @@ impl Default for DistillConfig {
             buffer_capacity: 100_000,
             seed: 0,
             student: StudentConfig::default(),
+            update_threads: 1,
         }
     }
 }
@@ -774,6 +779,75 @@ pub struct DistillStats {
     pub learning_rate: f64,
 }
 
+/// Every gradient step of [`Distillation::update`] is computed as this many parts (the
+/// minibatch's chunks split in order) whose gradients are summed in order, so one and two
+/// update threads give the same bits.
+pub const GRAD_PARTS: usize = super::ppo::GRAD_CHUNKS;
+
+/// What one part of a gradient step gives: its share of the loss, its gradients and (for a
+/// recurrent student) the final states of its chunks `[part × S]`.
+struct PartOut {
+    loss: f64,
+    grads: crate::nets::Grads<f32>,
+    state: Vec<f32>,
+}
+
+/// The loss and gradients of the steps `window` of the chunks `part` (rows time-major), the
+/// recurrent student starting from `state0 [part × S]`. The loss is this part's share of the
+/// step's mean over `rows` transitions: `Σ_part w'·ℓ / rows`, `w'` the expert weight times
+/// `wscale` (1 without `expert_weights`), `ℓ` a transition's loss averaged over the actions.
+#[allow(clippy::too_many_arguments)] // the part, its window and start state, and the step's totals
+fn part_pass(
+    student: &Student,
+    cfg: &DistillConfig,
+    part: &[&Chunk],
+    window: std::ops::Range<usize>,
+    state0: &[f32],
+    rows: usize,
+    wscale: f64,
+    tape: &mut Tape<f32>,
+) -> Result<PartOut> {
+    let (od, a, b, w) = (student.obs_dim, student.action_dim, part.len(), window.len());
+    let (mut obs, mut labels, mut resets) = (Vec::with_capacity(w * b * od), Vec::with_capacity(w * b * a), Vec::with_capacity(w * b));
+    let mut row_w: Vec<f32> = Vec::new();
+    for k in window.clone() {
+        for c in part {
+            obs.extend_from_slice(&c.obs[k * od..(k + 1) * od]);
+            labels.extend_from_slice(&c.labels[k * a..(k + 1) * a]);
+            // the state is zeroed before step k when the episode ended at k − 1
+            resets.push(k > 0 && c.dones[k - 1]);
+            if let Some(&wk) = cfg.expert_weights.get(c.experts[k]) {
+                row_w.extend(std::iter::repeat_n((wk * wscale) as f32, a));
+            }
+        }
+    }
+    tape.clear();
+    let seq = Seq { steps: w, batch: b, state0, resets: &resets };
+    let (mean, fin) = student.forward_tape(tape, &obs, student.actor_rnn.as_ref().map(|_| &seq))?;
+    let target = tape.constant(Tensor::new(tape.shape(mean), labels)?);
+    let d = tape.sub(mean, target)?;
+    let e = match cfg.loss_type {
+        LossType::Mse => tape.square(d),
+        LossType::Huber => tape.unary(crate::nets::ops::UnaryKind::Huber(1.0), d),
+        LossType::L1 => tape.abs(d),
+    };
+    let e = if row_w.is_empty() {
+        e
+    } else {
+        let wv = tape.constant(Tensor::new(tape.shape(e), row_w)?);
+        tape.mul(e, wv)?
+    };
+    let m = tape.mean(e);
+    let loss = tape.mul_scalar(m, (w * b) as f32 / rows as f32);
+    let value = tape.value(loss).data()[0] as f64;
+    let grads = tape.backward(loss)?;
+    let state = match fin {
+        Some(f) => tape.value(f).data().to_vec(),
+        None => Vec::new(),
+    };
+    Ok(PartOut { loss: value, grads, state })
+}
+
 /// The DAgger learner: student, Adam, the current rollout and the aggregate buffer.
 pub struct Distillation {
     pub config: DistillConfig,
@@ -804,6 +878,9 @@ pub struct Distillation {
     err_sum: Vec<f64>,
     err_count: Vec<u64>,
     teacher_steps: u64,
+    pool: Option<rayon::ThreadPool>,
+    /// One tape per gradient part, kept for their buffers.
+    tapes: Vec<Tape<f32>>,
 }
 
 impl Distillation {
@@ -834,6 +911,7 @@ impl Distillation {
             group = group.max_grad_norm(n);
         }
         let optimizer = Optimizer::new(OptimKind::adam(), group)?;
+        let pool = super::ppo::update_pool(config.update_threads, "distill-update", "Distillation::new")?;
         let s = student.state_size();
         let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(config.seed, 2));
         let p0 = config.teacher_act_prob.at(0);
@@ -862,6 +940,8 @@ impl Distillation {
             err_sum: vec![0.0; num_experts],
             err_count: vec![0; num_experts],
             teacher_steps: 0,
+            pool,
+            tapes: Vec::new(),
             config,
         })
     }
@@ -1023,94 +1103,65 @@ impl Distillation {
         Ok(stats)
     }
 
-    /// The loss of the student's means `[R, A]` against `labels` on the tape; `experts [R]`
-    /// names each row's expert for `expert_weights`.
-    fn loss(&self, tape: &mut Tape<f32>, mean: Var, labels: Vec<f32>, experts: &[usize]) -> Result<Var> {
-        let shape = tape.shape(mean).to_vec();
-        let target = tape.constant(Tensor::new(&shape, labels)?);
-        let w = &self.config.expert_weights;
-        if w.is_empty() {
-            return match self.config.loss_type {
-                LossType::Mse => tape.mse(mean, target),
-                LossType::Huber => tape.huber(mean, target, 1.0),
-                LossType::L1 => {
-                    let d = tape.sub(mean, target)?;
-                    let d = tape.abs(d);
-                    Ok(tape.mean(d))
-                }
-            };
-        }
-        let d = tape.sub(mean, target)?;
-        let e = match self.config.loss_type {
-            LossType::Mse => tape.square(d),
-            LossType::Huber => tape.unary(crate::nets::ops::UnaryKind::Huber(1.0), d),
-            LossType::L1 => tape.abs(d),
-        };
-        // each row's weight over the minibatch's mean weight: mean(e·w') = Σ w ℓ / Σ w
-        let total: f64 = experts.iter().map(|&k| w[k]).sum();
-        let scale = if total > 0.0 { experts.len() as f64 / total } else { 0.0 };
-        let a = shape.get(1).copied().unwrap_or(1);
-        let row_w: Vec<f32> = experts.iter().flat_map(|&k| std::iter::repeat_n((w[k] * scale) as f32, a)).collect();
-        let wv = tape.constant(Tensor::new(&shape, row_w)?);
-        let e = tape.mul(e, wv)?;
-        Ok(tape.mean(e))
-    }
-
     /// Gradient steps on the chunks `idx` of the buffer; returns (Σ loss, Σ grad norm, steps).
+    /// A feed-forward student takes one step on all their transitions, a recurrent one a step
+    /// per truncated-BPTT window. Each step's loss and gradient are computed in
+    /// [`GRAD_PARTS`] parts (the chunks split in order), on the update pool when there is
+    /// one, and summed in part order.
     fn fit_minibatch(&mut self, idx: &[usize]) -> Result<(f64, f64, usize)> {
-        let (t, a, od) = (self.config.num_steps_per_env, self.student.action_dim, self.student.obs_dim);
+        let t = self.config.num_steps_per_env;
         let chunks: Vec<&Chunk> = idx.iter().map(|&i| &self.buffer.chunks[i]).collect();
-        let b = chunks.len();
-        let mut tape = Tape::new();
-        let Some(rnn) = &self.student.actor_rnn else {
-            let (mut obs, mut labels, mut experts) =
-                (Vec::with_capacity(b * t * od), Vec::with_capacity(b * t * a), Vec::with_capacity(b * t));
-            for c in &chunks {
-                obs.extend_from_slice(&c.obs);
-                labels.extend_from_slice(&c.labels);
-                experts.extend_from_slice(&c.experts);
-            }
-            let (mean, _) = self.student.forward_tape(&mut tape, &obs, None)?;
-            let loss = self.loss(&mut tape, mean, labels, &experts)?;
-            let lv = tape.value(loss).data()[0] as f64;
-            let grads = tape.backward(loss)?;
-            let st = self.optimizer.step(&mut self.student, &grads)?;
-            return Ok((lv, st.total_grad_norm(), 1));
-        };
-        let s = rnn.state_size();
+        let (b, s) = (chunks.len(), self.student.state_size());
+        let per = b.div_ceil(GRAD_PARTS).max(1);
+        let parts: Vec<&[&Chunk]> = chunks.chunks(per).collect();
+        let window = if self.student.actor_rnn.is_some() { self.config.gradient_length } else { t };
         let mut state: Vec<f32> = chunks.iter().flat_map(|c| c.state0.iter().copied()).collect();
+        let mut tapes = std::mem::take(&mut self.tapes);
+        tapes.resize_with(parts.len(), Tape::new);
         let (mut loss_sum, mut grad_sum, mut steps) = (0.0, 0.0, 0);
         let mut t0 = 0;
         while t0 < t {
-            let t1 = (t0 + self.config.gradient_length).min(t);
-            let w = t1 - t0;
-            let (mut obs, mut labels, mut resets, mut experts) =
-                (Vec::with_capacity(w * b * od), Vec::with_capacity(w * b * a), Vec::with_capacity(w * b), Vec::with_capacity(w * b));
-            for k in t0..t1 {
-                for c in &chunks {
-                    obs.extend_from_slice(&c.obs[k * od..(k + 1) * od]);
-                    labels.extend_from_slice(&c.labels[k * a..(k + 1) * a]);
-                    experts.push(c.experts[k]);
-                    // the state is zeroed before step k when the episode ended at k − 1
-                    resets.push(k > 0 && c.dones[k - 1]);
+            let t1 = (t0 + window).min(t);
+            let rows = (t1 - t0) * b;
+            // expert_weights: each row's weight over the mean weight of the whole step's rows
+            let w = &self.config.expert_weights;
+            let wscale = if w.is_empty() {
+                1.0
+            } else {
+                let total: f64 = chunks.iter().flat_map(|c| &c.experts[t0..t1]).map(|&k| w[k]).sum();
+                if total > 0.0 { rows as f64 / total } else { 0.0 }
+            };
+            let (student, cfg, st) = (&self.student, &self.config, &state);
+            let run = |(j, (part, tape)): (usize, (&&[&Chunk], &mut Tape<f32>))| {
+                let start = &st[j * per * s..(j * per + part.len()) * s];
+                part_pass(student, cfg, part, t0..t1, start, rows, wscale, tape)
+            };
+            let outs: Vec<Result<PartOut>> = match &self.pool {
+                Some(pool) => {
+                    use rayon::prelude::*;
+                    pool.install(|| parts.par_iter().zip(tapes.par_iter_mut()).enumerate().map(run).collect())
+                }
+                None => parts.iter().zip(tapes.iter_mut()).enumerate().map(run).collect(),
+            };
+            let mut grads: Option<crate::nets::Grads<f32>> = None;
+            let mut next = Vec::with_capacity(b * s);
+            for o in outs {
+                let o = o?;
+                loss_sum += o.loss;
+                next.extend_from_slice(&o.state);
+                match &mut grads {
+                    Some(g) => g.accumulate(o.grads),
+                    None => grads = Some(o.grads),
                 }
             }
-            let seq = Seq { steps: w, batch: b, state0: &state, resets: &resets };
-            tape.clear();
-            let (mean, fin) = self.student.forward_tape(&mut tape, &obs, Some(&seq))?;
-            let loss = self.loss(&mut tape, mean, labels, &experts)?;
-            loss_sum += tape.value(loss).data()[0] as f64;
-            let grads = tape.backward(loss)?;
-            // detached: the next window starts from the state these parameters reached
-            let fin = fin.ok_or_else(|| Error::invalid("Distillation::update", "recurrent student returned no state"))?;
-            let next = tape.value(fin).data().to_vec();
-            let st = self.optimizer.step(&mut self.student, &grads)?;
+            let st = self.optimizer.step(&mut self.student, &grads.unwrap_or_default())?;
             grad_sum += st.total_grad_norm();
             steps += 1;
-            debug_assert_eq!(next.len(), b * s);
+            // detached: the next window starts from the state these parameters reached
             state = next;
             t0 = t1;
         }
+        self.tapes = tapes;
         Ok((loss_sum, grad_sum, steps))
     }
 

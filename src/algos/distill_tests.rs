@@ -568,14 +568,26 @@ fn learn_resumes_exactly_from_its_checkpoint() {
 
 #[test]
 fn same_seed_same_student_for_any_thread_count() {
-    let run = |threads: usize| {
-        let mut env = terrain_env(8, threads);
-        let cfg = DistillConfig { teacher_act_prob: TeacherActProb::Exp { scale: 2.0 }, ..small_config() };
-        let mut d = Distillation::new(cfg, 3, 1, 8, 2).unwrap();
-        learn(&mut d, &mut env, &mut LinearExperts, &quiet(3)).unwrap();
-        bits(&d.student)
+    // env and update threads both vary; a feed-forward student, and a recurrent one with
+    // expert weights (its update in BPTT windows, each split in gradient parts)
+    let recurrent = DistillConfig {
+        gradient_length: 3,
+        expert_weights: vec![2.0, 0.5],
+        student: StudentConfig { rnn_type: Some(RnnKind::Lstm), rnn_hidden_dim: 16, ..small_config().student },
+        ..small_config()
     };
-    assert_eq!(run(1), run(2));
+    for base in [small_config(), recurrent] {
+        let run = |threads: usize| {
+            let mut env = terrain_env(8, threads);
+            let cfg = DistillConfig { teacher_act_prob: TeacherActProb::Exp { scale: 2.0 }, update_threads: threads, ..base.clone() };
+            let mut d = Distillation::new(cfg, 3, 1, 8, 2).unwrap();
+            learn(&mut d, &mut env, &mut LinearExperts, &quiet(3)).unwrap();
+            bits(&d.student)
+        };
+        let one = run(1);
+        assert_eq!(one, run(2));
+        assert_eq!(one, run(3));
+    }
 }
 
 #[test]
