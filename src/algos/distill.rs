@@ -38,7 +38,8 @@
 //!
 //! # Reproducibility
 //! Network init, exploration noise, β draws and minibatch shuffles derive from
-//! `DistillConfig::seed`; acting and updating run on the calling thread and the
+//! `DistillConfig::seed`; acting runs on the calling thread, the update's gradient steps in
+//! [`GRAD_PARTS`] fixed parts summed in order (on `update_threads` threads), and the
 //! [`crate::envs::VecEnv`] is bit-identical for any thread count, so a run is too.
 
 use super::policy::{ActorCritic, InferScratch, Seq};
