@@ -22,6 +22,7 @@ use super::clip::{MotionClip, normalize_quat};
 use super::keypoints::KeypointTracks;
 use super::retarget::{BodyKeypoints, KeypointRetarget, keypoints_of_frame};
 use crate::error::{Error, Result};
+use crate::nets::init::normal;
 use crate::sim::Robot;
 
 /// The camera, the tracker and the depth sensor of a synthetic video.
@@ -88,12 +89,6 @@ impl Default for SyntheticVideo {
             seed: 0,
         }
     }
-}
-
-/// One standard-normal draw (Box–Muller).
-fn normal(rng: &mut ChaCha8Rng) -> f64 {
-    let (u1, u2): (f64, f64) = (1.0 - rng.random::<f64>(), rng.random());
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
 /// Radius of the spheres at the front and back keypoints (the head and the rump), m.
