@@ -502,19 +502,9 @@ impl Amp {
         let bounds: Vec<(usize, usize)> = (0..k).map(|c| (c * b / k, (c + 1) * b / k)).collect();
         let lambda = self.config.grad_penalty as f32;
         let disc = &self.disc;
-        let run = |(&(r0, r1), tape): (&(usize, usize), &mut Tape<f32>)| {
+        let outs = super::ppo::run_on_tapes(self.pool.as_ref(), &bounds, &mut self.tapes, |_, &(r0, r1), tape| {
             chunk_loss(disc, &np[r0 * w..r1 * w], &ne[r0 * w..r1 * w], w, (r1 - r0) as f32 / b as f32, lambda, tape)
-        };
-        let mut tapes = std::mem::take(&mut self.tapes);
-        tapes.resize_with(k, Tape::new);
-        let outs: Vec<Result<ChunkOut>> = match &self.pool {
-            Some(pool) => {
-                use rayon::prelude::*;
-                pool.install(|| bounds.par_iter().zip(tapes.par_iter_mut()).map(run).collect())
-            }
-            None => bounds.iter().zip(tapes.iter_mut()).map(run).collect(),
-        };
-        self.tapes = tapes;
+        });
         let (mut lv, mut gv, mut se, mut sp) = (0.0, 0.0, 0.0, 0.0);
         let mut grads: Option<crate::nets::Grads<f32>> = None;
         for o in outs {

@@ -1117,8 +1117,6 @@ impl Distillation {
         let parts: Vec<&[&Chunk]> = chunks.chunks(per).collect();
         let window = if self.student.actor_rnn.is_some() { self.config.gradient_length } else { t };
         let mut state: Vec<f32> = chunks.iter().flat_map(|c| c.state0.iter().copied()).collect();
-        let mut tapes = std::mem::take(&mut self.tapes);
-        tapes.resize_with(parts.len(), Tape::new);
         let (mut loss_sum, mut grad_sum, mut steps) = (0.0, 0.0, 0);
         let mut t0 = 0;
         while t0 < t {
@@ -1133,17 +1131,10 @@ impl Distillation {
                 if total > 0.0 { rows as f64 / total } else { 0.0 }
             };
             let (student, cfg, st) = (&self.student, &self.config, &state);
-            let run = |(j, (part, tape)): (usize, (&&[&Chunk], &mut Tape<f32>))| {
+            let outs = super::ppo::run_on_tapes(self.pool.as_ref(), &parts, &mut self.tapes, |j, part, tape| {
                 let start = &st[j * per * s..(j * per + part.len()) * s];
                 part_pass(student, cfg, part, t0..t1, start, rows, wscale, tape)
-            };
-            let outs: Vec<Result<PartOut>> = match &self.pool {
-                Some(pool) => {
-                    use rayon::prelude::*;
-                    pool.install(|| parts.par_iter().zip(tapes.par_iter_mut()).enumerate().map(run).collect())
-                }
-                None => parts.iter().zip(tapes.iter_mut()).enumerate().map(run).collect(),
-            };
+            });
             let mut grads: Option<crate::nets::Grads<f32>> = None;
             let mut next = Vec::with_capacity(b * s);
             for o in outs {
@@ -1162,7 +1153,6 @@ impl Distillation {
             state = next;
             t0 = t1;
         }
-        self.tapes = tapes;
         Ok((loss_sum, grad_sum, steps))
     }
 

@@ -762,19 +762,9 @@ impl Ppo {
         let chunks = loss::split(st, rows, envs, &adv, GRAD_CHUNKS, block);
         let total = all_rows as f32;
         let policy = &self.policy;
-        let run = |(c, tape): (&loss::Chunk, &mut Tape<f32>)| {
+        let outs = run_on_tapes(self.pool.as_ref(), &chunks, &mut self.tapes, |_, c, tape| {
             loss::chunk_pass(policy, st, cfg, nobs, ncobs, sym, c, c.rows.len() as f32 / total, tape, k)
-        };
-        let mut tapes = std::mem::take(&mut self.tapes);
-        tapes.resize_with(chunks.len(), Tape::new);
-        let outs: Vec<Result<loss::ChunkOut>> = match &self.pool {
-            Some(pool) => {
-                use rayon::prelude::*;
-                pool.install(|| chunks.par_iter().zip(tapes.par_iter_mut()).map(run).collect())
-            }
-            None => chunks.iter().zip(tapes.iter_mut()).map(run).collect(),
-        };
-        self.tapes = tapes;
+        });
         let mut mb = UpdateStats::default();
         let mut grads: Option<crate::nets::Grads<f32>> = None;
         for o in outs {
@@ -840,6 +830,29 @@ pub(crate) fn update_pool(threads: usize, name: &'static str, op: &'static str) 
             .build()
             .map(Some)
             .map_err(|e| Error::invalid(op, format!("cannot build the update pool: {e}"))),
+    }
+}
+
+/// `f(i, &items[i], tape)` for every item, each on its own tape of `tapes` (grown to
+/// `items.len()` and kept for their buffers), the results in item order: on `pool`'s
+/// workers when there is one, else in turn on the calling thread. The update's gradient
+/// chunks run through it, so their results do not depend on the pool.
+pub(crate) fn run_on_tapes<I: Sync, R: Send>(
+    pool: Option<&rayon::ThreadPool>,
+    items: &[I],
+    tapes: &mut Vec<Tape<f32>>,
+    f: impl Fn(usize, &I, &mut Tape<f32>) -> R + Sync,
+) -> Vec<R> {
+    if tapes.len() < items.len() {
+        tapes.resize_with(items.len(), Tape::new);
+    }
+    let tapes = &mut tapes[..items.len()];
+    match pool {
+        Some(pool) => {
+            use rayon::prelude::*;
+            pool.install(|| items.par_iter().zip(tapes.par_iter_mut()).enumerate().map(|(i, (x, t))| f(i, x, t)).collect())
+        }
+        None => items.iter().zip(tapes.iter_mut()).enumerate().map(|(i, (x, t))| f(i, x, t)).collect(),
     }
 }
 
