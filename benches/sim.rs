@@ -279,6 +279,22 @@ fn main() {
             None => eprintln!("minutes_to_threshold: set LEGGED_RL_RUN to a walk run folder (runs/walk/<stamp>) to measure it"),
         }
     }
+    if wanted(&args, "rollout") {
+        // issue 14's overlap: the rollout's batched inference in two row parts on the update
+        // pool's threads (which idle during the rollout) against one call on the main thread;
+        // alternated, each figure the mean of its two runs
+        let mut sum = [0.0; 2];
+        for _ in 0..2 {
+            for (k, ut) in [1, 2].into_iter().enumerate() {
+                sum[k] += rollout_steps_per_s(256, 2, ut, 8.0) / 2.0;
+            }
+        }
+        let [plain, split] = sum;
+        println!(
+            "{{\"bench\": \"rollout_overlap_steps_per_s\", \"value\": {split:.0}, \"unit\": \"policy steps/s\", \"task\": \"walk\", \"envs\": 256, \"threads\": 2, \"plain_steps_per_s\": {plain:.0}, \"vs_plain\": {:.3}, \"includes\": \"act + env step + returns, no update\"}}",
+            split / plain
+        );
+    }
     if wanted(&args, "train") {
         let (v, iters) = walk_train_steps_per_s(256, 2, 40.0);
         println!(
@@ -322,8 +338,11 @@ fn env_steps_per_s<T: legged_rl::envs::legged::Task>(n: usize, threads: usize, s
     steps as f64 / start.elapsed().as_secs_f64()
 }
 
-/// End-to-end PPO training throughput on the walk task with the walk example's recipe.
-fn walk_train_steps_per_s(n: usize, threads: usize, seconds: f64) -> (f64, usize) {
+type WalkRunner = legged_rl::algos::Runner<legged_rl::envs::tasks::WalkEnv>;
+
+/// A runner of the walk example's recipe: `n` envs stepped on `threads`, the update (and the
+/// rollout's batched inference) on `update_threads`, a budget of `seconds`.
+fn walk_runner(n: usize, threads: usize, update_threads: usize, seconds: f64) -> WalkRunner {
     use legged_rl::algos::{Runner, TrainConfig};
     use legged_rl::envs::tasks::{WalkConfig, WalkEnv};
     let mut c = TrainConfig::default();
@@ -332,13 +351,37 @@ fn walk_train_steps_per_s(n: usize, threads: usize, seconds: f64) -> (f64, usize
     c.runner.threads = threads;
     c.runner.progress = false;
     c.runner.minutes = Some(seconds / 60.0);
-    c.ppo.update_threads = threads;
+    c.ppo.update_threads = update_threads;
     c.ppo.num_steps_per_env = 24;
     c.ppo.actor_hidden_dims = vec![128, 128, 128];
     c.ppo.critic_hidden_dims = vec![128, 128, 128];
-    let mut r = Runner::new(c, |_| WalkEnv::new(WalkConfig::default()).unwrap()).unwrap();
-    let s = r.learn().unwrap();
+    Runner::new(c, |_| WalkEnv::new(WalkConfig::default()).unwrap()).unwrap()
+}
+
+/// End-to-end PPO training throughput on the walk task with the walk example's recipe.
+fn walk_train_steps_per_s(n: usize, threads: usize, seconds: f64) -> (f64, usize) {
+    let s = walk_runner(n, threads, threads, seconds).learn().unwrap();
     (s.steps_per_s, s.iterations)
+}
+
+/// Policy steps per second of the rollout alone (policy inference and sampling, env steps,
+/// bookkeeping, returns; no update: the storage is emptied after each rollout) of the walk
+/// recipe, with the batched inference on `update_threads` (1: one call on the main thread).
+fn rollout_steps_per_s(n: usize, threads: usize, update_threads: usize, seconds: f64) -> f64 {
+    let mut r = walk_runner(n, threads, update_threads, seconds);
+    let rollout = |r: &mut WalkRunner| {
+        r.collect().unwrap();
+        r.ppo.storage.clear();
+        r.iteration = 1; // no reset at the next rollout
+    };
+    rollout(&mut r);
+    let start = std::time::Instant::now();
+    let mut steps = 0;
+    while start.elapsed().as_secs_f64() < seconds {
+        rollout(&mut r);
+        steps += n * r.config.ppo.num_steps_per_env;
+    }
+    steps as f64 / start.elapsed().as_secs_f64()
 }
 
 /// Wall-clock minutes a logged walk run took to meet issue 14's 12-minute goal (sweep

@@ -415,6 +415,40 @@ impl ActorCritic {
         core_tape(tape, self.critic_rnn.as_ref(), &self.critic, obs, self.critic_dim, seq)
     }
 
+    /// [`ActorCritic::actor_infer`] into `out [rows × out]`, the rows in two parts on `pool`'s
+    /// threads when the batch is large enough ([`split_rows`]); each row's output and state
+    /// are bit for bit those of one call over the whole batch.
+    pub fn actor_infer_split(
+        &self,
+        pool: Option<&rayon::ThreadPool>,
+        raw_obs: &[f32],
+        rows: usize,
+        state: &mut [f32],
+        scratch: &mut [InferScratch; 2],
+        out: &mut Vec<f32>,
+    ) -> Result<()> {
+        let o = self.actor.out_dim();
+        infer_split(pool, raw_obs, rows, state, scratch, o, out, &|x, r, st, s, y| {
+            y.copy_from_slice(self.actor_infer(x, r, st, s)?);
+            Ok(())
+        })
+    }
+    /// [`ActorCritic::critic_infer`] into `out [rows]`, split like [`ActorCritic::actor_infer_split`].
+    pub fn critic_infer_split(
+        &self,
+        pool: Option<&rayon::ThreadPool>,
+        raw_obs: &[f32],
+        rows: usize,
+        state: &mut [f32],
+        scratch: &mut [InferScratch; 2],
+        out: &mut Vec<f32>,
+    ) -> Result<()> {
+        infer_split(pool, raw_obs, rows, state, scratch, 1, out, &|x, r, st, s, y| {
+            y.copy_from_slice(self.critic_infer(x, r, st, s)?);
+            Ok(())
+        })
+    }
+
     /// Current action std `[A]` (empty for a Categorical policy).
     pub fn action_std(&self) -> Vec<f32> {
         self.dist.as_ref().map_or_else(Vec::new, |d| d.std())
@@ -429,6 +463,51 @@ impl ActorCritic {
             }
         });
         bad
+    }
+}
+
+/// Rows of a GEMM tile are taken in blocks of at most this many (matrixmultiply's f32
+/// kernels: 8 or 16); a split of the batch at a multiple of it leaves every tile with the
+/// rows it holds in the whole batch.
+const SPLIT_ALIGN: usize = 16;
+
+/// Where [`ActorCritic::actor_infer_split`] cuts a batch of `rows`: near the middle, at a
+/// multiple of [`SPLIT_ALIGN`], with at least two rows after the cut (a one-row product takes
+/// the matrix–vector path, whose sums run in another order). `None`: not split.
+pub fn split_rows(rows: usize) -> Option<usize> {
+    let s = rows / 2 / SPLIT_ALIGN * SPLIT_ALIGN;
+    (s > 0 && rows - s >= 2).then_some(s)
+}
+
+/// One inference `f(x, rows, state, scratch, out)` over all rows, or over the two parts of
+/// [`split_rows`] joined on `pool`. The state rows are `state.len() / rows` wide, the input
+/// rows `x.len() / rows`, the output rows `out_dim`.
+#[allow(clippy::too_many_arguments)]
+fn infer_split(
+    pool: Option<&rayon::ThreadPool>,
+    x: &[f32],
+    rows: usize,
+    state: &mut [f32],
+    scratch: &mut [InferScratch; 2],
+    out_dim: usize,
+    out: &mut Vec<f32>,
+    f: &(dyn Fn(&[f32], usize, &mut [f32], &mut InferScratch, &mut [f32]) -> Result<()> + Sync),
+) -> Result<()> {
+    out.resize(rows * out_dim, 0.0);
+    if rows == 0 {
+        return Ok(());
+    }
+    let (xd, sd) = (x.len() / rows, state.len() / rows);
+    match (pool, split_rows(rows)) {
+        (Some(pool), Some(s)) if x.len() == rows * xd && state.len() == rows * sd => {
+            let (x0, x1) = x.split_at(s * xd);
+            let (s0, s1) = state.split_at_mut(s * sd);
+            let (y0, y1) = out.split_at_mut(s * out_dim);
+            let [c0, c1] = scratch;
+            let (a, b) = pool.join(|| f(x0, s, s0, c0, y0), || f(x1, rows - s, s1, c1, y1));
+            a.and(b)
+        }
+        _ => f(x, rows, state, &mut scratch[0], out),
     }
 }
 

@@ -116,8 +116,8 @@ pub struct PpoConfig {
     pub rnn_num_layers: usize,
     /// Time-out bootstrap, see [`TimeoutBootstrap`]. Default "final_obs".
     pub timeout_bootstrap: TimeoutBootstrap,
-    /// Threads computing the gradient chunks of a minibatch (the result does not depend on
-    /// it). Default 1.
+    /// Threads computing the gradient chunks of a minibatch, and the two row parts of the
+    /// rollout's batched inference (the result does not depend on it). Default 1.
     pub update_threads: usize,
     /// Left–right symmetry (rsl_rl's `symmetry_cfg`, the `[ppo.symmetry]` table); needs an env
     /// with a mirror ([`crate::envs::Env::mirror`]). Default absent: off.
@@ -341,6 +341,11 @@ pub struct Ppo {
     pub actor_state: Vec<f32>,
     pub critic_state: Vec<f32>,
     scratch: InferScratch,
+    /// The two row parts of the rollout's batched inference (on the update pool).
+    split: [InferScratch; 2],
+    /// Actor outputs `[N × out]` and values `[N]` of the last batched inference.
+    act_out: Vec<f32>,
+    value_out: Vec<f32>,
     tmp_obs: Vec<f32>,
     tmp_state: Vec<f32>,
     tapes: Vec<Tape<f32>>,
@@ -414,6 +419,9 @@ impl Ppo {
             actor_state: vec![0.0; num_envs * sa],
             critic_state: vec![0.0; num_envs * sc],
             scratch: InferScratch::default(),
+            split: Default::default(),
+            act_out: Vec::new(),
+            value_out: Vec::new(),
             tmp_obs: Vec::new(),
             tmp_state: Vec::new(),
             tapes: Vec::new(),
@@ -479,7 +487,10 @@ impl Ppo {
         RolloutStorage::block(&mut st.actor_states, t, n, st.actor_state_dim).copy_from_slice(&self.actor_state);
         RolloutStorage::block(&mut st.critic_states, t, n, st.critic_state_dim).copy_from_slice(&self.critic_state);
 
-        let out = self.policy.actor_infer(obs, n, &mut self.actor_state, &mut self.scratch)?;
+        // the batch in two row parts on the update pool's threads, which idle while the
+        // rollout runs (the same bits as one call)
+        self.policy.actor_infer_split(self.pool.as_ref(), obs, n, &mut self.actor_state, &mut self.split, &mut self.act_out)?;
+        let out = &self.act_out;
         // Env g's draws start at word g·w of this step's block of the sampling stream, on
         // every rank (a Gaussian action: 2 f64 per element = 4 words; Categorical: 1 f64).
         let w = match self.policy.action {
@@ -533,8 +544,8 @@ impl Ppo {
             return Err(Error::NonFinite { origin });
         }
         let cobs = if st.critic_dim > 0 { &st.critic_obs[t * n * st.critic_dim..(t + 1) * n * st.critic_dim] } else { obs };
-        let v = self.policy.critic_infer(cobs, n, &mut self.critic_state, &mut self.scratch)?;
-        st.values[t * n..(t + 1) * n].copy_from_slice(v);
+        self.policy.critic_infer_split(self.pool.as_ref(), cobs, n, &mut self.critic_state, &mut self.split, &mut self.value_out)?;
+        st.values[t * n..(t + 1) * n].copy_from_slice(&self.value_out);
         Ok(&st.actions[t * n * st.act_dim..(t + 1) * n * st.act_dim])
     }
 
@@ -598,13 +609,21 @@ impl Ppo {
         }
         self.tmp_state.clear();
         self.tmp_state.extend_from_slice(&self.critic_state);
-        let last = self.policy.critic_infer(last_critic_obs, n, &mut self.tmp_state, &mut self.scratch)?.to_vec();
+        self.policy.critic_infer_split(
+            self.pool.as_ref(),
+            last_critic_obs,
+            n,
+            &mut self.tmp_state,
+            &mut self.split,
+            &mut self.value_out,
+        )?;
+        let last = &self.value_out;
         let st = &mut self.storage;
         rollout::compute_gae(
             &st.rewards,
             &st.values,
             &st.dones,
-            &last,
+            last,
             n,
             self.config.gamma as f32,
             self.config.lam as f32,

@@ -521,3 +521,69 @@ fn frozen_parameters_take_no_step() {
     let e = Runner::new(c, |_| Pendulum::new()).err().expect("a prefix naming nothing").to_string();
     assert!(e.contains("ppo.frozen") && e.contains("actr") && e.contains("actor."), "{e}");
 }
+
+/// The rollout's batched inference in two row parts on two threads gives every row the bits
+/// of one call over the whole batch: feed-forward with normalizers and an asymmetric critic,
+/// LSTM and GRU cores (state carried over steps), the history estimator, and an image front.
+#[test]
+fn split_inference_is_bit_for_bit_one_call() {
+    use super::policy::{InferScratch, split_rows};
+    use crate::nets::ImageInput;
+    use rand::{Rng, SeedableRng};
+    assert_eq!(
+        (split_rows(256), split_rows(37), split_rows(33), split_rows(17), split_rows(31)),
+        (Some(128), Some(16), Some(16), None, None)
+    );
+    assert_eq!(split_rows(18), None, "the first part would be empty");
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+    let est = EstimatorConfig { history: 3, embed_dim: 8, hidden_dims: vec![16], latent_dim: 4 };
+    let images = ImageInput { count: 2, ..ImageInput::default() };
+    let pixels = images.encoder.height * images.encoder.width;
+    let base = PpoConfig { empirical_normalization: true, ..PpoConfig::default() };
+    let cases: Vec<(&str, PpoConfig, usize)> = vec![
+        ("mlp", base.clone(), 48),
+        ("lstm", PpoConfig { rnn_type: Some(RnnKind::Lstm), rnn_hidden_dim: 64, ..base.clone() }, 48),
+        ("gru", PpoConfig { rnn_type: Some(RnnKind::Gru), rnn_hidden_dim: 40, ..base.clone() }, 48),
+        ("estimator", PpoConfig { estimator: Some(est), ..base.clone() }, 4 * 12),
+        (
+            "images",
+            PpoConfig {
+                empirical_normalization: false,
+                actor_hidden_dims: vec![64, 32],
+                rnn_type: Some(RnnKind::Lstm),
+                rnn_hidden_dim: 32,
+                actor_images: Some(images),
+                ..PpoConfig::default()
+            },
+            10 + 2 * pixels,
+        ),
+    ];
+    for (name, cfg, obs_dim) in cases {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut ac = ActorCritic::new(obs_dim, Some(60), ActionKind::Continuous(12), &cfg, &mut rng).unwrap();
+        for rows in [256, 100, 37] {
+            let obs: Vec<f32> = (0..rows * obs_dim).map(|_| rng.random_range(-2.0f32..2.0)).collect();
+            let cobs: Vec<f32> = (0..rows * 60).map(|_| rng.random_range(-2.0f32..2.0)).collect();
+            if cfg.empirical_normalization {
+                ac.update_normalizers(&obs, Some(&cobs)).unwrap();
+            }
+            let (sa, sc) = ac.state_dims();
+            let (mut a1, mut a2) = (vec![0.0; rows * sa], vec![0.0; rows * sa]);
+            let (mut c1, mut c2) = (vec![0.0; rows * sc], vec![0.0; rows * sc]);
+            let (mut one, mut two) = (InferScratch::default(), <[InferScratch; 2]>::default());
+            let (mut y, mut v) = (Vec::new(), Vec::new());
+            for step in 0..3 {
+                let o = &obs[..];
+                let whole = ac.actor_infer(o, rows, &mut a1, &mut one).unwrap().to_vec();
+                ac.actor_infer_split(Some(&pool), o, rows, &mut a2, &mut two, &mut y).unwrap();
+                let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&whole), bits(&y), "{name}: actor, {rows} rows, step {step}");
+                assert_eq!(bits(&a1), bits(&a2), "{name}: actor state, {rows} rows, step {step}");
+                let whole = ac.critic_infer(&cobs, rows, &mut c1, &mut one).unwrap().to_vec();
+                ac.critic_infer_split(Some(&pool), &cobs, rows, &mut c2, &mut two, &mut v).unwrap();
+                assert_eq!(bits(&whole), bits(&v), "{name}: critic, {rows} rows, step {step}");
+                assert_eq!(bits(&c1), bits(&c2), "{name}: critic state, {rows} rows, step {step}");
+            }
+        }
+    }
+}
