@@ -7,6 +7,8 @@
 //! cargo run --release --example export -- CHECKPOINT --out deploy/go2_walk
 //! tools/sim2sim/run.sh --card runs/walk/<stamp>/policy.json --compare runs/walk/<stamp>/eval.json
 //! ```
+//! `--weights-only` writes `policy.safetensors` instead: weights, normalizers and config without
+//! the optimizer and env states (for `--init`, `parkour distill --expert`, shipping a policy).
 //! Without `--out` the files go into the checkpoint's run folder. The export is checked before
 //! the example returns: the ONNX file is read back into [`legged_rl::deploy::Policy`] and
 //! compared with the checkpoint's actor on 1000 random observations.
@@ -15,7 +17,7 @@ mod common;
 
 use clap::Parser;
 use common::legged::task_config;
-use legged_rl::algos::{ActorCritic, TrainConfig};
+use legged_rl::algos::{ActorCritic, TrainConfig, weights_only};
 use legged_rl::deploy::{Policy, PolicyCard, export};
 use legged_rl::envs::classic::{CartPole, Pendulum};
 use legged_rl::envs::legged::{LeggedEnv, Task};
@@ -32,6 +34,11 @@ struct Args {
     /// Output folder (default: the run folder of the checkpoint).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Instead: write the policy's weights, normalizers and training config alone into
+    /// `policy.safetensors` (what `--init`, `parkour distill --expert` and
+    /// `deploy::Policy::load` read; no optimizer or env states), for any task.
+    #[arg(long)]
+    weights_only: bool,
 }
 
 fn legged_card<T: Task>(cfg: &TrainConfig, ac: &ActorCritic) -> Result<PolicyCard> {
@@ -43,6 +50,40 @@ fn run(args: Args) -> Result<()> {
     let cfg = TrainConfig::from_checkpoint(&ck)?;
     let ac = ActorCritic::from_checkpoint(&ck)?;
     let task = cfg.runner.task.as_str();
+    let dir = match &args.out {
+        Some(d) => d.clone(),
+        None => args.checkpoint.parent().and_then(Path::parent).map_or_else(|| PathBuf::from("."), Path::to_path_buf),
+    };
+    if args.weights_only {
+        std::fs::create_dir_all(&dir).map_err(|e| Error::Io { path: dir.clone(), source: e })?;
+        let path = dir.join("policy.safetensors");
+        weights_only(&ck)?.save(&path)?;
+        // read it back: the same actor, bit for bit
+        let back = ActorCritic::from_checkpoint(&Checkpoint::load(&path)?)?;
+        let (mut native, mut read) = (Policy::from_actor_critic(&ac)?, Policy::from_actor_critic(&back)?);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let (mut a, mut b) = (vec![0.0; native.action_dim()], vec![0.0; native.action_dim()]);
+        for _ in 0..100 {
+            let obs: Vec<f32> = (0..native.obs_dim()).map(|_| rng.random_range(-3.0..3.0)).collect();
+            native.act(&obs, &mut a)?;
+            read.act(&obs, &mut b)?;
+            if a != b {
+                return Err(Error::Format {
+                    path: path.clone(),
+                    location: "policy.*".into(),
+                    msg: "the written weights do not reproduce the checkpoint's actor".into(),
+                });
+            }
+        }
+        let kb = |p: &Path| std::fs::metadata(p).map(|m| m.len() / 1024).unwrap_or(0);
+        println!(
+            "{task}: wrote {} ({} kB; the checkpoint {} kB); its actor reproduces the checkpoint's",
+            path.display(),
+            kb(&path),
+            kb(&args.checkpoint)
+        );
+        return Ok(());
+    }
     let card = match task {
         "walk" => legged_card::<Walk>(&cfg, &ac)?,
         "stairs" => legged_card::<Stairs>(&cfg, &ac)?,
@@ -51,10 +92,6 @@ fn run(args: Args) -> Result<()> {
         "cartpole" => PolicyCard::for_env(task, &CartPole::new(), &ac)?,
         "pendulum" => PolicyCard::for_env(task, &Pendulum::new(), &ac)?,
         other => return Err(Error::Config { field: "runner.task".into(), msg: format!("the exporter does not know task `{other}`") }),
-    };
-    let dir = match args.out {
-        Some(d) => d,
-        None => args.checkpoint.parent().and_then(Path::parent).map_or_else(|| PathBuf::from("."), Path::to_path_buf),
     };
     let (onnx, json) = export(&ac, &card, &dir)?;
     // read the file back and compare with the checkpoint's actor

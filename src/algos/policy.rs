@@ -479,6 +479,9 @@ pub fn split_rows(rows: usize) -> Option<usize> {
     (s > 0 && rows - s >= 2).then_some(s)
 }
 
+/// `(x, rows, state, scratch, out)`: one batched inference writing its rows into `out`.
+type InferFn<'a> = dyn Fn(&[f32], usize, &mut [f32], &mut InferScratch, &mut [f32]) -> Result<()> + Sync + 'a;
+
 /// One inference `f(x, rows, state, scratch, out)` over all rows, or over the two parts of
 /// [`split_rows`] joined on `pool`. The state rows are `state.len() / rows` wide, the input
 /// rows `x.len() / rows`, the output rows `out_dim`.
@@ -491,7 +494,7 @@ fn infer_split(
     scratch: &mut [InferScratch; 2],
     out_dim: usize,
     out: &mut Vec<f32>,
-    f: &(dyn Fn(&[f32], usize, &mut [f32], &mut InferScratch, &mut [f32]) -> Result<()> + Sync),
+    f: &InferFn,
 ) -> Result<()> {
     out.resize(rows * out_dim, 0.0);
     if rows == 0 {

@@ -801,6 +801,36 @@ pub fn portable_checkpoint(ck: &Checkpoint) -> Checkpoint {
     ck
 }
 
+/// The part of a training checkpoint that a policy needs: the `policy.*` weights, the
+/// observation normalizers and the metadata (config, iteration, steps) without the
+/// optimizer, the RNG position and the env states — what [`Runner::init_weights`],
+/// [`super::ActorCritic::from_checkpoint`] (experts, deployment) read, about a third of the
+/// weights-plus-Adam size and a small part of a checkpoint with the env states. Resuming
+/// from it is an error that names the missing optimizer state. Errors when `ck` holds no
+/// `policy.*` tensor (a distillation checkpoint keeps its student under other names).
+pub fn weights_only(ck: &Checkpoint) -> Result<Checkpoint> {
+    if ck.names_under("policy").next().is_none() {
+        return Err(Error::Format {
+            path: ck.source().map_or_else(|| "<in-memory checkpoint>".into(), Path::to_path_buf),
+            location: "policy.*".into(),
+            msg: "no policy weights (a PPO training checkpoint holds them)".into(),
+        });
+    }
+    let mut out = Checkpoint::new();
+    for part in ["policy", "obs_normalizer", "critic_normalizer"] {
+        for name in ck.names_under(part) {
+            if let Some(t) = ck.get(name) {
+                out.insert(name, t.clone());
+            }
+        }
+    }
+    out.metadata = ck.metadata.clone();
+    if let Some(m) = out.metadata.as_object_mut() {
+        m.remove("rng");
+    }
+    Ok(out)
+}
+
 /// Columns of `metrics.csv` before the `Episode/<term>` ones.
 pub const METRIC_COLUMNS: [&str; 19] = [
     "iteration",

@@ -587,3 +587,32 @@ fn split_inference_is_bit_for_bit_one_call() {
         }
     }
 }
+
+/// `weights_only` keeps what a policy needs (a fresh runner's `init_weights` and
+/// `ActorCritic::from_checkpoint` rebuild the same actor and normalizers from it), drops the
+/// optimizer, RNG and env states (resuming from it names the optimizer), and refuses a
+/// checkpoint without policy weights.
+#[test]
+fn weights_only_checkpoint_carries_the_policy_and_nothing_to_resume() {
+    use crate::nets::Checkpoint;
+    let mut r = Runner::new(small(4, 8), |_| Pendulum::new()).unwrap();
+    r.iterate(Instant::now()).unwrap();
+    let ck = r.checkpoint().unwrap();
+    let w = super::weights_only(&Checkpoint::from_bytes(&ck.to_bytes().unwrap()).unwrap()).unwrap();
+    assert!(w.names_under("optim").next().is_none() && w.names_under("rollout_state").next().is_none());
+    assert!(w.metadata.get("rng").is_none() && w.metadata.get("config").is_some());
+    assert!(w.names_under("obs_normalizer").next().is_some(), "the normalizer rides along");
+    let w = Checkpoint::from_bytes(&w.to_bytes().unwrap()).unwrap();
+    let mut fresh = Runner::new(small(4, 8), |_| Pendulum::new()).unwrap();
+    assert_ne!(params(&fresh), params(&r));
+    fresh.init_weights(&w).unwrap();
+    assert_eq!(params(&fresh), params(&r));
+    let (a, b) = (ActorCritic::from_checkpoint(&w).unwrap(), &r.ppo.policy);
+    let obs = [0.3f32, -0.2, 0.5];
+    let (mut s1, mut s2) = (InferScratch::default(), InferScratch::default());
+    assert_eq!(a.actor_infer(&obs, 1, &mut [], &mut s1).unwrap(), b.actor_infer(&obs, 1, &mut [], &mut s2).unwrap());
+    let e = fresh.restore(&w).unwrap_err().to_string();
+    assert!(e.contains("optim"), "{e}");
+    let e = super::weights_only(&Checkpoint::new()).unwrap_err().to_string();
+    assert!(e.contains("policy"), "{e}");
+}
