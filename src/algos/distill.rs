@@ -38,8 +38,10 @@
 //!
 //! # Reproducibility
 //! Network init, exploration noise, β draws and minibatch shuffles derive from
-//! `DistillConfig::seed`; acting runs on the calling thread, the update's gradient steps in
-//! [`GRAD_PARTS`] fixed parts summed in order (on `update_threads` threads), and the
+//! `DistillConfig::seed`; the student's inference when acting runs in two row parts cut at
+//! a multiple of 16 rows (each row bit for bit one call's, [`super::policy::split_rows`]),
+//! the update's gradient steps in [`GRAD_PARTS`] fixed parts summed in order (both on
+//! `update_threads` threads), the labelling on the calling thread, and the
 //! [`crate::envs::VecEnv`] is bit-identical for any thread count, so a run is too.
 
 use super::policy::{ActorCritic, InferScratch, Seq};
@@ -190,9 +192,10 @@ pub struct DistillConfig {
     pub seed: u64,
     /// The student network (the `[distill.student]` table).
     pub student: StudentConfig,
-    /// Threads of the update (0 or 1: the calling thread). Every gradient step is computed
-    /// in [`GRAD_PARTS`] fixed parts whose gradients are summed in order, so the result
-    /// does not depend on it. Default 1.
+    /// Threads of the update and of the student's inference when acting (0 or 1: the
+    /// calling thread). Every gradient step is computed in [`GRAD_PARTS`] fixed parts whose
+    /// gradients are summed in order, the inference in two row parts of one call's bits, so
+    /// the result does not depend on it. Default 1.
     pub update_threads: usize,
 }
 
@@ -875,7 +878,10 @@ pub struct Distillation {
     roll_state0: Vec<f32>,
     labels: Vec<f32>,
     actions: Vec<f32>,
-    scratch: StudentScratch,
+    /// The two row parts of the student's batched inference (on the update pool), and its
+    /// action means `[N × A]`.
+    split: [StudentScratch; 2],
+    mean: Vec<f32>,
     err_sum: Vec<f64>,
     err_count: Vec<u64>,
     teacher_steps: u64,
@@ -937,7 +943,8 @@ impl Distillation {
             roll_state0: vec![0.0; num_envs * s],
             labels: vec![0.0; num_envs * action_dim],
             actions: vec![0.0; num_envs * action_dim],
-            scratch: StudentScratch::default(),
+            split: Default::default(),
+            mean: Vec::new(),
             err_sum: vec![0.0; num_experts],
             err_count: vec![0; num_experts],
             teacher_steps: 0,
@@ -985,7 +992,22 @@ impl Distillation {
         self.roll_obs[t * n * od..(t + 1) * n * od].copy_from_slice(obs);
         self.roll_labels[t * n * a..(t + 1) * n * a].copy_from_slice(&self.labels);
         self.roll_experts[t * n..(t + 1) * n].copy_from_slice(experts);
-        let mean = self.student.infer(obs, n, &mut self.student_state, &mut self.scratch)?;
+        // in two row parts on the update pool's threads, idle during the rollout (the bits of one call)
+        let student = &self.student;
+        super::policy::infer_split(
+            self.pool.as_ref(),
+            obs,
+            n,
+            &mut self.student_state,
+            &mut self.split,
+            a,
+            &mut self.mean,
+            &|x, r, st, s, y| {
+                y.copy_from_slice(student.infer(x, r, st, s)?);
+                Ok(())
+            },
+        )?;
+        let mean = &self.mean;
         let sigma = self.config.action_noise_std;
         for i in 0..n {
             let (mu, lab) = (&mean[i * a..(i + 1) * a], &self.labels[i * a..(i + 1) * a]);

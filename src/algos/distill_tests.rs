@@ -576,11 +576,13 @@ fn same_seed_same_student_for_any_thread_count() {
         student: StudentConfig { rnn_type: Some(RnnKind::Lstm), rnn_hidden_dim: 16, ..small_config().student },
         ..small_config()
     };
+    // 40 envs: enough rows for the student's inference to be split in two parts on 2 threads
+    assert_eq!(crate::algos::policy::split_rows(40), Some(16));
     for base in [small_config(), recurrent] {
         let run = |threads: usize| {
-            let mut env = terrain_env(8, threads);
+            let mut env = terrain_env(40, threads);
             let cfg = DistillConfig { teacher_act_prob: TeacherActProb::Exp { scale: 2.0 }, update_threads: threads, ..base.clone() };
-            let mut d = Distillation::new(cfg, 3, 1, 8, 2).unwrap();
+            let mut d = Distillation::new(cfg, 3, 1, 40, 2).unwrap();
             learn(&mut d, &mut env, &mut LinearExperts, &quiet(3)).unwrap();
             bits(&d.student)
         };

@@ -480,21 +480,21 @@ pub fn split_rows(rows: usize) -> Option<usize> {
 }
 
 /// `(x, rows, state, scratch, out)`: one batched inference writing its rows into `out`.
-type InferFn<'a> = dyn Fn(&[f32], usize, &mut [f32], &mut InferScratch, &mut [f32]) -> Result<()> + Sync + 'a;
+pub(crate) type InferFn<'a, S> = dyn Fn(&[f32], usize, &mut [f32], &mut S, &mut [f32]) -> Result<()> + Sync + 'a;
 
 /// One inference `f(x, rows, state, scratch, out)` over all rows, or over the two parts of
 /// [`split_rows`] joined on `pool`. The state rows are `state.len() / rows` wide, the input
 /// rows `x.len() / rows`, the output rows `out_dim`.
 #[allow(clippy::too_many_arguments)]
-fn infer_split(
+pub(crate) fn infer_split<S: Send>(
     pool: Option<&rayon::ThreadPool>,
     x: &[f32],
     rows: usize,
     state: &mut [f32],
-    scratch: &mut [InferScratch; 2],
+    scratch: &mut [S; 2],
     out_dim: usize,
     out: &mut Vec<f32>,
-    f: &InferFn,
+    f: &InferFn<S>,
 ) -> Result<()> {
     out.resize(rows * out_dim, 0.0);
     if rows == 0 {
