@@ -355,6 +355,7 @@ fn walk_runner(n: usize, threads: usize, update_threads: usize, seconds: f64) ->
     c.ppo.num_steps_per_env = 24;
     c.ppo.actor_hidden_dims = vec![128, 128, 128];
     c.ppo.critic_hidden_dims = vec![128, 128, 128];
+    c.ppo.desired_kl = 0.02;
     Runner::new(c, |_| WalkEnv::new(WalkConfig::default()).unwrap()).unwrap()
 }
 

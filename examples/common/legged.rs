@@ -18,8 +18,10 @@ use std::path::Path;
 use std::sync::Arc;
 
 /// The Isaac Lab Go2 PPO recipe — [128, 128, 128] ELU actor and critic, 24 steps per env,
-/// 5 epochs × 4 minibatches, adaptive lr (desired KL 0.01), entropy 0.01, init std 1 — with
-/// the task's default env config in `[env]`.
+/// 5 epochs × 4 minibatches, adaptive lr, entropy 0.01, init std 1 — with the task's default
+/// env config in `[env]`, and one change from it: desired KL 0.02 instead of 0.01 (issue 14's
+/// sample-efficiency sweep: at 0.01 the adaptive rule holds the lr near 1e-4 and the walk
+/// policy learns slower per sample; docs/performance.md, 2026-12-21).
 pub fn recipe<T: Task>() -> TrainConfig {
     let mut c = TrainConfig::default();
     c.runner.task = T::NAME.into();
@@ -29,6 +31,7 @@ pub fn recipe<T: Task>() -> TrainConfig {
     p.num_learning_epochs = 5;
     p.num_mini_batches = 4;
     p.learning_rate = 1e-3;
+    p.desired_kl = 0.02;
     p.entropy_coef = 0.01;
     p.init_noise_std = 1.0;
     p.actor_hidden_dims = vec![128, 128, 128];

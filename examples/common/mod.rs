@@ -35,7 +35,8 @@ pub struct Args {
     pub out: PathBuf,
     /// A TOML file with `[runner]`, `[ppo]` (and, for tasks, `[env]`) tables; every entry it
     /// does not give keeps the example's recipe (a file with only `[env.task]` changes only
-    /// the task parameters).
+    /// the task parameters). Its `[runner]` `max_steps`, `minutes`, `num_envs` and `threads`
+    /// hold unless `--steps`, `--minutes`, `--envs` or `--threads` is given.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Evaluate this checkpoint instead of training.
@@ -168,14 +169,23 @@ pub struct Defaults {
 impl Args {
     /// The run's config: `--config` if given (else `default`), then the flags on top.
     pub fn train_config(&self, default: TrainConfig, d: Defaults) -> Result<TrainConfig> {
+        // the `[runner]` keys the file gives (they then beat the example's defaults, not the flags)
+        let mut given = std::collections::BTreeSet::new();
         let mut cfg = match &self.config {
             Some(p) => {
                 let text = std::fs::read_to_string(p).map_err(|e| legged_rl::Error::Io { path: p.clone(), source: e })?;
                 // only what the file gives overrides the example's recipe, table by table
-                legged_rl::algos::overlay_toml(&default, &text, p)?
+                let cfg = legged_rl::algos::overlay_toml(&default, &text, p)?;
+                if let Ok(t) = text.parse::<toml::Table>()
+                    && let Some(r) = t.get("runner").and_then(toml::Value::as_table)
+                {
+                    given.extend(r.keys().cloned());
+                }
+                cfg
             }
             None => default,
         };
+        let file = |k: &str| given.contains(k);
         if let Some(r) = &self.robot {
             let robot = legged_rl::sim::RobotConfig::from_file(r)?;
             let value = toml::Value::try_from(robot).map_err(|e| legged_rl::Error::Config { field: "robot".into(), msg: e.to_string() })?;
@@ -194,11 +204,15 @@ impl Args {
             }
             cfg.env.insert("actor_obs".into(), value);
         }
-        let threads = self.threads.unwrap_or(d.threads);
+        let threads = self.threads.unwrap_or(if file("threads") { cfg.runner.threads } else { d.threads });
         cfg.runner.seed = self.seed;
-        cfg.runner.max_steps = Some(self.steps.unwrap_or(d.steps));
-        cfg.runner.minutes = self.minutes.or(d.minutes);
-        cfg.runner.num_envs = self.envs.unwrap_or(d.envs);
+        if self.steps.is_some() || !file("max_steps") {
+            cfg.runner.max_steps = Some(self.steps.unwrap_or(d.steps));
+        }
+        if self.minutes.is_some() || !file("minutes") {
+            cfg.runner.minutes = self.minutes.or(d.minutes);
+        }
+        cfg.runner.num_envs = self.envs.unwrap_or(if file("num_envs") { cfg.runner.num_envs } else { d.envs });
         cfg.runner.threads = threads;
         cfg.ppo.update_threads = threads;
         cfg.runner.out_dir = Some(self.out.clone());
