@@ -472,7 +472,7 @@ impl ActorCritic {
 const SPLIT_ALIGN: usize = 16;
 
 /// Where [`ActorCritic::actor_infer_split`] cuts a batch of `rows`: near the middle, at a
-/// multiple of [`SPLIT_ALIGN`], with at least two rows after the cut (a one-row product takes
+/// multiple of `SPLIT_ALIGN` (16), with at least two rows after the cut (a one-row product takes
 /// the matrix–vector path, whose sums run in another order). `None`: not split.
 pub fn split_rows(rows: usize) -> Option<usize> {
     let s = rows / 2 / SPLIT_ALIGN * SPLIT_ALIGN;
