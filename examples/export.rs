@@ -60,20 +60,12 @@ fn run(args: Args) -> Result<()> {
         weights_only(&ck)?.save(&path)?;
         // read it back: the same actor, bit for bit
         let back = ActorCritic::from_checkpoint(&Checkpoint::load(&path)?)?;
-        let (mut native, mut read) = (Policy::from_actor_critic(&ac)?, Policy::from_actor_critic(&back)?);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        let (mut a, mut b) = (vec![0.0; native.action_dim()], vec![0.0; native.action_dim()]);
-        for _ in 0..100 {
-            let obs: Vec<f32> = (0..native.obs_dim()).map(|_| rng.random_range(-3.0..3.0)).collect();
-            native.act(&obs, &mut a)?;
-            read.act(&obs, &mut b)?;
-            if a != b {
-                return Err(Error::Format {
-                    path: path.clone(),
-                    location: "policy.*".into(),
-                    msg: "the written weights do not reproduce the checkpoint's actor".into(),
-                });
-            }
+        if worst_diff(&mut Policy::from_actor_critic(&ac)?, &mut Policy::from_actor_critic(&back)?, 100)? != 0.0 {
+            return Err(Error::Format {
+                path: path.clone(),
+                location: "policy.*".into(),
+                msg: "the written weights do not reproduce the checkpoint's actor".into(),
+            });
         }
         let kb = |p: &Path| std::fs::metadata(p).map(|m| m.len() / 1024).unwrap_or(0);
         println!(
@@ -96,16 +88,7 @@ fn run(args: Args) -> Result<()> {
     let (onnx, json) = export(&ac, &card, &dir)?;
     // read the file back and compare with the checkpoint's actor
     let mut native = Policy::from_actor_critic(&ac)?;
-    let mut back = Policy::load(&onnx)?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let (mut a, mut b) = (vec![0.0; native.action_dim()], vec![0.0; native.action_dim()]);
-    let mut worst = 0.0f32;
-    for _ in 0..1000 {
-        let obs: Vec<f32> = (0..native.obs_dim()).map(|_| rng.random_range(-3.0..3.0)).collect();
-        native.act(&obs, &mut a)?;
-        back.act(&obs, &mut b)?;
-        worst = a.iter().zip(&b).fold(worst, |w, (x, y)| w.max((x - y).abs()));
-    }
+    let worst = worst_diff(&mut native, &mut Policy::load(&onnx)?, 1000)?;
     println!("{task}: wrote {} and {}", onnx.display(), json.display());
     println!(
         "actor: {} observations → {} actions, recurrent state {}; read back from ONNX: max |diff| {worst:.2e} over 1000 random observations",
@@ -117,6 +100,24 @@ fn run(args: Args) -> Result<()> {
         println!("MuJoCo sim-to-sim: tools/sim2sim/run.sh --card {}", json.display());
     }
     Ok(())
+}
+
+/// Largest |a − b| of two policies' actions over `n` random observations in ±3 (seed 0);
+/// infinite where one output is NaN and the other is not the same NaN.
+fn worst_diff(a: &mut Policy, b: &mut Policy, n: usize) -> Result<f32> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let (mut x, mut y) = (vec![0.0; a.action_dim()], vec![0.0; a.action_dim()]);
+    let mut worst = 0.0f32;
+    for _ in 0..n {
+        let obs: Vec<f32> = (0..a.obs_dim()).map(|_| rng.random_range(-3.0..3.0)).collect();
+        a.act(&obs, &mut x)?;
+        b.act(&obs, &mut y)?;
+        for (p, q) in x.iter().zip(&y) {
+            let d = if p.to_bits() == q.to_bits() { 0.0 } else { (p - q).abs() };
+            worst = worst.max(if d.is_nan() { f32::INFINITY } else { d });
+        }
+    }
+    Ok(worst)
 }
 
 fn main() -> std::process::ExitCode {
