@@ -7,8 +7,9 @@
 //! cargo run --release --example export -- CHECKPOINT --out deploy/go2_walk
 //! tools/sim2sim/run.sh --card runs/walk/<stamp>/policy.json --compare runs/walk/<stamp>/eval.json
 //! ```
-//! `--weights-only` writes `policy.safetensors` instead: weights, normalizers and config without
-//! the optimizer and env states (for `--init`, `parkour distill --expert`, shipping a policy).
+//! `--weights-only` writes `policy.safetensors` instead: weights, normalizers, config and the
+//! names of the actor's inputs, without the optimizer and env states (for `--init`, also of
+//! another task's actor, `parkour distill --expert`, shipping a policy).
 //! Without `--out` the files go into the checkpoint's run folder. The export is checked before
 //! the example returns: the ONNX file is read back into [`legged_rl::deploy::Policy`] and
 //! compared with the checkpoint's actor on 1000 random observations.
@@ -19,6 +20,7 @@ use clap::Parser;
 use common::legged::task_config;
 use legged_rl::algos::{ActorCritic, TrainConfig, weights_only};
 use legged_rl::deploy::{Policy, PolicyCard, export};
+use legged_rl::envs::Env;
 use legged_rl::envs::classic::{CartPole, Pendulum};
 use legged_rl::envs::legged::{LeggedEnv, Task};
 use legged_rl::envs::tasks::{box_climb::BoxClimb, stairs::Stairs, stand_up::StandUp, walk::Walk};
@@ -45,6 +47,11 @@ fn legged_card<T: Task>(cfg: &TrainConfig, ac: &ActorCritic) -> Result<PolicyCar
     PolicyCard::for_legged(&LeggedEnv::<T>::new(task_config::<T>(cfg)?)?, ac)
 }
 
+/// One name per actor input of task `T` as `cfg` builds it.
+fn actor_obs<T: Task>(cfg: &TrainConfig) -> Result<Vec<String>> {
+    Ok(legged_rl::envs::feature_names(&LeggedEnv::<T>::new(task_config::<T>(cfg)?)?.observation_terms()))
+}
+
 fn run(args: Args) -> Result<()> {
     let ck = Checkpoint::load(&args.checkpoint)?;
     let cfg = TrainConfig::from_checkpoint(&ck)?;
@@ -57,7 +64,21 @@ fn run(args: Args) -> Result<()> {
     if args.weights_only {
         std::fs::create_dir_all(&dir).map_err(|e| Error::Io { path: dir.clone(), source: e })?;
         let path = dir.join("policy.safetensors");
-        weights_only(&ck)?.save(&path)?;
+        let mut w = weights_only(&ck)?;
+        if w.metadata.get("actor_obs").is_none() {
+            // a checkpoint from before the runner wrote its actor's input names
+            let names = match task {
+                "walk" => Some(actor_obs::<Walk>(&cfg)?),
+                "stairs" => Some(actor_obs::<Stairs>(&cfg)?),
+                "box" => Some(actor_obs::<BoxClimb>(&cfg)?),
+                "stand_up" => Some(actor_obs::<StandUp>(&cfg)?),
+                _ => None,
+            };
+            if let Some(n) = names.filter(|n| n.len() == ac.obs_dim) {
+                w.metadata["actor_obs"] = serde_json::json!(n);
+            }
+        }
+        w.save(&path)?;
         // read it back: the same actor, bit for bit
         let back = ActorCritic::from_checkpoint(&Checkpoint::load(&path)?)?;
         if worst_diff(&mut Policy::from_actor_critic(&ac)?, &mut Policy::from_actor_critic(&back)?, 100)? != 0.0 {

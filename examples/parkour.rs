@@ -1,8 +1,8 @@
 //! Parkour (parkour-multi-expert-distillation.md): expert skills on their own courses.
 //!
 //! ```text
-//! # the walk expert from scratch (runs/parkour_walk/<stamp>/)
-//! cargo run --release --example parkour -- expert walk
+//! # the walk expert, warm-started from the flat walk policy (runs/parkour_walk/<stamp>/)
+//! cargo run --release --example parkour -- expert walk --init assets/policies/walk/policy.safetensors
 //! # another skill's expert, warm-started from the walk expert (same observation layout)
 //! cargo run --release --example parkour -- expert climb --init runs/parkour_walk/<stamp>/checkpoints/model_<it>.safetensors
 //! # evaluate a saved expert on its own course (every difficulty row)
@@ -31,6 +31,10 @@
 //! …). An expert trains on a terrain of its course only (10 difficulty rows, curriculum on
 //! success) with the task's default config; `eval.json` holds the success rate per row
 //! (10 episodes each) and over the rows of difficulty ≥ 0.5; `rollout.gif` films row 5.
+//! Experts are warm starts: the flat walk policy's actor (its inputs matched by name, the goal
+//! and the elevation map new at zero weight) or another expert's; the recipe pre-trains the
+//! critic for 20 iterations first. From scratch the recipe's fall penalty makes standing
+//! still the best answer (docs/results.md, 2026-12-21).
 
 mod common;
 
@@ -69,6 +73,8 @@ fn expert(args: Vec<String>) -> Result<()> {
             c.runner.task = format!("parkour_{}", skill().name());
             // half the recipe's entropy bonus: at 0.01 the walk expert's std sat at 0.7 after 20 M steps
             c.ppo.entropy_coef = 0.005;
+            // every expert starts from another policy's actor: pre-train the fresh or foreign critic
+            c.ppo.critic_warmup_iterations = 20;
             let mut env = Parkour::default_config();
             env.sim.terrain = Terrain::Grid(parkour_terrain(10, &[skill()], 8.0));
             c.env = toml::Table::try_from(env).expect("task configs serialize to TOML");

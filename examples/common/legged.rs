@@ -127,7 +127,8 @@ pub type Restored<T> = (Runner<LeggedEnv<T>>, LeggedConfig<<T as Task>::Params>)
 /// A batched policy: `(obs [n × obs_dim], actions [n × act_dim])`.
 pub type Policy<'a> = &'a mut dyn FnMut(&[f32], &mut [f32]) -> Result<()>;
 
-/// A one-env runner holding the policy of `ck`, and the task config it was trained with.
+/// A one-env runner holding the policy of `ck` (a training checkpoint or a weights-only file),
+/// and the task config it was trained with.
 pub fn restore<T: Task>(ck: &Checkpoint) -> Result<Restored<T>> {
     let mut cfg = TrainConfig::from_checkpoint(ck)?;
     cfg.runner.num_envs = 1;
@@ -136,9 +137,9 @@ pub fn restore<T: Task>(ck: &Checkpoint) -> Result<Restored<T>> {
     let env = LeggedEnv::<T>::new(tcfg.clone())?;
     let mut env = Some(env);
     let mut runner = Runner::new(cfg, |_| env.take().expect("one env"))?;
-    // the checkpoint's rollout state belongs to the training envs, and its rank count to the
-    // training job, not to this one-env, one-process runner
-    runner.restore(&legged_rl::algos::portable_checkpoint(ck))?;
+    // the policy alone (not the training envs' states or rank count), so that a weights-only
+    // file evaluates too
+    runner.init_weights(ck)?;
     Ok((runner, tcfg))
 }
 

@@ -286,8 +286,17 @@ pub fn train<E: legged_rl::envs::Env>(args: &Args, cfg: TrainConfig, make: impl 
 /// Loads `--resume` into the runner, if given.
 pub fn maybe_resume<E: legged_rl::envs::Env>(args: &Args, runner: &mut legged_rl::algos::Runner<E>) -> Result<()> {
     if let Some(p) = &args.init {
-        runner.init_weights(&legged_rl::nets::Checkpoint::load(p)?)?;
-        println!("policy weights from {}", p.display());
+        match runner.init_weights(&legged_rl::nets::Checkpoint::load(p)?)? {
+            None => println!("policy weights from {}", p.display()),
+            Some(m) => println!(
+                "actor weights from {}, inputs matched by name: {} shared, {} new at zero weight, {} of the checkpoint's unused{}; the critic starts afresh",
+                p.display(),
+                m.matched,
+                m.new,
+                m.unused.len(),
+                if m.unused.is_empty() { String::new() } else { format!(" ({})", m.unused.join(", ")) }
+            ),
+        }
     }
     if let Some(p) = &args.resume {
         runner.load(p)?;
@@ -308,13 +317,14 @@ pub fn print_summary(s: &Summary) {
 /// Evaluates the deterministic policy of the checkpoint at `path` over 100 episodes of
 /// envs made by `make` and prints mean / min / max return.
 pub fn evaluate_checkpoint<E: legged_rl::envs::Env>(path: &std::path::Path, seed: u64, make: impl Fn() -> E) -> Result<()> {
-    // evaluation is one env in one process, whatever trained the policy
-    let ck = legged_rl::algos::portable_checkpoint(&legged_rl::nets::Checkpoint::load(path)?);
+    // evaluation is one env in one process, whatever trained the policy; the policy alone is
+    // read, so a weights-only file evaluates too
+    let ck = legged_rl::nets::Checkpoint::load(path)?;
     let mut cfg = TrainConfig::from_checkpoint(&ck)?;
     cfg.runner.num_envs = 1;
     let task = cfg.runner.task.clone();
     let mut runner = legged_rl::algos::Runner::new(cfg, |_| make())?;
-    runner.restore(&ck)?;
+    runner.init_weights(&ck)?;
     let returns = legged_rl::algos::evaluate(&runner.ppo.policy, (0..100).map(|_| make()).collect(), seed)?;
     print_returns(&task, &returns);
     Ok(())

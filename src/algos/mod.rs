@@ -29,7 +29,7 @@ pub use comm::MpiComm;
 pub use comm::{Comm, Local, Shard};
 pub use distill::{DistillConfig, Distillation, ExpertSet, Student, StudentConfig, Teacher};
 pub use importance::{FeatureImportance, ImportanceConfig, ImportanceReport, PhaseInfo, analyze, top_k, top_k_mirrored};
-pub use policy::{ActionKind, ActorCritic, InferScratch};
+pub use policy::{ActionKind, ActorCritic, InferScratch, InputMatch};
 pub use ppo::{EstimatorConfig, Ppo, PpoConfig, Schedule, SymmetryConfig, TimeoutBootstrap, UpdateStats};
 pub use rollout::RolloutStorage;
 pub use runner::{Runner, RunnerConfig, Summary, TrainConfig, evaluate, merge_toml, overlay_toml, portable_checkpoint, weights_only};

@@ -171,6 +171,18 @@ pub struct Seq<'a> {
     pub resets: &'a [bool],
 }
 
+/// How [`ActorCritic::init_actor_by_name`] matched the inputs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InputMatch {
+    /// This actor's inputs that took the checkpoint's weights of the same name.
+    pub matched: usize,
+    /// This actor's inputs the checkpoint did not have (zero weight).
+    pub new: usize,
+    /// The checkpoint's inputs this actor does not have, in the checkpoint's order (their
+    /// contribution is gone, so the actor no longer acts exactly as the checkpoint's).
+    pub unused: Vec<String>,
+}
+
 /// The PPO actor–critic.
 #[derive(Clone, Debug)]
 pub struct ActorCritic {
@@ -452,6 +464,83 @@ impl ActorCritic {
     /// Current action std `[A]` (empty for a Categorical policy).
     pub fn action_std(&self) -> Vec<f32> {
         self.dist.as_ref().map_or_else(Vec::new, |d| d.std())
+    }
+
+    /// Warm start across observation layouts: the actor MLP and the action std of a policy
+    /// checkpoint (`policy.actor.*`, `policy.dist.*`) whose actor reads the inputs named
+    /// `from` (one name per input, [`crate::envs::feature_names`]), into this actor, whose
+    /// inputs are named `to`. Column `j` of the first weight matrix is the checkpoint's column
+    /// of the same name as `to[j]`, or zero for an input the checkpoint did not have: at the
+    /// start this actor ignores the new inputs and, on the shared ones, acts exactly as the
+    /// checkpoint's. Every other actor tensor must have the checkpoint's shape. The critic,
+    /// the observation normalizers and everything else stay as built (pre-train that critic
+    /// with `ppo.critic_warmup_iterations`). Errors: an actor with images, a recurrent layer or
+    /// an estimator; an observation normalizer (its statistics are per input); `from` or `to`
+    /// of the wrong length or with a repeated name; no input in common.
+    pub fn init_actor_by_name(&mut self, ck: &Checkpoint, from: &[String], to: &[String]) -> Result<InputMatch> {
+        let bad = |msg: String| Error::invalid("ActorCritic::init_actor_by_name", msg);
+        if self.front.is_some() || self.actor_rnn.is_some() || self.estimator.is_some() {
+            return Err(bad(
+                "only a plain MLP actor can be matched by input name (this one has images, a recurrent layer or an estimator)".into(),
+            ));
+        }
+        if self.obs_normalizer.is_some() {
+            return Err(bad("the actor has an observation normalizer (empirical_normalization), whose statistics are per input".into()));
+        }
+        let first = "policy.actor.layers.0.weight";
+        let w = ck.get(first).and_then(|t| t.as_real::<f32>()).filter(|t| t.shape().len() == 2).ok_or_else(|| Error::Format {
+            path: ck.source().map_or_else(|| "<in-memory checkpoint>".into(), std::path::Path::to_path_buf),
+            location: first.into(),
+            msg: "missing, or not an f32 matrix".into(),
+        })?;
+        let (hidden, n_from) = (w.shape()[0], w.shape()[1]);
+        if from.len() != n_from || to.len() != self.obs_dim {
+            return Err(bad(format!(
+                "{} names for the checkpoint's {n_from} inputs and {} for this actor's {}",
+                from.len(),
+                to.len(),
+                self.obs_dim
+            )));
+        }
+        let index = |names: &[String], whose: &str| -> Result<std::collections::HashMap<String, usize>> {
+            let mut m = std::collections::HashMap::with_capacity(names.len());
+            for (i, n) in names.iter().enumerate() {
+                if m.insert(n.clone(), i).is_some() {
+                    return Err(bad(format!("{whose} input name `{n}` appears twice")));
+                }
+            }
+            Ok(m)
+        };
+        let src = index(from, "the checkpoint's")?;
+        index(to, "this actor's")?;
+        let cols: Vec<Option<usize>> = to.iter().map(|n| src.get(n).copied()).collect();
+        let matched = cols.iter().flatten().count();
+        if matched == 0 {
+            return Err(bad(format!("none of this actor's {} inputs has a name the checkpoint's {n_from} inputs have", to.len())));
+        }
+        let mut wide = vec![0.0f32; hidden * to.len()];
+        for (row, out) in w.data().chunks_exact(n_from).zip(wide.chunks_exact_mut(to.len())) {
+            for (o, c) in out.iter_mut().zip(&cols) {
+                if let Some(c) = *c {
+                    *o = row[c];
+                }
+            }
+        }
+        let mut part = Checkpoint::new();
+        for name in ck.names_under("policy.actor").chain(ck.names_under("policy.dist")) {
+            part.insert(name, ck.get(name).expect("listed").clone());
+        }
+        part.insert_real(first, Tensor::new(&[hidden, to.len()], wide)?);
+        // both checked before either changes, so a mismatch leaves the actor as it was
+        let mut actor = self.actor.clone();
+        part.load_module("policy.actor", &mut actor)?;
+        // (load_module leaves the std as it was when it fails)
+        if let Some(d) = &mut self.dist {
+            part.load_module("policy.dist", d)?;
+        }
+        self.actor = actor;
+        let used: std::collections::HashSet<&str> = to.iter().map(String::as_str).collect();
+        Ok(InputMatch { matched, new: to.len() - matched, unused: from.iter().filter(|n| !used.contains(n.as_str())).cloned().collect() })
     }
 
     /// Name of the first parameter holding a non-finite value, in visiting order.

@@ -137,6 +137,66 @@ fn init_weights_copies_the_policy_and_starts_training_afresh() {
 }
 
 #[test]
+fn init_actor_by_name_reorders_and_zeroes_the_inputs_of_another_layout() {
+    use rand::{Rng, SeedableRng};
+    let mut cfg = small(1, 1).ppo;
+    cfg.actor_hidden_dims = vec![16, 8];
+    cfg.empirical_normalization = false;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let src = ActorCritic::new(3, Some(4), ActionKind::Continuous(2), &cfg, &mut rng).unwrap();
+    let mut ck = crate::nets::Checkpoint::new();
+    ck.insert_module("policy", &src);
+    let names = |n: &[&str]| -> Vec<String> { n.iter().map(|s| s.to_string()).collect() };
+    let from = names(&["a", "b", "c"]);
+    let mut dst = ActorCritic::new(5, Some(9), ActionKind::Continuous(2), &cfg, &mut rng).unwrap();
+    let critic = |ac: &ActorCritic| -> Vec<(String, Vec<u32>)> {
+        ac.named_tensors()
+            .into_iter()
+            .filter(|(n, _)| n.starts_with("critic"))
+            .map(|(n, t)| (n, t.data().iter().map(|v| v.to_bits()).collect()))
+            .collect()
+    };
+    let critic_before = critic(&dst);
+    let m = dst.init_actor_by_name(&ck, &from, &names(&["c", "x", "a", "y", "b"])).unwrap();
+    assert_eq!(m, InputMatch { matched: 3, new: 2, unused: vec![] });
+    assert_eq!(critic(&dst), critic_before, "the critic stays as built");
+    assert_eq!(dst.action_std(), src.action_std());
+    // the new inputs are ignored and the shared ones read where their names are
+    let (mut s1, mut s2) = (InferScratch::default(), InferScratch::default());
+    let (mut y1, mut y2) = ([0.0f32; 2], [0.0f32; 2]);
+    for _ in 0..20 {
+        let x: Vec<f32> = (0..3).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let noise: Vec<f32> = (0..2).map(|_| rng.random_range(-50.0..50.0)).collect();
+        src.act_deterministic(&x, 1, &mut [], &mut s1, &mut y1).unwrap();
+        dst.act_deterministic(&[x[2], noise[0], x[0], noise[1], x[1]], 1, &mut [], &mut s2, &mut y2).unwrap();
+        for (a, b) in y1.iter().zip(&y2) {
+            assert!((a - b).abs() < 1e-5, "{y1:?} vs {y2:?}");
+        }
+    }
+    // inputs the new layout drops are reported
+    let mut two = ActorCritic::new(2, None, ActionKind::Continuous(2), &cfg, &mut rng).unwrap();
+    let m = two.init_actor_by_name(&ck, &from, &names(&["b", "z"])).unwrap();
+    assert_eq!(m, InputMatch { matched: 1, new: 1, unused: names(&["a", "c"]) });
+    // refused, naming the fault, and the actor left as it was
+    let before = two.named_tensors().into_iter().map(|(n, t)| (n, t.data().to_vec())).collect::<Vec<_>>();
+    for (to, want) in [(names(&["p", "q"]), "none of"), (names(&["b", "b"]), "appears twice"), (names(&["b"]), "names for")] {
+        let err = two.init_actor_by_name(&ck, &from, &to).expect_err("refused").to_string();
+        assert!(err.contains(want), "{err}");
+    }
+    let mut deeper = cfg.clone();
+    deeper.actor_hidden_dims = vec![16, 4];
+    let mut other = ActorCritic::new(2, None, ActionKind::Continuous(2), &deeper, &mut rng).unwrap();
+    let err = other.init_actor_by_name(&ck, &from, &names(&["b", "z"])).expect_err("hidden sizes differ").to_string();
+    assert!(err.contains("policy.actor.layers.1"), "{err}");
+    assert_eq!(two.named_tensors().into_iter().map(|(n, t)| (n, t.data().to_vec())).collect::<Vec<_>>(), before);
+    let mut normalized = cfg.clone();
+    normalized.empirical_normalization = true;
+    let mut n = ActorCritic::new(2, None, ActionKind::Continuous(2), &normalized, &mut rng).unwrap();
+    let err = n.init_actor_by_name(&ck, &from, &names(&["b", "z"])).expect_err("normalizer").to_string();
+    assert!(err.contains("normalizer"), "{err}");
+}
+
+#[test]
 fn critic_warmup_trains_only_the_critic_then_both() {
     let mut c = small(8, 8);
     c.ppo.critic_warmup_iterations = 2;

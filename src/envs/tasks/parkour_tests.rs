@@ -677,3 +677,43 @@ fn the_expert_update_starts_from_the_rollout_policy() {
         assert!(s.kl > 0.0, "the update moved the policy");
     }
 }
+
+/// A flat-walking policy warm-starts an expert (the goal values and the height scan are new
+/// inputs): the actor's inputs are matched by name, the new ones start at zero weight, so
+/// the expert at first walks exactly as the walk policy does on the shared proprioception.
+#[test]
+fn a_walk_policy_warm_starts_an_expert_by_input_name() {
+    use crate::algos::{InferScratch, InputMatch, Runner, TrainConfig};
+    use crate::envs::tasks::walk::{Walk, WalkEnv};
+    let mut c = TrainConfig::default();
+    c.runner.num_envs = 1;
+    c.runner.progress = false;
+    c.ppo.actor_hidden_dims = vec![16];
+    c.ppo.critic_hidden_dims = vec![16];
+    let mut walk_cfg = Walk::default_config();
+    walk_cfg.observation_noise = false;
+    let walk = Runner::new(c.clone(), |_| WalkEnv::new(walk_cfg.clone()).unwrap()).unwrap();
+    let ck = walk.checkpoint().unwrap();
+    c.runner.seed = 1;
+    let env = cfg_for(&[Skill::Walk]);
+    let mut expert = Runner::new(c, |i| ParkourEnv::with_index(env.clone(), i).unwrap()).unwrap();
+    let walk_names = crate::envs::feature_names(&walk.env.observation_terms());
+    let names = crate::envs::feature_names(&expert.env.observation_terms());
+    let (nw, np) = (walk_names.len(), names.len());
+    let m = expert.init_weights(&ck).unwrap().expect("matched by name");
+    assert_eq!(m, InputMatch { matched: nw, new: np - nw, unused: vec![] });
+    let o = ParkourEnv::new(env).unwrap().reset(Some(2));
+    let sub: Vec<f32> = walk_names.iter().map(|n| o[names.iter().position(|m| m == n).unwrap()]).collect();
+    let (mut s1, mut s2) = (InferScratch::default(), InferScratch::default());
+    let (mut a1, mut a2) = (vec![0.0; 12], vec![0.0; 12]);
+    walk.ppo.policy.act_deterministic(&sub, 1, &mut [], &mut s1, &mut a1).unwrap();
+    expert.ppo.policy.act_deterministic(&o, 1, &mut [], &mut s2, &mut a2).unwrap();
+    for (a, b) in a1.iter().zip(&a2) {
+        assert!((a - b).abs() < 1e-5, "{a1:?} vs {a2:?}");
+    }
+    // a checkpoint without the names is refused, saying so
+    let mut old = ck.clone();
+    old.metadata.as_object_mut().unwrap().remove("actor_obs");
+    let err = expert.init_weights(&old).expect_err("no names").to_string();
+    assert!(err.contains("metadata.actor_obs"), "{err}");
+}
