@@ -153,12 +153,6 @@ impl From<Tensor<f64>> for AnyTensor {
     }
 }
 
-/// True when `name` is `prefix` itself or lies under it (`prefix.…`); everything lies under
-/// the empty prefix.
-pub(crate) fn is_under(name: &str, prefix: &str) -> bool {
-    prefix.is_empty() || name.strip_prefix(prefix).is_some_and(|r| r.is_empty() || r.starts_with('.'))
-}
-
 /// Named tensors (ordered by name) and a JSON metadata value; see the module docs for the
 /// file layout. Two checkpoints are equal when their tensors and metadata are, wherever they
 /// were loaded from.
@@ -232,7 +226,7 @@ impl Checkpoint {
     }
     /// Names equal to `prefix` or starting with `prefix.`, in name order.
     pub fn names_under<'a>(&'a self, prefix: &'a str) -> impl Iterator<Item = &'a str> + 'a {
-        self.tensors.keys().map(String::as_str).filter(move |n| is_under(n, prefix))
+        self.tensors.keys().map(String::as_str).filter(move |n| prefix.is_empty() || super::module::is_under(n, prefix))
     }
     /// The file this checkpoint came from, if it was loaded from one.
     pub fn source(&self) -> Option<&Path> {

@@ -432,13 +432,17 @@ impl DepthDegradation {
         }
         if self.noise_std > 0.0 {
             for x in img.iter_mut().filter(|x| **x > 0.0) {
-                // Box–Muller from two uniforms
-                let (a, b): (f32, f32) = (rng.random::<f32>().max(1e-12), rng.random());
-                let z = (-2.0 * a.ln()).sqrt() * (std::f32::consts::TAU * b).cos();
-                *x *= 1.0 + self.noise_std * z;
+                *x *= 1.0 + self.noise_std * normal_f32(&mut rng);
             }
         }
     }
+}
+
+/// One standard-normal draw in f32 (Box–Muller from two uniforms, the first kept ≥ 1e-12 so
+/// that its log is finite): the multiplicative noise of a depth pixel.
+pub fn normal_f32(rng: &mut impl rand::Rng) -> f32 {
+    let (a, b): (f32, f32) = (rng.random::<f32>().max(1e-12), rng.random());
+    (-2.0 * a.ln()).sqrt() * (std::f32::consts::TAU * b).cos()
 }
 
 /// Smooth gradient noise in 3-D (Perlin's improved noise with a fixed permutation), roughly

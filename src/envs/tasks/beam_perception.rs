@@ -324,10 +324,7 @@ pub fn dataset(cfg: &BeamConfig, p: &PerceptionConfig, n: usize, seed: u64, nois
                         if rng.random::<f32>() < p.dropout {
                             *v = 0.0;
                         } else if *v < 1.0 {
-                            // Box–Muller: one normal draw per pixel
-                            let (u1, u2) = (rng.random::<f32>().max(1e-7), rng.random::<f32>());
-                            let g = (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos();
-                            *v = (*v * (1.0 + p.depth_noise * g)).clamp(0.0, 1.0);
+                            *v = (*v * (1.0 + p.depth_noise * crate::sim::camera::normal_f32(&mut rng))).clamp(0.0, 1.0);
                         }
                     }
                 }
