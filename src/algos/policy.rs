@@ -475,8 +475,9 @@ impl ActorCritic {
     /// checkpoint's. Every other actor tensor must have the checkpoint's shape. The critic,
     /// the observation normalizers and everything else stay as built (pre-train that critic
     /// with `ppo.critic_warmup_iterations`). Errors: an actor with images, a recurrent layer or
-    /// an estimator; an observation normalizer (its statistics are per input); `from` or `to`
-    /// of the wrong length or with a repeated name; no input in common.
+    /// an estimator; an observation normalizer here or in the checkpoint (its statistics are
+    /// per input); `from` or `to` of the wrong length or with a repeated name; no input in
+    /// common.
     pub fn init_actor_by_name(&mut self, ck: &Checkpoint, from: &[String], to: &[String]) -> Result<InputMatch> {
         let bad = |msg: String| Error::invalid("ActorCritic::init_actor_by_name", msg);
         if self.front.is_some() || self.actor_rnn.is_some() || self.estimator.is_some() {
@@ -484,8 +485,11 @@ impl ActorCritic {
                 "only a plain MLP actor can be matched by input name (this one has images, a recurrent layer or an estimator)".into(),
             ));
         }
-        if self.obs_normalizer.is_some() {
-            return Err(bad("the actor has an observation normalizer (empirical_normalization), whose statistics are per input".into()));
+        if self.obs_normalizer.is_some() || ck.names_under("obs_normalizer").next().is_some() {
+            return Err(bad(
+                "the actor or the checkpoint's has an observation normalizer (empirical_normalization), whose statistics are per input"
+                    .into(),
+            ));
         }
         let first = "policy.actor.layers.0.weight";
         let w = ck.get(first).and_then(|t| t.as_real::<f32>()).filter(|t| t.shape().len() == 2).ok_or_else(|| Error::Format {

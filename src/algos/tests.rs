@@ -194,6 +194,10 @@ fn init_actor_by_name_reorders_and_zeroes_the_inputs_of_another_layout() {
     let mut n = ActorCritic::new(2, None, ActionKind::Continuous(2), &normalized, &mut rng).unwrap();
     let err = n.init_actor_by_name(&ck, &from, &names(&["b", "z"])).expect_err("normalizer").to_string();
     assert!(err.contains("normalizer"), "{err}");
+    let mut with_stats = ck.clone();
+    crate::nets::Normalizer::new(3, Default::default()).unwrap().save_state(&mut with_stats, "obs_normalizer");
+    let err = two.init_actor_by_name(&with_stats, &from, &names(&["b", "z"])).expect_err("normalized checkpoint").to_string();
+    assert!(err.contains("normalizer"), "{err}");
 }
 
 #[test]

@@ -129,13 +129,13 @@ fn every_skill_tile_has_its_obstacle_at_the_difficulty_it_was_given() {
 #[test]
 fn the_easiest_pit_courses_have_small_gaps_and_shallow_pits() {
     // row 0: 5 cm gaps, also between the platforms and the first and last stones; sampled
-    // along a line through a column of stones (0.8 m stones, 0.85 m apart: centres at y = ±0.425)
-    let pit_runs = |skill: Skill, length: f32| {
+    // along the centre line (a column of stones runs along it)
+    let pit_runs_at = |skill: Skill, length: f32, row: usize| {
         let map = Terrain::Grid(parkour_terrain(10, &[skill], length)).build().unwrap();
-        let t = map.tile(0, 0).unwrap();
+        let t = map.tile(row, 0).unwrap();
         let (mut run, mut longest, mut total) = (0.0f32, 0.0f32, 0.0f32);
         for i in (-50 * length as i32)..(50 * length as i32) {
-            if map.height(t.origin.x + i as f32 * 0.01, t.origin.y + 0.425) < -0.05 {
+            if map.height(t.origin.x + i as f32 * 0.01, t.origin.y) < -0.05 {
                 run += 0.01;
                 total += 0.01;
                 longest = longest.max(run);
@@ -145,8 +145,16 @@ fn the_easiest_pit_courses_have_small_gaps_and_shallow_pits() {
         }
         (longest, total)
     };
+    let pit_runs = |skill: Skill, length: f32| pit_runs_at(skill, length, 0);
     let (longest, _) = pit_runs(Skill::SteppingStones, 8.0);
     assert!(longest > 0.02 && longest <= 0.05 * 1.5 + 0.015, "longest pit run {longest} at the easiest row");
+    // on every row the robot's line crosses stones, gaps no longer than the row's (+ jitter)
+    let Course::SteppingStones { gap, .. } = Skill::SteppingStones.default_course() else { unreachable!() };
+    for row in 0..10 {
+        let g = gap.0 + (gap.1 - gap.0) * row as f32 / 9.0;
+        let (longest, total) = pit_runs_at(Skill::SteppingStones, 8.0, row);
+        assert!(longest <= 1.5 * g + 0.015 && total < 3.0, "row {row}: longest pit run {longest}, {total} m of pit");
+    }
     // the parkour line at d = 0: the 5 cm gap and four 5 cm gaps around three stones
     let (longest, total) = pit_runs(Skill::Line, 12.0);
     assert!(longest <= 0.05 * 1.5 + 0.015 && total < 5.0 * 0.075 + 0.02, "line: longest {longest}, total {total}");
