@@ -707,11 +707,12 @@ impl<E: Env> Runner<E> {
     /// RNG and envs stay as they are, so training starts afresh from those weights. The
     /// policy's exploration std is the checkpoint's too. Returns `None` then.
     ///
-    /// A plain MLP actor of another input width (a policy of another task, e.g. flat walking
-    /// into a task that adds a goal and a height scan) is matched by input name
-    /// ([`super::ActorCritic::init_actor_by_name`] with the checkpoint's `metadata.actor_obs`,
-    /// which the checkpoints of a runner without actor images carry): the actor and its std only, the critic stays as
-    /// built; returns how the inputs matched. A distilled student's checkpoint
+    /// A plain MLP actor whose inputs are not this one's (another width, or other names in
+    /// the checkpoint's `metadata.actor_obs`, which the checkpoints of a runner without actor
+    /// images carry: a policy of another task, e.g. flat walking into a task that adds a goal
+    /// and a height scan) is matched by input name
+    /// ([`super::ActorCritic::init_actor_by_name`]): the actor and its std only, the critic
+    /// stays as built; returns how the inputs matched. A distilled student's checkpoint
     /// (`metadata.student`, [`super::Distillation::checkpoint`]) becomes the actor only
     /// ([`super::Student::copy_into_actor`]): the critic and the std stay as built, the start
     /// of a fine-tune. Both want `ppo.critic_warmup_iterations` to pre-train that critic.
@@ -722,21 +723,22 @@ impl<E: Env> Runner<E> {
         }
         let p = &mut self.ppo;
         let plain = p.policy.front.is_none() && p.policy.actor_rnn.is_none() && p.policy.estimator.is_none();
-        let theirs = ck.get("policy.actor.layers.0.weight").map(|t| t.shape().to_vec());
-        if plain && theirs.as_ref().is_some_and(|s| s.len() == 2 && s[1] != p.policy.obs_dim) {
-            let from: Vec<String> =
-                ck.metadata.get("actor_obs").and_then(|v| serde_json::from_value(v.clone()).ok()).ok_or_else(|| Error::Format {
-                    path: ck.source().map_or_else(|| "<in-memory checkpoint>".into(), Path::to_path_buf),
-                    location: "metadata.actor_obs".into(),
-                    msg: format!(
-                        "the checkpoint's actor reads {} inputs and this one {}: matching them by name needs the names of its \
-                         inputs, which checkpoints written before 2026-12-21 lack (`export --weights-only` adds them for the \
-                         tasks it knows)",
-                        theirs.as_ref().map_or(0, |s| s[1]),
-                        p.policy.obs_dim
-                    ),
-                })?;
-            let to = crate::envs::feature_names(&self.env.observation_terms());
+        let theirs = ck.get("policy.actor.layers.0.weight").map(|t| t.shape().to_vec()).filter(|s| s.len() == 2);
+        let from: Option<Vec<String>> = ck.metadata.get("actor_obs").and_then(|v| serde_json::from_value(v.clone()).ok());
+        let to = crate::envs::feature_names(&self.env.observation_terms());
+        let other_width = theirs.as_ref().is_some_and(|s| s[1] != p.policy.obs_dim);
+        if plain && (other_width || from.as_ref().is_some_and(|f| *f != to)) {
+            let from = from.ok_or_else(|| Error::Format {
+                path: ck.source().map_or_else(|| "<in-memory checkpoint>".into(), Path::to_path_buf),
+                location: "metadata.actor_obs".into(),
+                msg: format!(
+                    "the checkpoint's actor reads {} inputs and this one {}: matching them by name needs the names of its \
+                     inputs, which checkpoints written before 2026-12-21 lack (`export --weights-only` adds them for the \
+                     tasks it knows)",
+                    theirs.as_ref().map_or(0, |s| s[1]),
+                    p.policy.obs_dim
+                ),
+            })?;
             return p.policy.init_actor_by_name(ck, &from, &to).map(Some);
         }
         ck.load_module("policy", &mut p.policy)?;

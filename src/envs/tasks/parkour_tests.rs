@@ -719,6 +719,18 @@ fn a_walk_policy_warm_starts_an_expert_by_input_name() {
     for (a, b) in a1.iter().zip(&a2) {
         assert!((a - b).abs() < 1e-5, "{a1:?} vs {a2:?}");
     }
+    // the same width under other names (here the walk layout reversed) is matched by name
+    // too, not loaded column for column
+    let mut reversed = ck.clone();
+    let rev: Vec<String> = walk_names.iter().rev().cloned().collect();
+    reversed.metadata["actor_obs"] = serde_json::json!(rev);
+    let mut again = Runner::new(walk.config.clone(), |_| WalkEnv::new(walk_cfg.clone()).unwrap()).unwrap();
+    assert_eq!(again.init_weights(&reversed).unwrap(), Some(InputMatch { matched: nw, new: 0, unused: vec![] }));
+    let w = |r: &Runner<WalkEnv>| r.ppo.policy.actor.layers[0].weight.value.data().to_vec();
+    let (a, b) = (w(&walk), w(&again));
+    for (ra, rb) in a.chunks_exact(nw).zip(b.chunks_exact(nw)) {
+        assert!(ra.iter().rev().eq(rb.iter()), "columns reversed");
+    }
     // a checkpoint without the names is refused, saying so
     let mut old = ck.clone();
     old.metadata.as_object_mut().unwrap().remove("actor_obs");
