@@ -382,7 +382,7 @@ fn stones(blocks: &mut Vec<Block>, xa: f32, xb: f32, s: f32, g: f32, d: f32, hw:
     // an odd count across, so that a column of stones runs along the centre line the robot
     // walks (an even one put a lengthwise gap under it)
     let ny = ((2.0 * band - g) / pitch).floor().max(1.0) as usize;
-    let ny = if ny % 2 == 0 { ny - 1 } else { ny };
+    let ny = if ny.is_multiple_of(2) { ny - 1 } else { ny };
     let x0 = xa + 0.5 * ((xb - xa) - nx as f32 * pitch + g);
     let y0 = -0.5 * (ny as f32 * pitch - g);
     for i in 0..nx {
