@@ -32,7 +32,7 @@ pub use importance::{FeatureImportance, ImportanceConfig, ImportanceReport, Phas
 pub use policy::{ActionKind, ActorCritic, InferScratch, InputMatch};
 pub use ppo::{EstimatorConfig, Ppo, PpoConfig, Schedule, SymmetryConfig, TimeoutBootstrap, UpdateStats};
 pub use rollout::RolloutStorage;
-pub use runner::{Runner, RunnerConfig, Summary, TrainConfig, evaluate, merge_toml, overlay_toml, portable_checkpoint, weights_only};
+pub use runner::{Runner, RunnerConfig, Summary, TrainConfig, evaluate, merge_toml, overlay_toml, weights_only};
 pub use tdmpc2::{TdMpc2, TdMpc2Config};
 
 #[cfg(test)]

@@ -817,21 +817,6 @@ impl<E: Env> Runner<E> {
     }
 }
 
-/// `ck` made fit for a runner of another env count or rank count (evaluating a trained
-/// policy with one env in one process): the rollout states and the rank count removed,
-/// everything else kept. [`Runner::restore`] of it resets the envs.
-pub fn portable_checkpoint(ck: &Checkpoint) -> Checkpoint {
-    let mut ck = ck.clone();
-    let rollout: Vec<String> = ck.names_under("rollout_state").map(String::from).collect();
-    for name in rollout {
-        ck.remove(&name);
-    }
-    if let Some(m) = ck.metadata.as_object_mut() {
-        m.remove("world_size");
-    }
-    ck
-}
-
 /// The part of a training checkpoint that a policy needs: the `policy.*` weights, the
 /// observation normalizers and the metadata (config, iteration, steps) without the
 /// optimizer, the RNG position and the env states — what [`Runner::init_weights`],
