@@ -9,7 +9,8 @@
 //! ```
 //! `--weights-only` writes `policy.safetensors` instead: weights, normalizers, config and the
 //! names of the actor's inputs, without the optimizer and env states (for `--init`, also of
-//! another task's actor, `parkour distill --expert`, shipping a policy).
+//! another task's actor, `parkour distill --expert`, shipping a policy); of a distillation
+//! checkpoint, the student alone (for `parkour distill --init`, `finetune --init`, `--eval`).
 //! Without `--out` the files go into the checkpoint's run folder. The export is checked before
 //! the example returns: the ONNX file is read back into [`legged_rl::deploy::Policy`] and
 //! compared with the checkpoint's actor on 1000 random observations.
@@ -18,7 +19,8 @@ mod common;
 
 use clap::Parser;
 use common::legged::task_config;
-use legged_rl::algos::{ActorCritic, TrainConfig, weights_only};
+use legged_rl::algos::distill::StudentScratch;
+use legged_rl::algos::{ActorCritic, Student, TrainConfig, weights_only};
 use legged_rl::deploy::{Policy, PolicyCard, export};
 use legged_rl::envs::Env;
 use legged_rl::envs::classic::{CartPole, Pendulum};
@@ -52,15 +54,59 @@ fn actor_obs<T: Task>(cfg: &TrainConfig) -> Result<Vec<String>> {
     Ok(legged_rl::envs::feature_names(&LeggedEnv::<T>::new(task_config::<T>(cfg)?)?.observation_terms()))
 }
 
+/// A distillation checkpoint's student (or hierarchical selector) alone into `dir/policy.safetensors`
+/// (`Student::save`), read back and compared with the checkpoint's on 100 random observations.
+fn student_weights(ck: &Checkpoint, dir: &Path) -> Result<PathBuf> {
+    let student = Student::from_checkpoint(ck)?;
+    let path = dir.join("policy.safetensors");
+    student.save(&path)?;
+    let back = Student::load(&path)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let obs: Vec<f32> = (0..100 * student.obs_dim).map(|_| rng.random_range(-3.0..3.0)).collect();
+    let mut state = vec![0.0f32; 100 * student.state_size()];
+    let mut scratch = StudentScratch::default();
+    let a = student.infer(&obs, 100, &mut state.clone(), &mut scratch)?.to_vec();
+    let b = back.infer(&obs, 100, &mut state, &mut scratch)?;
+    if a.iter().zip(b).any(|(x, y)| x.to_bits() != y.to_bits()) {
+        return Err(Error::Format {
+            path,
+            location: "policy.*".into(),
+            msg: "the written weights do not reproduce the checkpoint's student".into(),
+        });
+    }
+    Ok(path)
+}
+
 fn run(args: Args) -> Result<()> {
     let ck = Checkpoint::load(&args.checkpoint)?;
-    let cfg = TrainConfig::from_checkpoint(&ck)?;
-    let ac = ActorCritic::from_checkpoint(&ck)?;
-    let task = cfg.runner.task.as_str();
     let dir = match &args.out {
         Some(d) => d.clone(),
         None => args.checkpoint.parent().and_then(Path::parent).map_or_else(|| PathBuf::from("."), Path::to_path_buf),
     };
+    let kb = |p: &Path| std::fs::metadata(p).map(|m| m.len() / 1024).unwrap_or(0);
+    if ck.metadata.get("student").is_some() {
+        if !args.weights_only {
+            return Err(Error::Config {
+                field: "--weights-only".into(),
+                msg: format!(
+                    "{} is a distillation checkpoint: its student exports as weights only (ONNX takes PPO actors; fine-tune the student into one)",
+                    args.checkpoint.display()
+                ),
+            });
+        }
+        std::fs::create_dir_all(&dir).map_err(|e| Error::Io { path: dir.clone(), source: e })?;
+        let path = student_weights(&ck, &dir)?;
+        println!(
+            "student: wrote {} ({} kB; the checkpoint {} kB); it reproduces the checkpoint's student",
+            path.display(),
+            kb(&path),
+            kb(&args.checkpoint)
+        );
+        return Ok(());
+    }
+    let cfg = TrainConfig::from_checkpoint(&ck)?;
+    let ac = ActorCritic::from_checkpoint(&ck)?;
+    let task = cfg.runner.task.as_str();
     if args.weights_only {
         std::fs::create_dir_all(&dir).map_err(|e| Error::Io { path: dir.clone(), source: e })?;
         let path = dir.join("policy.safetensors");
@@ -88,7 +134,6 @@ fn run(args: Args) -> Result<()> {
                 msg: "the written weights do not reproduce the checkpoint's actor".into(),
             });
         }
-        let kb = |p: &Path| std::fs::metadata(p).map(|m| m.len() / 1024).unwrap_or(0);
         println!(
             "{task}: wrote {} ({} kB; the checkpoint {} kB); its actor reproduces the checkpoint's",
             path.display(),

@@ -121,6 +121,11 @@ struct DistillArgs {
     /// now, `--iterations` from the original start.
     #[arg(long)]
     resume: Option<std::path::PathBuf>,
+    /// Start the student (or selector) from this one's weights — a checkpoint of an earlier
+    /// run or a weights-only file of `export --weights-only` — with an empty buffer and the
+    /// β schedule from its start (`Distillation::init_student`); the architecture must match.
+    #[arg(long, conflicts_with = "resume")]
+    init: Option<std::path::PathBuf>,
     /// Evaluation episodes per row (rows 5–9 of every skill).
     #[arg(long, default_value_t = 10)]
     episodes: usize,
@@ -245,6 +250,9 @@ fn distill(argv: Vec<String>) -> Result<()> {
     let envs: Vec<ParkourEnv> = (0..a.envs).map(|i| ParkourEnv::with_index(cfg.clone(), i)).collect::<Result<_>>()?;
     let mut venv = VecEnv::new(envs, a.seed, a.threads)?;
     let mut d = Distillation::new(dc, obs_dim, act_dim, a.envs, Skill::EXPERTS.len())?;
+    if let Some(p) = &a.init {
+        d.init_student(Student::load(p)?)?;
+    }
     if let Some(p) = &a.resume {
         distill::resume(&mut d, &mut venv, &mut teacher, &legged_rl::nets::Checkpoint::load(p)?)?;
     }
@@ -341,6 +349,9 @@ fn hierarchical(argv: Vec<String>) -> Result<()> {
     let mut venv = VecEnv::new(envs, a.seed, a.threads)?;
     let mut d = Distillation::new(dc, obs_dim, k, a.envs, k)?;
     let mut teacher = OneHotTeacher::new(k, teacher_dim);
+    if let Some(p) = &a.init {
+        d.init_student(Student::load(p)?)?;
+    }
     if let Some(p) = &a.resume {
         distill::resume(&mut d, &mut venv, &mut teacher, &legged_rl::nets::Checkpoint::load(p)?)?;
     }

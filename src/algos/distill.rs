@@ -954,6 +954,30 @@ impl Distillation {
         })
     }
 
+    /// Starts from `student` (a [`Student::save`] file or another distillation's checkpoint,
+    /// read by [`Student::load`]): its weights and observation normalizer replace the fresh
+    /// ones; the optimizer, the empty buffer, the iteration count and the β schedule stay at
+    /// their start. Only before the first update; errors when the student is not of this
+    /// config's architecture (the differing parts named).
+    pub fn init_student(&mut self, student: Student) -> Result<()> {
+        let bad = |msg: String| Err(Error::invalid("Distillation::init_student", msg));
+        if self.iteration != 0 {
+            return bad(format!("the learner has done {} updates; a warm start comes before the first", self.iteration));
+        }
+        let mine = &self.student;
+        if (student.obs_dim, student.action_dim) != (mine.obs_dim, mine.action_dim) {
+            return bad(format!(
+                "the student reads {} values and outputs {}; this learner's {} and {}",
+                student.obs_dim, student.action_dim, mine.obs_dim, mine.action_dim
+            ));
+        }
+        if student.config != mine.config {
+            return bad(format!("the student is built as {:?}; distill.student is {:?}", student.config, mine.config));
+        }
+        self.student = student;
+        Ok(())
+    }
+
     pub fn num_envs(&self) -> usize {
         self.num_envs
     }

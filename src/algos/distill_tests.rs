@@ -770,3 +770,39 @@ fn expert_set_labels_with_each_checkpoints_actor() {
         }
     }
 }
+
+#[test]
+fn a_saved_student_warm_starts_a_new_distillation() {
+    let n = 32;
+    let mut d = Distillation::new(small_config(), 3, 1, n, 2).unwrap();
+    learn(&mut d, &mut terrain_env(n, 1), &mut LinearExperts, &quiet(40)).unwrap();
+    let trained = student_error(&d.student);
+    let path = std::env::temp_dir().join(format!("legged-rl-warm-student-{}.safetensors", std::process::id()));
+    d.student.save(&path).unwrap();
+    // the same learner from scratch, three iterations
+    let mut g = Distillation::new(DistillConfig { seed: 6, ..small_config() }, 3, 1, n, 2).unwrap();
+    learn(&mut g, &mut terrain_env(n, 1), &mut LinearExperts, &quiet(3)).unwrap();
+    let fresh = student_error(&g.student);
+    let mut e = Distillation::new(DistillConfig { seed: 6, ..small_config() }, 3, 1, n, 2).unwrap();
+    e.init_student(Student::load(&path).unwrap()).unwrap();
+    std::fs::remove_file(&path).ok();
+    assert_eq!(bits(&e.student), bits(&d.student));
+    assert_eq!(e.iteration, 0);
+    // the warm-started learner goes on from the trained student, not from scratch
+    learn(&mut e, &mut terrain_env(n, 1), &mut LinearExperts, &quiet(3)).unwrap();
+    let warm = student_error(&e.student);
+    eprintln!("toy error after 3 iterations: from scratch {fresh:?}, warm-started {warm:?} (the warm start: {trained:?})");
+    for k in 0..2 {
+        assert!(trained[k] < 0.1 && warm[k] < 0.5 * fresh[k], "expert {k}: scratch {fresh:?} trained {trained:?} warm {warm:?}");
+    }
+    // refused: after an update, another architecture, another observation width
+    let err = e.init_student(d.student.clone()).unwrap_err().to_string();
+    assert!(err.contains("3 updates"), "{err}");
+    let mut f = Distillation::new(small_config(), 3, 1, n, 2).unwrap();
+    let other = StudentConfig { student_hidden_dims: vec![32], ..StudentConfig::default() };
+    let err = f.init_student(Student::new(other, 3, 1, &mut ChaCha8Rng::seed_from_u64(1)).unwrap()).unwrap_err().to_string();
+    assert!(err.contains("student_hidden_dims: [32]") && err.contains("distill.student"), "{err}");
+    let wide = Student::new(small_config().student, 4, 1, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+    let err = f.init_student(wide).unwrap_err().to_string();
+    assert!(err.contains("reads 4 values"), "{err}");
+}
