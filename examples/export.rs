@@ -45,6 +45,32 @@ struct Args {
     weights_only: bool,
 }
 
+/// `$body` with the type `$T` = the legged task that `runner.task` `$task` names (walk,
+/// stairs, box, stand_up), else `$other`: the one list of the legged tasks the exporter knows.
+macro_rules! legged_task {
+    ($task:expr, $T:ident => $body:expr, _ => $other:expr) => {
+        match $task {
+            "walk" => {
+                type $T = Walk;
+                $body
+            }
+            "stairs" => {
+                type $T = Stairs;
+                $body
+            }
+            "box" => {
+                type $T = BoxClimb;
+                $body
+            }
+            "stand_up" => {
+                type $T = StandUp;
+                $body
+            }
+            _ => $other,
+        }
+    };
+}
+
 fn legged_card<T: Task>(cfg: &TrainConfig, ac: &ActorCritic) -> Result<PolicyCard> {
     PolicyCard::for_legged(&LeggedEnv::<T>::new(task_config::<T>(cfg)?)?, ac)
 }
@@ -113,13 +139,7 @@ fn run(args: Args) -> Result<()> {
         let mut w = weights_only(&ck)?;
         if w.metadata.get("actor_obs").is_none() {
             // a checkpoint from before the runner wrote its actor's input names
-            let names = match task {
-                "walk" => Some(actor_obs::<Walk>(&cfg)?),
-                "stairs" => Some(actor_obs::<Stairs>(&cfg)?),
-                "box" => Some(actor_obs::<BoxClimb>(&cfg)?),
-                "stand_up" => Some(actor_obs::<StandUp>(&cfg)?),
-                _ => None,
-            };
+            let names = legged_task!(task, T => Some(actor_obs::<T>(&cfg)?), _ => None);
             if let Some(n) = names.filter(|n| n.len() == ac.obs_dim) {
                 w.metadata["actor_obs"] = serde_json::json!(n);
             }
@@ -142,15 +162,11 @@ fn run(args: Args) -> Result<()> {
         );
         return Ok(());
     }
-    let card = match task {
-        "walk" => legged_card::<Walk>(&cfg, &ac)?,
-        "stairs" => legged_card::<Stairs>(&cfg, &ac)?,
-        "box" => legged_card::<BoxClimb>(&cfg, &ac)?,
-        "stand_up" => legged_card::<StandUp>(&cfg, &ac)?,
+    let card = legged_task!(task, T => legged_card::<T>(&cfg, &ac)?, _ => match task {
         "cartpole" => PolicyCard::for_env(task, &CartPole::new(), &ac)?,
         "pendulum" => PolicyCard::for_env(task, &Pendulum::new(), &ac)?,
         other => return Err(Error::Config { field: "runner.task".into(), msg: format!("the exporter does not know task `{other}`") }),
-    };
+    });
     let (onnx, json) = export(&ac, &card, &dir)?;
     // read the file back and compare with the checkpoint's actor
     let mut native = Policy::from_actor_critic(&ac)?;
