@@ -18,6 +18,8 @@
 //! # an expert (or a fine-tuned student) on every skill's course and the two parkour lines (one
 //! # row of table 4) into eval_all.json, and line.gif
 //! cargo run --release --example parkour -- eval-expert runs/parkour_walk/<stamp>/checkpoints/model_<it>.safetensors
+//! # the same with actions sampled from the policy's Gaussian (eval_all_sampled.json)
+//! cargo run --release --example parkour -- eval-expert CK --sampled
 //! # PPO fine-tuning of a distilled student on all nine courses (runs/parkour_finetune/<stamp>/)
 //! cargo run --release --example parkour -- finetune --init runs/parkour_distill/<stamp>/checkpoints/model_<it>.safetensors
 //! # the hierarchical baseline: a selector that picks which expert acts, and its evaluation
@@ -366,24 +368,41 @@ fn hierarchical(argv: Vec<String>) -> Result<()> {
 /// `eval_all.json` beside the run. The env is the checkpoint's own (an expert's observation,
 /// or the student's cameras) on the nine-course terrain; a recurrent policy keeps one state
 /// per evaluated env, zeroed at each row's start.
+///
+/// With `--sampled` the actions are drawn from the policy's Gaussian (its mean plus its std
+/// times normal noise, seeded) instead of the mean, into `eval_all_sampled.json` and no film:
+/// the success the training episodes see, for a policy whose mean does worse than its samples.
 fn eval_ppo(argv: Vec<String>) -> Result<()> {
     use legged_rl::nets::Checkpoint;
-    let path = std::path::PathBuf::from(
-        argv.get(2).ok_or_else(|| Error::Config { field: "parkour".into(), msg: "usage: parkour eval-expert CHECKPOINT".into() })?,
-    );
+    let usage = || Error::Config { field: "parkour".into(), msg: "usage: parkour eval-expert CHECKPOINT [--sampled]".into() };
+    let path = std::path::PathBuf::from(argv.get(2).ok_or_else(usage)?);
+    let sampled = match argv.get(3).map(String::as_str) {
+        None => false,
+        Some("--sampled") => true,
+        Some(_) => return Err(usage()),
+    };
     let ck = Checkpoint::load(&path)?;
     let mut cfg = common::legged::task_config::<Parkour>(&legged_rl::algos::TrainConfig::from_checkpoint(&ck)?)?;
     cfg.sim.terrain = Parkour::default_config().sim.terrain;
     let dir = path.parent().and_then(std::path::Path::parent).unwrap_or(std::path::Path::new("."));
-    PpoActor::new(&ck, &cfg)?.evaluate_and_film(&cfg, 1_000, dir)
+    let mut actor = PpoActor::new(&ck, &cfg)?;
+    if !sampled {
+        return actor.evaluate_and_film(&cfg, 1_000, dir);
+    }
+    use rand::SeedableRng;
+    actor.noise = Some(rand_chacha::ChaCha8Rng::seed_from_u64(1_000));
+    let me = std::cell::RefCell::new(actor);
+    evaluate_all(&cfg, 10, 1_000, |o, _, a| me.borrow_mut().act(o, a), || me.borrow_mut().reset(), &dir.join("eval_all_sampled.json"))
 }
 
-/// A PPO checkpoint's deterministic actor with a recurrent state per row (for any row count).
+/// A PPO checkpoint's actor with a recurrent state per row (for any row count): the
+/// deterministic action, or a sample of its Gaussian when `noise` holds an RNG.
 struct PpoActor {
     ac: legged_rl::algos::ActorCritic,
     obs_dim: usize,
     state: Vec<f32>,
     scratch: legged_rl::algos::InferScratch,
+    noise: Option<rand_chacha::ChaCha8Rng>,
 }
 
 impl PpoActor {
@@ -397,12 +416,17 @@ impl PpoActor {
                 msg: format!("the policy reads {} values, its env gives {obs_dim}", ac.obs_dim),
             });
         }
-        Ok(PpoActor { ac, obs_dim, state: Vec::new(), scratch: Default::default() })
+        Ok(PpoActor { ac, obs_dim, state: Vec::new(), scratch: Default::default(), noise: None })
     }
     fn act(&mut self, obs: &[f32], out: &mut [f32]) -> Result<()> {
         let rows = obs.len() / self.obs_dim;
         self.state.resize(rows * self.ac.state_dims().0, 0.0);
-        self.ac.act_deterministic(obs, rows, &mut self.state, &mut self.scratch, out)
+        self.ac.act_deterministic(obs, rows, &mut self.state, &mut self.scratch, out)?;
+        if let (Some(rng), Some(g)) = (&mut self.noise, &self.ac.dist) {
+            let mean = out.to_vec();
+            g.sample_into(&mean, rng, out);
+        }
+        Ok(())
     }
     fn reset(&mut self) {
         self.state.fill(0.0);
@@ -594,7 +618,7 @@ fn matrix(argv: &[String]) -> Result<()> {
 
 fn run() -> Result<()> {
     let argv: Vec<String> = std::env::args().collect();
-    let usage = "usage: parkour expert <skill> [training flags] | parkour distill --expert walk=CK [--expert climb=CK …] [--minutes M] | parkour distill --eval STUDENT | parkour finetune --init STUDENT [training flags] | parkour hierarchical --expert walk=CK […] [--eval SELECTOR] | parkour eval-expert CK | parkour matrix NAME=eval_all.json …  (skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones)";
+    let usage = "usage: parkour expert <skill> [training flags] | parkour distill --expert walk=CK [--expert climb=CK …] [--minutes M] | parkour distill --eval STUDENT | parkour finetune --init STUDENT [training flags] | parkour hierarchical --expert walk=CK […] [--eval SELECTOR] | parkour eval-expert CK [--sampled] | parkour matrix NAME=eval_all.json …  (skills: walk, climb, climb_down, jump, tables, rock_pile, low_wall, beams, stepping_stones)";
     let bad = |msg: String| Error::Config { field: "parkour".into(), msg: format!("{msg}; {usage}") };
     match argv.get(1).map(String::as_str) {
         Some("eval-expert") => eval_ppo(argv.clone()),
