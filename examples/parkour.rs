@@ -386,13 +386,11 @@ fn eval_ppo(argv: Vec<String>) -> Result<()> {
     cfg.sim.terrain = Parkour::default_config().sim.terrain;
     let dir = path.parent().and_then(std::path::Path::parent).unwrap_or(std::path::Path::new("."));
     let mut actor = PpoActor::new(&ck, &cfg)?;
-    if !sampled {
-        return actor.evaluate_and_film(&cfg, 1_000, dir);
+    if sampled {
+        use rand::SeedableRng;
+        actor.noise = Some(rand_chacha::ChaCha8Rng::seed_from_u64(1_000));
     }
-    use rand::SeedableRng;
-    actor.noise = Some(rand_chacha::ChaCha8Rng::seed_from_u64(1_000));
-    let me = std::cell::RefCell::new(actor);
-    evaluate_all(&cfg, 10, 1_000, |o, _, a| me.borrow_mut().act(o, a), || me.borrow_mut().reset(), &dir.join("eval_all_sampled.json"))
+    actor.evaluate_and_film(&cfg, 1_000, dir)
 }
 
 /// A PPO checkpoint's actor with a recurrent state per row (for any row count): the
@@ -431,10 +429,16 @@ impl PpoActor {
     fn reset(&mut self) {
         self.state.fill(0.0);
     }
-    /// [`evaluate_all`] into `dir/eval_all.json`, then [`film_line`].
+    /// [`evaluate_all`] into `dir/eval_all.json`, then [`film_line`]; with sampled actions
+    /// (`noise`) into `dir/eval_all_sampled.json` and no film.
     fn evaluate_and_film(self, cfg: &legged_rl::envs::tasks::ParkourConfig, seed: u64, dir: &std::path::Path) -> Result<()> {
+        let sampled = self.noise.is_some();
         let me = std::cell::RefCell::new(self);
-        evaluate_all(cfg, 10, seed, |o, _, a| me.borrow_mut().act(o, a), || me.borrow_mut().reset(), &dir.join("eval_all.json"))?;
+        let file = dir.join(if sampled { "eval_all_sampled.json" } else { "eval_all.json" });
+        evaluate_all(cfg, 10, seed, |o, _, a| me.borrow_mut().act(o, a), || me.borrow_mut().reset(), &file)?;
+        if sampled {
+            return Ok(());
+        }
         film_line(cfg, |o, a| me.borrow_mut().act(o, a), || me.borrow_mut().reset(), dir)
     }
 }
